@@ -1,0 +1,103 @@
+"""The common shape of every model: a causal block seen only through ports.
+
+Each model of :mod:`teleop_models` is a plain Python object with
+
+* frozen, validated parameters (a dataclass, see :mod:`teleop_models.params`),
+* private state (never touched from outside; saved and restored as a whole
+  with :meth:`Block.get_state` / :meth:`Block.set_state`),
+* named input ports (``input_names``), set with :meth:`Block.set_input` or as
+  keyword arguments of :meth:`Block.step`,
+* named output ports (``output_names``), read with :meth:`Block.output` or as
+  attributes of the same name. An output is a function of the state and of
+  the *current* inputs, so a block with direct feed-through (the controller,
+  the environment, the compensator) answers a new input at once, as an FMI
+  co-simulation slave must,
+* ``step(dt)``: advance the state over one communication interval of ``dt``
+  seconds with the inputs held constant (zero-order hold).
+
+The FMU wrappers in ``fmus/`` and the monolithic reference simulation both
+drive models only through this interface (drake's systems framework, in
+miniature). Nothing here knows about FMI.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any, ClassVar
+
+__all__ = ["Block"]
+
+
+class Block:
+    """Base class of a model with named input and output ports.
+
+    Subclasses declare ``input_names`` and ``output_names`` and implement
+    :meth:`_advance` and one property (or attribute) per output name.
+    """
+
+    input_names: ClassVar[tuple[str, ...]] = ()
+    output_names: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self) -> None:
+        self._u: dict[str, float] = dict.fromkeys(self.input_names, 0.0)
+
+    # -- ports -----------------------------------------------------------
+    def set_input(self, name: str, value: float) -> None:
+        """Set input port ``name`` to ``value`` (held until the next set)."""
+        if name not in self._u:
+            raise KeyError(f"{type(self).__name__} has no input {name!r}; "
+                           f"inputs are {', '.join(self.input_names)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"{type(self).__name__}: input {name} = {value} is not finite")
+        self._u[name] = value
+
+    def input(self, name: str) -> float:
+        """Current value of input port ``name``."""
+        return self._u[name]
+
+    def output(self, name: str) -> float:
+        """Current value of output port ``name``."""
+        if name not in self.output_names:
+            raise KeyError(f"{type(self).__name__} has no output {name!r}; "
+                           f"outputs are {', '.join(self.output_names)}")
+        return float(getattr(self, name))
+
+    def outputs(self) -> dict[str, float]:
+        """All outputs as a dict (convenient, not fast)."""
+        return {name: float(getattr(self, name)) for name in self.output_names}
+
+    # -- time ------------------------------------------------------------
+    def step(self, dt: float, **inputs: float) -> None:
+        """Advance one communication interval of ``dt`` seconds.
+
+        Keyword arguments set input ports first; the inputs are then held
+        constant over the interval.
+        """
+        for name, value in inputs.items():
+            self.set_input(name, value)
+        if not dt > 0.0:
+            raise ValueError(f"{type(self).__name__}.step: dt must be > 0, got {dt}")
+        self._advance(dt)
+
+    def _advance(self, dt: float) -> None:  # pragma: no cover - interface
+        raise NotImplementedError(f"{type(self).__name__} must implement _advance")
+
+    # -- state -----------------------------------------------------------
+    def _state_attrs(self) -> tuple[str, ...]:
+        """Names of the instance attributes that make up the state.
+
+        The default is every instance attribute except the parameters
+        (``params``), which are immutable and shared.
+        """
+        return tuple(k for k in vars(self) if k != "params")
+
+    def get_state(self) -> dict[str, Any]:
+        """A deep copy of the private state (inputs included)."""
+        return {k: copy.deepcopy(getattr(self, k)) for k in self._state_attrs()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state returned by :meth:`get_state`."""
+        for k, v in state.items():
+            setattr(self, k, copy.deepcopy(v))
