@@ -1,0 +1,29 @@
+"""FMU ``Manipulator``: the master device, a mass with damping and exact-sticking Coulomb friction.
+
+Input ``f`` (net applied force, N); outputs ``x`` (m), ``v`` (m/s), ``E`` =
+int f v dt (J) and the energy books (``E_stored``, ``E_diss`` and its parts).
+Parameters ``m`` = 0.1 kg, ``c`` = 0.2 N s/m, ``f_c`` = 0.02 N, the implicit
+sub-step bounds ``max_substep``, ``omega_h`` and the initial position ``x0``.
+"""
+
+from teleop_fmus.wrapper import BlockSlave, ParamSpec, bootstrap, params_from_dataclass
+
+_model = bootstrap(globals(), "teleop_models.manipulator")
+
+__all__ = ["Manipulator"]
+
+
+class Manipulator(BlockSlave):
+    """Master manipulator: m x'' + c x' + f_fric = f, set-valued Coulomb friction (exact sticking)."""
+
+    description = "Master manipulator: m x'' + c x' + f_fric = f with set-valued Coulomb friction (exact sticking)"
+    model_class = _model.Manipulator
+    params_class = _model.ManipulatorParams
+    parameters = params_from_dataclass(_model.ManipulatorParams) + (
+        ParamSpec("x0", 0.0, "m", "initial position (the device starts at rest)"),)
+
+    def build_model(self, values):
+        """Manipulator from the flat parameters; ``x0`` is the model's initial position."""
+        values = dict(values)
+        x0 = values.pop("x0")
+        return self.model_class(self.params_class(**values), x0=x0)
