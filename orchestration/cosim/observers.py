@@ -1,0 +1,305 @@
+"""Observers, kept apart from the master algorithm (libcosim style).
+
+An observer sees the signal bus (:class:`cosim.algorithms.Bus`) at every
+communication point ``t_n = start + n*h`` -- once after initialisation
+(``n = 0``) and after every macro step -- through
+``observe(n, t)``; it never calls an FMU.
+
+Energy rule (stated once, used by every observer here)
+------------------------------------------------------
+Port power is ``P = effort * flow`` (W) from the *exchanged* signals, the
+values on the bus at the communication point. Over a macro step both are
+held at their values at the start of the step (zero-order hold, as the
+slaves see their inputs), so the energy (J) is the left Riemann sum
+
+    E(t_n) = sum_{k < n} effort(t_k) * flow(t_k) * h .
+
+Bond residual (Sadjina et al. 2017, "Energy conservation and power bonds in
+co-simulations"): each side of a bond integrates its own port energy from its
+own continuous signals and the other side's held output; the two disagree by
+the energy the coupling itself created or destroyed,
+``residual = dE_flow_side - dE_effort_side`` (J), where ``dE`` is the change
+of the side's energy output since ``t_0``. For a zero-order-hold coupling
+the residual is first order in ``h``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Sequence
+
+from .system import Bond, PassivitySpec, VarRef
+
+__all__ = ["Observer", "Recorder", "BondEnergyObserver", "PassivityObserver", "EnergyLog",
+           "csv_value"]
+
+
+def csv_value(x: float) -> str:
+    """Shortest round-trip text of a float (``repr``; ``nan`` for missing)."""
+    return repr(float(x))
+
+
+class Observer:
+    """Base class: ``observe(n, t)`` at each communication point, ``close()`` at the end."""
+
+    def observe(self, n: int, t: float) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release files; idempotent."""
+
+
+class _StreamingCSV(Observer):
+    """A CSV file written row by row and flushed every ``flush_every`` rows."""
+
+    def __init__(self, path: Path, header: Sequence[str], every: int, flush_every: int):
+        if every < 1:
+            raise ValueError(f"recording interval must be >= 1 base steps, got {every}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.every = int(every)
+        self.flush_every = max(1, int(flush_every))
+        self._file = open(self.path, "w", newline="")
+        self._file.write(",".join(header) + "\n")
+        self._file.flush()
+        self._pending = 0
+        self.rows = 0
+        self.last_n = -1
+
+    def _write(self, n: int, line: str) -> None:
+        self._file.write(line)
+        self.rows += 1
+        self.last_n = n
+        self._pending += 1
+        if self._pending >= self.flush_every:
+            self._file.flush()
+            self._pending = 0
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.flush()
+            self._file.close()
+
+
+class Recorder(_StreamingCSV):
+    """Streams recorded variables to CSV (header ``time,comp.var,...``).
+
+    Parameters
+    ----------
+    path : Path
+        ``results.csv``.
+    bus : Bus
+        Signal bus; every recorded variable must have a ``Y`` slot.
+    variables : sequence of VarRef
+    every : int
+        Record every ``every``-th base step (output interval / base step).
+    flush_every : int
+        Rows between flushes; 1 (default) keeps every finished step on disk
+        even if the process dies in an FMU.
+    """
+
+    def __init__(self, path: Path, bus, variables: Sequence[VarRef], every: int = 1,
+                 flush_every: int = 1):
+        self.variables = tuple(variables)
+        self._Y = bus.Y
+        self._idx = tuple(bus.y_slot[v] for v in self.variables)
+        super().__init__(path, ["time"] + [str(v) for v in self.variables], every, flush_every)
+
+    def observe(self, n: int, t: float) -> None:
+        if n % self.every:
+            return
+        Y = self._Y
+        if self._idx:
+            self._write(n, "%.15g," % t + ",".join([repr(Y[i]) for i in self._idx]) + "\n")
+        else:
+            self._write(n, "%.15g\n" % t)
+
+    def finish(self, n: int, t: float) -> None:
+        """Write the last point ``n`` if the interval skipped it."""
+        if self.last_n != n and n % self.every:
+            self.every, every = 1, self.every
+            self.observe(n, t)
+            self.every = every
+
+
+class BondEnergyObserver(Observer):
+    """Integrates every bond's energy from the exchanged signals (module docstring rule).
+
+    Parameters
+    ----------
+    bus : Bus
+    bonds : sequence of Bond
+        With ``effort_energy`` / ``flow_energy`` resolved (or None).
+    h : float
+        Base step (s).
+
+    Attributes
+    ----------
+    energy : list of float
+        ``int effort * flow dt`` (J) per bond, ZOH at step start.
+    """
+
+    def __init__(self, bus, bonds: Sequence[Bond], h: float):
+        self.bonds = tuple(bonds)
+        self.h = float(h)
+        self._Y = bus.Y
+        slot = bus.y_slot
+        self._ef = tuple((slot[b.effort], slot[b.flow]) for b in self.bonds)
+        self._side = tuple((slot[b.effort_energy] if b.effort_energy else None,
+                            slot[b.flow_energy] if b.flow_energy else None) for b in self.bonds)
+        self.energy = [0.0] * len(self.bonds)
+        self._power = [0.0] * len(self.bonds)
+        self._e0 = [(0.0, 0.0)] * len(self.bonds)
+
+    def observe(self, n: int, t: float) -> None:
+        Y, h, E, P = self._Y, self.h, self.energy, self._power
+        if n == 0:
+            self._e0 = [(Y[a] if a is not None else 0.0, Y[b] if b is not None else 0.0)
+                        for a, b in self._side]
+        else:
+            for k in range(len(P)):
+                E[k] += P[k] * h
+        for k, (e, f) in enumerate(self._ef):
+            P[k] = Y[e] * Y[f]
+
+    def side_energies(self, k: int) -> tuple[float | None, float | None]:
+        """Change since ``t_0`` of bond ``k``'s effort-side and flow-side energy outputs (J)."""
+        a, b = self._side[k]
+        Y = self._Y
+        return (None if a is None else Y[a] - self._e0[k][0],
+                None if b is None else Y[b] - self._e0[k][1])
+
+    def residual(self, k: int) -> float | None:
+        """``dE_flow - dE_effort`` (J); with one side only, that side against the bond energy."""
+        ea, eb = self.side_energies(k)
+        if ea is not None and eb is not None:
+            return eb - ea
+        if eb is not None:
+            return eb - self.energy[k]
+        if ea is not None:
+            return self.energy[k] - ea
+        return None
+
+    def columns(self) -> list[str]:
+        """energy.csv column names."""
+        cols = []
+        for b in self.bonds:
+            cols += [f"{b.name}.energy", f"{b.name}.effort_energy", f"{b.name}.flow_energy",
+                     f"{b.name}.residual"]
+        return cols
+
+    def values(self) -> list[float]:
+        """Current values of :meth:`columns` (nan where undefined)."""
+        out = []
+        Y, nan = self._Y, math.nan
+        for k, (a, b) in enumerate(self._side):
+            E = self.energy[k]
+            ea = Y[a] - self._e0[k][0] if a is not None else nan
+            eb = Y[b] - self._e0[k][1] if b is not None else nan
+            r = (eb - ea if a is not None and b is not None else eb - E if b is not None
+                 else E - ea if a is not None else nan)
+            out += (E, ea, eb, r)
+        return out
+
+    def summary(self) -> dict:
+        """``{bond: {"energy", "effort_energy", "flow_energy", "residual", ...}}`` (J)."""
+        res = {}
+        for k, b in enumerate(self.bonds):
+            ea, eb = self.side_energies(k)
+            res[b.name] = {"energy": self.energy[k], "residual": self.residual(k),
+                           "effort_energy": ea, "flow_energy": eb,
+                           "effort": str(b.effort), "flow": str(b.flow),
+                           "effort_energy_variable": str(b.effort_energy) if b.effort_energy else None,
+                           "flow_energy_variable": str(b.flow_energy) if b.flow_energy else None}
+        return res
+
+
+class PassivityObserver(Observer):
+    """Passivity of a port set (eq. 11): ``E(t) + e0 >= 0`` for all ``t``.
+
+    ``E(t) = int sum_ports sign * effort * flow dt`` by the module's ZOH
+    rule; ``margin(t) = E(t) + e0``; tracks its minimum over the
+    communication points and the time of that minimum.
+
+    Parameters
+    ----------
+    spec : PassivitySpec
+    bus : Bus
+    e0 : float
+        Initial-energy constant (J), already evaluated.
+    h : float
+        Base step (s).
+    atol : float
+        Passed when ``min_margin >= -atol`` (J), to forgive round-off.
+    """
+
+    def __init__(self, spec: PassivitySpec, bus, e0: float, h: float, atol: float = 1e-9):
+        self.spec = spec
+        self.e0 = float(e0)
+        self.h = float(h)
+        self.atol = float(atol)
+        self._Y = bus.Y
+        self._ports = tuple((bus.y_slot[p.effort], bus.y_slot[p.flow], float(p.sign))
+                            for p in spec.ports)
+        self.energy = 0.0
+        self.margin = self.e0
+        self.min_margin = math.inf
+        self.t_min = math.nan
+        self._power = 0.0
+
+    def observe(self, n: int, t: float) -> None:
+        if n:
+            self.energy += self._power * self.h
+        Y = self._Y
+        p = 0.0
+        for e, f, s in self._ports:
+            p += s * Y[e] * Y[f]
+        self._power = p
+        m = self.energy + self.e0
+        self.margin = m
+        if m < self.min_margin:
+            self.min_margin = m
+            self.t_min = t
+
+    @property
+    def passed(self) -> bool:
+        """``min_margin >= -atol``."""
+        return self.min_margin >= -self.atol
+
+    def summary(self) -> dict:
+        """``{"passed", "min_margin", "t_min", "e0", "energy"}``."""
+        return {"passed": self.passed, "min_margin": self.min_margin, "t_min": self.t_min,
+                "e0": self.e0, "energy": self.energy,
+                "e0_expression": self.spec.e0 if isinstance(self.spec.e0, str) else None}
+
+    def columns(self) -> list[str]:
+        return [f"{self.spec.name}.E", f"{self.spec.name}.margin"]
+
+    def values(self) -> list[float]:
+        return [self.energy, self.margin]
+
+
+class EnergyLog(_StreamingCSV):
+    """Streams the bond and passivity observers' energies to ``energy.csv``.
+
+    Must be observed after the observers it logs (it reads their state).
+    """
+
+    def __init__(self, path: Path, sources: Sequence, every: int = 1, flush_every: int = 1):
+        self.sources = tuple(sources)
+        header = ["time"] + [c for s in self.sources for c in s.columns()]
+        super().__init__(path, header, every, flush_every)
+
+    def observe(self, n: int, t: float) -> None:
+        if n % self.every:
+            return
+        vals = [v for s in self.sources for v in s.values()]
+        self._write(n, "%.15g," % t + ",".join(map(repr, vals)) + "\n")
+
+    def finish(self, n: int, t: float) -> None:
+        """Write the last point ``n`` if the interval skipped it."""
+        if self.last_n != n and n % self.every:
+            self.every, every = 1, self.every
+            self.observe(n, t)
+            self.every = every
