@@ -190,6 +190,24 @@ def _unit_definitions(units: set[str]) -> Element:
     return node
 
 
+def _declare_dependencies(root: Element, feedthrough: Mapping[str, tuple[str, ...]] | None) -> None:
+    """Write each output's direct feed-through into ModelStructure/Outputs (``dependencies``).
+
+    ``feedthrough`` is the model's declaration (output -> inputs it depends
+    on; unlisted outputs depend on none). ``None`` leaves the attribute out,
+    which tells a master to assume every output depends on every input.
+    """
+    if feedthrough is None:
+        return
+    index = {sv.get("name"): str(i) for i, sv in enumerate(root.find("ModelVariables"), start=1)}
+    name_of = {i: name for name, i in index.items()}
+    for unknown in root.find("ModelStructure").find("Outputs"):
+        inputs = feedthrough.get(name_of[unknown.get("index")], ())
+        unknown.set("dependencies", " ".join(index[n] for n in inputs))
+        if inputs:
+            unknown.set("dependenciesKind", " ".join("dependent" for _ in inputs))
+
+
 def _finite(value: float) -> bool:
     return value == value and value not in (math.inf, -math.inf)
 
@@ -303,6 +321,7 @@ class BlockSlave(Fmi2Slave):
         if units:
             index = list(root).index(root.find("CoSimulation")) + 1
             root.insert(index, _unit_definitions(units))
+        _declare_dependencies(root, self.model_class.feedthrough)
         return root
 
     # -- FMI life cycle ------------------------------------------------------

@@ -38,6 +38,11 @@ class Block:
 
     input_names: ClassVar[tuple[str, ...]] = ()
     output_names: ClassVar[tuple[str, ...]] = ()
+    #: Direct feed-through: output name -> the inputs its *current* value
+    #: depends on. Outputs not listed depend on no input (they are state).
+    #: ``None``: not declared (a master must assume every output depends on
+    #: every input).
+    feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
 
     def __init__(self) -> None:
         self._u: dict[str, float] = dict.fromkeys(self.input_names, 0.0)

@@ -464,6 +464,7 @@ class FrictionCompensator(Block):
 
     input_names = ("q",)
     output_names = ("f_comp", "E")
+    feedthrough = {"f_comp": ("q",), "E": ("q",)}
     port_info: ClassVar[dict[str, tuple[str, str]]] = {
         "q": ("m", "actuator position q1 (compensator input)"),
         "f_comp": ("N", "compensator force added to the actuator command, sum_i k_ci(q-p_i) (eq. 10, 26)"),

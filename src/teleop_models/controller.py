@@ -43,6 +43,7 @@ class TeleopController(Block):
 
     input_names = ("x_m", "v_m", "x_s", "v_s")
     output_names = ("f_m", "f_s", "E_m", "E_s", "E_spring")
+    feedthrough = {"f_m": input_names, "f_s": input_names, "E_spring": ("x_m", "x_s")}
     port_info = {
         "x_m": ("m", "master position"),
         "v_m": ("m/s", "master velocity"),

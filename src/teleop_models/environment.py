@@ -56,6 +56,7 @@ class Environment(Block):
 
     input_names = ("x", "v")
     output_names = ("f_e", "E", "d")
+    feedthrough = {"f_e": ("x", "v"), "E": ("x",), "d": ("x",)}
     port_info = {
         "x": ("m", "position of the probing point"),
         "v": ("m/s", "velocity of the probing point"),

@@ -73,6 +73,7 @@ class Manipulator(Block):
     input_names: ClassVar[tuple[str, ...]] = ("f",)
     output_names: ClassVar[tuple[str, ...]] = (
         "x", "v", "E", "E_kin", "E_stored", "E_diss", "E_damp", "E_fric", "E_num")
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {}   # outputs are state only
     port_info: ClassVar[dict[str, tuple[str, str]]] = {
         "f": ("N", "net force applied to the manipulator (+x toward the environment)"),
         "x": ("m", "position"),

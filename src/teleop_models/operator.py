@@ -61,6 +61,7 @@ class Operator(Block):
 
     input_names = ("x", "v")
     output_names = ("f_u", "x_ref", "v_ref", "E")
+    feedthrough = {"f_u": ("x", "v")}
     port_info = {
         "x": ("m", "handle (master) position"),
         "v": ("m/s", "handle (master) velocity"),

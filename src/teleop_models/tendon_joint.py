@@ -448,6 +448,7 @@ class TendonJoint(Block):
 
     input_names: ClassVar[tuple[str, ...]] = ("f_a", "f_e")
     output_names: ClassVar[tuple[str, ...]] = tuple(_OUTPUTS)
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {}   # outputs are state only
     port_info: ClassVar[dict[str, tuple[str, str]]] = {
         "f_a": ("N", "actuator force f_a (+x toward the environment)"),
         "f_e": ("N", "environment force on the joint; enters eq. 6 as -f_e"),
