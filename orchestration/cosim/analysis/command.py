@@ -1,0 +1,84 @@
+"""The ``cosim analyze`` subcommand (wired into :mod:`cosim.cli` by two lines).
+
+::
+
+    cosim analyze TOPOLOGY [--env foam|free|wall] [-o DIR] [--set comp.var=value]...
+                  [--df-velocity V] [--depth D] [--period T] [--fmin F] [--fmax F]
+                  [--pade-order N]
+
+Exit codes: 0 done, 2 bad input (the message names the file and parameter).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .analyze import ENVIRONMENTS, AnalysisConfig, analyze
+from .inputs import AnalysisInputError, load_model
+from .report import summary_text, write_report
+
+__all__ = ["add_analyze_parser", "run_analyze", "EXIT_OK", "EXIT_BAD_INPUT"]
+
+EXIT_OK, EXIT_BAD_INPUT = 0, 2
+
+
+def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``analyze`` to an :meth:`argparse.ArgumentParser.add_subparsers` object.
+
+    Sets ``func=run_analyze`` as the parser default (the convention of
+    :mod:`cosim.cli`) and returns the new parser.
+    """
+    p = subparsers.add_parser(
+        "analyze", help="frequency-domain transparency and stability analysis (linear model)",
+        description="Linearise the teleoperator of a topology (friction removed or as its "
+                    "describing-function damping) and write its hybrid matrix, transmitted "
+                    "impedance, Z-width and Llewellyn's absolute-stability test.")
+    p.add_argument("topology", help="topology.json, or the name of a shipped topology")
+    p.add_argument("--env", choices=ENVIRONMENTS, default="foam",
+                   help="environment: the topology's (foam, default), free space, or a rigid wall")
+    p.add_argument("-o", "--out", "--output", dest="out", type=Path, default=Path("analysis"),
+                   help="output folder (default: ./analysis)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.VAR=VALUE",
+                   help="override a parameter (repeatable)")
+    p.add_argument("--df-velocity", type=float, default=None, metavar="V",
+                   help="keep friction as describing-function damping 4 f_c/(pi V) at velocity "
+                        "amplitude V (m/s); default: friction removed")
+    p.add_argument("--depth", type=float, default=None, metavar="D",
+                   help="Hunt-Crossley linearisation depth (m); default: equilibrium under the "
+                        "hand's deepest command")
+    p.add_argument("--period", type=float, default=None, metavar="T",
+                   help="controller sample period (s); default: the controller's step")
+    p.add_argument("--fmin", type=float, default=0.1, help="lowest frequency (Hz, default 0.1)")
+    p.add_argument("--fmax", type=float, default=None,
+                   help="highest frequency (Hz; default min(1 kHz, Nyquist 1/(2T)))")
+    p.add_argument("--pade-order", type=int, default=4, help="Pade order of the ZOH delay T/2")
+    p.set_defaults(func=run_analyze)
+    return p
+
+
+def run_analyze(args: argparse.Namespace) -> int:
+    """Run ``cosim analyze``; print the summary; return the exit code (0 ok, 2 bad input)."""
+    from ..topology import TopologyError
+    try:
+        config = AnalysisConfig(env=args.env, f_min=args.fmin, f_max=args.fmax,
+                                df_velocity=args.df_velocity, depth=args.depth,
+                                period=args.period, pade_order=args.pade_order)
+        model = load_model(args.topology, sets=args.sets, period=args.period,
+                           pade_order=args.pade_order)
+        result = analyze(model, config)
+    except TopologyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (AnalysisInputError, ValueError) as exc:
+        print(f"error: {args.topology}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        paths = write_report(result, args.out)
+    except OSError as exc:
+        print(f"error: cannot write to {args.out}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    sys.stdout.write(summary_text(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return EXIT_OK

@@ -1,0 +1,89 @@
+"""JUnit XML reports of ``cosim check`` (one test case per passivity entry).
+
+The layout is the common JUnit schema that CI systems read (GitHub Actions,
+GitLab, Jenkins): ``<testsuites>`` with one ``<testsuite>`` per topology and
+one ``<testcase>`` per passivity entry. An active port set (``min_margin <
+0``) is a ``<failure>``; a topology that could not be loaded, or whose run
+failed, gives ``<error>`` test cases. Each test case carries the
+``min_margin`` (J), ``t_min`` (s) and ``e0`` (J) as properties.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+__all__ = ["Case", "Suite", "to_xml", "write_junit"]
+
+
+@dataclass
+class Case:
+    """One test case.
+
+    ``failure`` / ``error``: message when it failed / could not run (else None).
+    ``properties``: name -> value, written as ``<property>`` elements.
+    """
+
+    name: str
+    classname: str
+    time: float = 0.0
+    failure: str | None = None
+    error: str | None = None
+    details: str = ""
+    properties: dict[str, object] = field(default_factory=dict)
+
+
+@dataclass
+class Suite:
+    """The test cases of one topology."""
+
+    name: str
+    cases: list[Case] = field(default_factory=list)
+    time: float = 0.0
+
+
+def _case(parent: ET.Element, case: Case) -> None:
+    el = ET.SubElement(parent, "testcase", name=case.name, classname=case.classname,
+                       time=f"{case.time:.6f}")
+    if case.properties:
+        props = ET.SubElement(el, "properties")
+        for key, value in case.properties.items():
+            ET.SubElement(props, "property", name=key, value=str(value))
+    if case.failure is not None:
+        ET.SubElement(el, "failure", message=case.failure, type="PassivityViolation").text = \
+            case.details or case.failure
+    if case.error is not None:
+        ET.SubElement(el, "error", message=case.error.splitlines()[0] if case.error else "",
+                      type="CosimError").text = case.details or case.error
+    if case.details and case.failure is None and case.error is None:
+        ET.SubElement(el, "system-out").text = case.details
+
+
+def to_xml(suites: Sequence[Suite]) -> str:
+    """The JUnit XML text of ``suites``."""
+    root = ET.Element("testsuites", name="cosim check")
+    totals = {"tests": 0, "failures": 0, "errors": 0}
+    for suite in suites:
+        counts = {"tests": len(suite.cases),
+                  "failures": sum(c.failure is not None for c in suite.cases),
+                  "errors": sum(c.error is not None for c in suite.cases)}
+        for k in totals:
+            totals[k] += counts[k]
+        el = ET.SubElement(root, "testsuite", name=suite.name, time=f"{suite.time:.6f}",
+                           **{k: str(v) for k, v in counts.items()})
+        for case in suite.cases:
+            _case(el, case)
+    for k, v in totals.items():
+        root.set(k, str(v))
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def write_junit(path: str | Path, suites: Sequence[Suite]) -> Path:
+    """Write :func:`to_xml` to ``path`` (parent folders created)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(to_xml(suites), encoding="utf-8")
+    return path
