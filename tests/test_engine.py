@@ -440,7 +440,7 @@ def _force_mass(cfmus, tmp_path, h, algorithm, F, m, v0, e0=None):
     sy = fmu_system(cfmus, {"force": ("Force", {"F0": F}), "mass": ("Mass", {"m": m, "v0": v0})},
                     [("force.F", "mass.F"), ("mass.v", "force.v")], stop=1.0, step=h,
                     algorithm=algorithm, record=["mass.x", "mass.v"],
-                    bonds=[Bond("push", V("force.F"), V("mass.v"))], passivity=passivity)
+                    bonds=[Bond("push", V("force.F"), V("mass.v"), V("force.E"), V("mass.E"))], passivity=passivity)
     return simulate(sy, RunOptions(tmp_path))
 
 

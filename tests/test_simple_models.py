@@ -99,3 +99,17 @@ def test_nan_input_is_refused():
     e = Environment()
     with pytest.raises(ValueError, match="x"):
         e.set_input("x", float("nan"))
+
+
+@pytest.mark.parametrize("trajectory", ["probe", "sine"])
+def test_operator_energy_is_exact_for_held_inputs(trajectory):
+    """One long step with x, v held: E equals a fine quadrature of f_u(t) v."""
+    from teleop_models.operator import reference_integral
+    p = OperatorParams(trajectory=trajectory, amplitude=0.01, period=2.0)
+    o = Operator(p)
+    o.set_input("x", 0.004); o.set_input("v", 0.02)
+    o.step(0.3)
+    ts = [0.3 * (k + 0.5) / 20000 for k in range(20000)]
+    quad = sum(p.k_h * (reference(p, t)[0] - 0.004) + p.b_h * (reference(p, t)[1] - 0.02) for t in ts) * 0.3 / 20000 * 0.02
+    assert o.E == pytest.approx(quad, rel=1e-7)
+    assert reference_integral(p, 0.0, 0.3) == pytest.approx(sum(reference(p, t)[0] for t in ts) * 0.3 / 20000, rel=1e-8)

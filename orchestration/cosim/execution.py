@@ -34,7 +34,7 @@ from .observers import BondEnergyObserver, EnergyLog, PassivityObserver, Recorde
 from .slave import FMUSlave
 from .system import Bond, System, VarRef
 
-__all__ = ["RunOptions", "RunResult", "simulate", "resolve_bonds", "recorded_variables",
+__all__ = ["RunOptions", "RunResult", "simulate", "recorded_variables",
            "evaluate_e0"]
 
 
@@ -144,19 +144,6 @@ def _json_safe(x):
 
 
 # --------------------------------------------------------------------------- helpers
-def resolve_bonds(bonds, slaves: Mapping) -> tuple[Bond, ...]:
-    """Bonds with a missing side energy defaulted to ``<component>.E`` when it exists."""
-    out = []
-    for b in bonds:
-        ee, fe = b.effort_energy, b.flow_energy
-        if ee is None and "E" in slaves[b.effort.component].variables:
-            ee = VarRef(b.effort.component, "E")
-        if fe is None and "E" in slaves[b.flow.component].variables:
-            fe = VarRef(b.flow.component, "E")
-        out.append(replace(b, effort_energy=ee, flow_energy=fe))
-    return tuple(out)
-
-
 def recorded_variables(system: System, slaves: Mapping) -> tuple[VarRef, ...]:
     """``outputs.variables``, or every Real/Integer/Boolean output of every component."""
     if system.outputs.variables:
@@ -255,7 +242,7 @@ class _Run:
         self.every = (1 if sy.outputs.interval is None
                       else _multiple(sy.outputs.interval, ex.step, "outputs.interval"))
         self.slaves = _open_slaves(sy, tmp, self.factory)
-        self.bonds = resolve_bonds(sy.bonds, self.slaves)
+        self.bonds = sy.bonds   # side energies resolved by the loader (None: that side has none)
         self.recorded = recorded_variables(sy, self.slaves) if self.options.record else ()
         self.bus = Bus(sy, self.slaves, _observed(sy, self.bonds, self.recorded))
         self.bus.bind(self.slaves)

@@ -78,8 +78,8 @@ class Bond:
     output of the other (the flow side); the bond's energy is
     ``int effort * flow dt`` integrated from the exchanged signals (J).
     ``effort_energy`` / ``flow_energy`` name each side's own energy output for
-    this port (default ``<component>.E`` when that variable exists, else
-    ``None``). The energy the coupling itself made is
+    this port, ``None`` where that side has none (the topology loader fills
+    in the default ``<component>.E`` when that variable exists). The energy the coupling itself made is
     ``residual = E_flow_side - E_effort_side`` (J).
     """
     name: str

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from .block import Block
 from .params import require_choice, require_finite, require_nonnegative, require_positive
 
-__all__ = ["OperatorParams", "Operator", "TRAJECTORIES"]
+__all__ = ["OperatorParams", "Operator", "TRAJECTORIES", "reference", "reference_integral"]
 
 TRAJECTORIES = ("probe", "sine")
 
@@ -56,8 +56,22 @@ def reference(params: OperatorParams, t: float) -> tuple[float, float]:
     return params.offset + params.amplitude * math.sin(w * t), params.amplitude * w * math.cos(w * t)
 
 
+def reference_integral(params: OperatorParams, t0: float, t1: float) -> float:
+    """Exact integral of the reference position over [t0, t1] (m s)."""
+    w = 2.0 * math.pi / params.period
+    if params.trajectory == "probe":
+        half = 0.5 * params.depth
+        return (params.offset + half) * (t1 - t0) - half / w * (math.sin(w * t1) - math.sin(w * t0))
+    return params.offset * (t1 - t0) - params.amplitude / w * (math.cos(w * t1) - math.cos(w * t0))
+
+
 class Operator(Block):
-    """Hand impedance tracking :func:`reference`; ``E = int f_u v dt`` (J) delivered to the handle."""
+    """Hand impedance tracking :func:`reference`.
+
+    ``E`` (J) is the energy delivered to the handle, ``int f_u v dt``,
+    integrated exactly over each step for the inputs ``x``, ``v`` held and
+    the reference moving: ``v [k_h (int x_ref dt - x h) + b_h (dx_ref - v h)]``.
+    """
 
     input_names = ("x", "v")
     output_names = ("f_u", "x_ref", "v_ref", "E")
@@ -102,7 +116,11 @@ class Operator(Block):
         return self._E
 
     def _advance(self, dt: float) -> None:
-        self._E += self.f_u * self._u["v"] * dt
+        p, x, v, t0 = self.params, self._u["x"], self._u["v"], self.time
+        t1 = t0 + dt
+        spring = p.k_h * (reference_integral(p, t0, t1) - x * dt)
+        damper = p.b_h * (reference(p, t1)[0] - reference(p, t0)[0] - v * dt)
+        self._E += v * (spring + damper)
         if dt != self._h:
             self._t_base, self._n, self._h = self.time, 0, dt
         self._n += 1
