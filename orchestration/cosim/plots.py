@@ -67,9 +67,18 @@ def _groups(names: Sequence[str]) -> "OrderedDict[str, list[str]]":
     return groups
 
 
+def _unit_groups(groups: Mapping[str, list[str]], units: Mapping[str, str]) -> dict[tuple[str, str], list[str]]:
+    """Split each component's variables by unit, so one axis never mixes m and N."""
+    out: dict[tuple[str, str], list[str]] = {}
+    for comp, names in groups.items():
+        for name in names:
+            out.setdefault((comp, units.get(name, "")), []).append(name)
+    return out
+
+
 def plot_results(csv_path: str | Path, png_path: str | Path, *, title: str = "recorded variables",
                  units: Mapping[str, str] | None = None) -> Path | None:
-    """One panel per component, its recorded variables against time (s).
+    """One panel per component and unit, its recorded variables against time (s).
 
     Parameters
     ----------
@@ -85,14 +94,13 @@ def plot_results(csv_path: str | Path, png_path: str | Path, *, title: str = "re
     if data.shape[0] == 0 or len(header) < 2:
         return None
     index = {name: k for k, name in enumerate(header)}
-    groups = list(_groups(header[1:]).items())[:_MAX_PANELS]
+    groups = list(_unit_groups(_groups(header[1:]), units or {}).items())[:_MAX_PANELS]
     fig, axes = _figure(len(groups), title)
     t = data[:, 0]
-    for ax, (comp, names) in zip(axes, groups):
+    for ax, ((comp, unit), names) in zip(axes, groups):
         for name in names:
-            unit = (units or {}).get(name)
-            ax.plot(t, data[:, index[name]], label=f"{name} [{unit}]" if unit else name)
-        ax.set_title(comp, loc="left", fontsize="medium")
+            ax.plot(t, data[:, index[name]], label=name)
+        ax.set_title(f"{comp} [{unit}]" if unit else comp, loc="left", fontsize="medium")
         ax.legend(loc="best", fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
