@@ -314,7 +314,7 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``cosim`` (subcommands run, check, build, inspect, graph, schema)."""
+    """The argument parser of ``cosim`` (subcommands run, check, build, inspect, graph, schema, analyze)."""
     shipped = ", ".join(shipped_topologies())
     parser = argparse.ArgumentParser(
         prog="cosim", description="FMI 2.0 co-simulation with port-energy accounting.",
@@ -355,6 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("schema", help="print the topology JSON Schema")
     p.set_defaults(func=_cmd_schema)
+
+    from .analysis import add_analyze_parser   # python-control is imported only by this command's module
+    add_analyze_parser(sub)
     return parser
 
 

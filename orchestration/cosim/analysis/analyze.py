@@ -209,6 +209,10 @@ def _effective_params(model: TopologyModel, config: AnalysisConfig) -> tuple[Tel
     p = with_describing_function(p, model.friction, config.df_velocity)
     notes.append(f"friction as describing-function damping at V = {config.df_velocity:g} m/s: "
                  f"c = {p.c:.4g}, c1 = {p.c1:.4g}, c2 = {p.c2:.4g} N s/m")
+    if model.friction.f_comp > model.friction.f_c1:
+        notes.append("the compensator's levels exceed the actuator's own friction (they also cancel "
+                     "the joint's through the tendon), so the actuator's DF damping is negative: "
+                     "valid only for strokes far beyond the breakaway distances")
     return p, notes
 
 

@@ -38,8 +38,8 @@ def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("topology", help="topology.json, or the name of a shipped topology")
     p.add_argument("--env", choices=ENVIRONMENTS, default="foam",
                    help="environment: the topology's (foam, default), free space, or a rigid wall")
-    p.add_argument("-o", "--out", "--output", dest="out", type=Path, default=Path("analysis"),
-                   help="output folder (default: ./analysis)")
+    p.add_argument("-o", "--output", dest="out", type=Path, default=None, metavar="DIR",
+                   help="output folder (default: cosim-analysis/NAME)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="override a parameter (repeatable)")
     p.add_argument("--df-velocity", type=float, default=None, metavar="V",
@@ -74,10 +74,11 @@ def run_analyze(args: argparse.Namespace) -> int:
     except (AnalysisInputError, ValueError) as exc:
         print(f"error: {args.topology}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    out = args.out if args.out is not None else Path("cosim-analysis") / model.name
     try:
-        paths = write_report(result, args.out)
+        paths = write_report(result, out)
     except OSError as exc:
-        print(f"error: cannot write to {args.out}: {exc}", file=sys.stderr)
+        print(f"error: cannot write to {out}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     sys.stdout.write(summary_text(result))
     print("wrote " + ", ".join(str(p) for p in paths))
