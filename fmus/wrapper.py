@@ -26,6 +26,13 @@ Life cycle (FMI 2.0 co-simulation, as pythonfmu 0.7 drives it):
   naming the input, so no NaN ever reaches an output;
 * ``fmi2DoStep`` steps the model over the communication interval (inputs
   held, zero-order hold) and checks that the outputs are finite;
+* ``fmi2GetReal``/``fmi2SetReal`` take a fast path: pythonfmu's default
+  looks every value reference up, type-checks it and calls one lambda per
+  variable; here each distinct list of value references a master uses
+  (usually one per direction) is compiled once into one accessor (an
+  ``operator.attrgetter`` over the model's outputs, or a tuple of setters)
+  and reused, with the same values and the same ``TypeError`` for a
+  non-Real reference (see ``docs/performance.md``);
 * ``fmi2GetFMUstate``/``fmi2SetFMUstate`` save/restore the model's complete
   private state (``Block.get_state``/``set_state``) with the held inputs;
   serialisation uses pickle (the bytes stay with the master that made them).
@@ -43,6 +50,7 @@ import os
 import pickle
 import sys
 from dataclasses import MISSING, dataclass, fields
+from operator import attrgetter
 from typing import Any, Callable, ClassVar, Mapping
 from xml.etree.ElementTree import Element, SubElement
 
@@ -240,6 +248,10 @@ class BlockSlave(Fmi2Slave):
             (name, self._output_getter(name)) for name in self.model_class.output_names)
         self._register_ports()
         self._register_parameters()
+        self._all_outputs = attrgetter(*self.model_class.output_names) \
+            if len(self.model_class.output_names) > 1 else None
+        self._readers: dict[tuple[int, ...], Callable[[], list]] = {}
+        self._writers: dict[tuple[int, ...], Callable[[Any], None]] = {}
 
     # -- declaration -------------------------------------------------------
     def build_model(self, values: Mapping[str, Any]):
@@ -314,6 +326,80 @@ class BlockSlave(Fmi2Slave):
                 values[spec.name] = float(value)
         return setter
 
+    # -- fast fmi2GetReal / fmi2SetReal ----------------------------------------
+    _MAX_CACHED = 64    # distinct value-reference lists compiled per instance
+
+    def _real_var(self, vr: int) -> Real:
+        var = self.vars[vr]
+        if not isinstance(var, Real):
+            raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
+        return var
+
+    def _compile_reader(self, vrs: tuple[int, ...]) -> Callable[[], list]:
+        """One callable returning the values of ``vrs`` (floats, in order)."""
+        variables = [self._real_var(vr) for vr in vrs]
+        outputs = set(self.model_class.output_names)
+        if vrs and all(v.causality == Fmi2Causality.output and v.name in outputs
+                       for v in variables):
+            names = [v.name for v in variables]
+            if len(names) == 1:
+                name = names[0]
+                return lambda: [float(getattr(self._model, name))]
+            get = attrgetter(*names)
+            return lambda: list(map(float, get(self._model)))
+        getters = tuple(v.getter for v in variables)
+        return lambda: [float(g()) for g in getters]
+
+    def _compile_writer(self, vrs: tuple[int, ...]) -> Callable[[Any], None]:
+        """One callable setting ``vrs`` from a sequence of values (in order)."""
+        variables = [self._real_var(vr) for vr in vrs]
+        for v in variables:
+            if v.setter is None:
+                raise TypeError(f"Variable with valueReference={v.value_reference} "
+                                f"({v.name}) cannot be set")
+        inputs = set(self.model_class.input_names)
+        if all(v.causality == Fmi2Causality.input and v.name in inputs for v in variables):
+            names = tuple(v.name for v in variables)
+            held, bad = self._inputs, self._bad_inputs
+
+            def write_inputs(values) -> None:
+                set_input = self._model.set_input
+                for name, value in zip(names, values):
+                    held[name] = value
+                    if value - value == 0.0:          # finite (nan and +-inf give nan)
+                        set_input(name, value)
+                        if bad:
+                            bad.pop(name, None)
+                    else:
+                        bad[name] = value
+            return write_inputs
+        setters = tuple(v.setter for v in variables)
+
+        def write(values) -> None:
+            for setter, value in zip(setters, values):
+                setter(value)
+        return write
+
+    def get_real(self, vrs):
+        """Values of the Real variables ``vrs`` (pythonfmu's ``fmi2GetReal`` hook)."""
+        key = tuple(vrs)
+        reader = self._readers.get(key)
+        if reader is None:
+            reader = self._compile_reader(key)
+            if len(self._readers) < self._MAX_CACHED:
+                self._readers[key] = reader
+        return reader()
+
+    def set_real(self, vrs, values) -> None:
+        """Set the Real variables ``vrs`` (pythonfmu's ``fmi2SetReal`` hook)."""
+        key = tuple(vrs)
+        writer = self._writers.get(key)
+        if writer is None:
+            writer = self._compile_writer(key)
+            if len(self._writers) < self._MAX_CACHED:
+                self._writers[key] = writer
+        writer(values)
+
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 (pythonfmu's signature)
         """modelDescription.xml with a ``UnitDefinitions`` section for the declared units."""
         root = super().to_xml(model_options)
@@ -363,6 +449,10 @@ class BlockSlave(Fmi2Slave):
             self.log(f"{self.modelName} instance {self.instance_name!r}: step at t = {current_time} s "
                      f"failed: {exc}", Fmi2Status.error)
             return False
+        if self._all_outputs is not None:
+            total = sum(self._all_outputs(self._model))
+            if total - total == 0.0:   # all finite; nan/inf (or an overflow) -> check one by one
+                return True
         for name, get in self._outputs:
             value = get()
             if not _finite(value):

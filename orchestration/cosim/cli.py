@@ -314,7 +314,7 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``cosim`` (subcommands run, check, build, inspect, graph, schema, analyze)."""
+    """The argument parser of ``cosim`` (subcommands run, check, build, inspect, graph, schema, analyze, export)."""
     shipped = ", ".join(shipped_topologies())
     parser = argparse.ArgumentParser(
         prog="cosim", description="FMI 2.0 co-simulation with port-energy accounting.",
@@ -357,7 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_schema)
 
     from .analysis import add_analyze_parser   # python-control is imported only by this command's module
+    from .export_osp import add_export_parser
     add_analyze_parser(sub)
+    add_export_parser(sub)
     return parser
 
 

@@ -26,6 +26,7 @@ the residual is first order in ``h``.
 from __future__ import annotations
 
 import math
+from operator import itemgetter
 from pathlib import Path
 from typing import Sequence
 
@@ -104,14 +105,16 @@ class Recorder(_StreamingCSV):
         self.variables = tuple(variables)
         self._Y = bus.Y
         self._idx = tuple(bus.y_slot[v] for v in self.variables)
+        k = len(self._idx)
+        self._get = (itemgetter(*self._idx) if k > 1 else   # one C call for the whole row
+                     (lambda Y, i=self._idx[0]: (Y[i],)) if k else (lambda Y: ()))
         super().__init__(path, ["time"] + [str(v) for v in self.variables], every, flush_every)
 
     def observe(self, n: int, t: float) -> None:
         if n % self.every:
             return
-        Y = self._Y
         if self._idx:
-            self._write(n, "%.15g," % t + ",".join([repr(Y[i]) for i in self._idx]) + "\n")
+            self._write(n, "%.15g," % t + ",".join(map(repr, self._get(self._Y))) + "\n")
         else:
             self._write(n, "%.15g\n" % t)
 

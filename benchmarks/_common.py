@@ -1,0 +1,126 @@
+"""Shared helpers of the benchmark scripts (not a test: nothing here asserts a time).
+
+Every script measures its contenders side by side in one process, alternating
+them run after run (so drift of a shared 2-core machine hits all of them), and
+prints medians of ``--repeat`` runs and their ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+__all__ = ["median_table", "parser", "engine_run", "floor_run", "Timer", "alternate"]
+
+
+def parser(doc: str, repeat: int = 5) -> argparse.ArgumentParser:
+    """Common command line: ``--repeat`` (>= 5 runs for a median), ``--topology``, ``--stop``."""
+    p = argparse.ArgumentParser(description=doc)
+    p.add_argument("--repeat", type=int, default=repeat, help="runs per contender (median)")
+    p.add_argument("--topology", default="teleop_foam", help="shipped topology or a path")
+    p.add_argument("--stop", type=float, default=None, help="override experiment.stop (s)")
+    return p
+
+
+class Timer:
+    """``with Timer() as t: ...``; ``t.s`` is the elapsed wall time (s)."""
+
+    def __enter__(self):
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.s = time.perf_counter() - self._t0
+
+
+def median_table(samples: dict[str, list[float]], floor: str | None = None,
+                 unit: str = "s") -> str:
+    """Text table: contender, median, min, max and (if ``floor``) median ratio to it."""
+    rows = [f"{'contender':<34} {'median ' + unit:>12} {'min':>10} {'max':>10}"
+            + (f" {'x ' + floor:>14}" if floor else "")]
+    ref = statistics.median(samples[floor]) if floor else None
+    for name, xs in samples.items():
+        m = statistics.median(xs)
+        line = f"{name:<34} {m:12.4f} {min(xs):10.4f} {max(xs):10.4f}"
+        if ref:
+            line += f" {m / ref:14.3f}"
+        rows.append(line)
+    return "\n".join(rows)
+
+
+def engine_run(system, record: bool, out_dir: Path | None = None):
+    """One :func:`cosim.execution.simulate` run; returns the ``RunResult`` (wall_time = loop only)."""
+    from cosim.execution import RunOptions, simulate
+    out = Path(out_dir or tempfile.mkdtemp(prefix="bench_"))
+    result = simulate(system, RunOptions(out_dir=out, record=record, write_summary=False))
+    if not result.ok:
+        raise RuntimeError(f"engine run failed: {result.error}")
+    return result
+
+
+def floor_run(system) -> float:
+    """Wall time (s) of the *floor*: the engine's own FMU calls from a bare loop.
+
+    The system is set up and initialised by the engine (same FMUs, parameters,
+    initial values, same value references per call), then stepped by a
+    minimal Gauss-Seidel loop: per component due at step ``n`` (its step is a
+    multiple ``m`` of the base step), copy its connected inputs from the
+    preallocated ``c_double`` output buffer, then raw ``fmi2SetReal``,
+    ``fmi2DoStep``, ``fmi2GetReal`` on preallocated ctypes arrays. No status
+    checks, no observers, no recording. Only Real-only, loop-free systems
+    with the Gauss-Seidel algorithm are supported (the shipped teleoperator
+    topologies are).
+    """
+    from cosim.execution import RunOptions, _Run
+    tmp = Path(tempfile.mkdtemp(prefix="floor_"))
+    run = _Run(system, RunOptions(out_dir=tmp, record=False, write_summary=False))
+    try:
+        alg = run.setup(tmp)
+        run.initialize(alg)
+        if any(e.block for e in alg.entries):
+            raise ValueError("floor_run: systems with iterated algebraic loops are not supported")
+        plan = []
+        for u in alg.entries:
+            s = u.slave
+            if s._in[3] or s._out[3]:
+                raise ValueError(f"floor_run: {u.name} exchanges Integer/Boolean values")
+            plan.append((u.m, tuple(u.copies), tuple(u.general), s._c,
+                         s._fSetReal, s._in[1], s._in[0], s._in[2], s._fDoStep,
+                         s._fGetReal, s._out[1], s._out[0], s._out[2]))
+        Y, U = run.bus.Y, run.bus.U
+        start, h, N = alg.start, alg.h, alg.n_steps
+        t0 = time.perf_counter()
+        for n in range(N):
+            t = start + n * h
+            for (m, copies, general, c, fset, vin, nin, pin, fstep, fget, vout, nout,
+                 pout) in plan:
+                if n % m:
+                    continue
+                for ui, yi in copies:
+                    U[ui] = Y[yi]
+                for ui, ys, g, o in general:
+                    s_ = 0.0
+                    for yi in ys:
+                        s_ += Y[yi]
+                    U[ui] = g * s_ + o
+                if nin:
+                    fset(c, vin, nin, pin)
+                fstep(c, t, m * h, 1)
+                if nout:
+                    fget(c, vout, nout, pout)
+        return time.perf_counter() - t0
+    finally:
+        run.close(None)
+
+
+def alternate(contenders: dict[str, Callable[[], float]], repeat: int) -> dict[str, list[float]]:
+    """Run each contender ``repeat`` times, interleaved; returns the samples per name."""
+    samples: dict[str, list[float]] = {k: [] for k in contenders}
+    for _ in range(repeat):
+        for name, fn in contenders.items():
+            samples[name].append(fn())
+    return samples
