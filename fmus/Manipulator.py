@@ -21,9 +21,4 @@ class Manipulator(BlockSlave):
     params_class = _model.ManipulatorParams
     parameters = params_from_dataclass(_model.ManipulatorParams) + (
         ParamSpec("x0", 0.0, "m", "initial position (the device starts at rest)"),)
-
-    def build_model(self, values):
-        """Manipulator from the flat parameters; ``x0`` is the model's initial position."""
-        values = dict(values)
-        x0 = values.pop("x0")
-        return self.model_class(self.params_class(**values), x0=x0)
+    constructor_parameter = "x0"

@@ -27,9 +27,4 @@ class TendonJoint(BlockSlave):
     params_class = _model.TendonJointParams
     parameters = params_from_dataclass(_model.TendonJointParams) + (
         ParamSpec("q0", 0.0, "m", "initial position of both masses (at rest, tendon unstretched)"),)
-
-    def build_model(self, values):
-        """Tendon joint from the flat parameters; ``q0`` is the model's initial position."""
-        values = dict(values)
-        q0 = values.pop("q0")
-        return self.model_class(self.params_class(**values), q0=q0)
+    constructor_parameter = "q0"

@@ -254,14 +254,23 @@ class BlockSlave(Fmi2Slave):
         self._writers: dict[tuple[int, ...], Callable[[Any], None]] = {}
 
     # -- declaration -------------------------------------------------------
+    #: An FMU parameter that is a keyword of the model's constructor rather
+    #: than a field of ``params_class`` (e.g. the initial position ``q0``).
+    constructor_parameter: ClassVar[str | None] = None
+
     def build_model(self, values: Mapping[str, Any]):
         """Make the model from the FMU parameter ``values`` (name -> value).
 
         The default passes them one-to-one to ``params_class`` (the model's
         frozen parameter dataclass, which raises ``ValueError`` naming an
-        invalid parameter) and that to ``model_class``.
+        invalid parameter) and that to ``model_class``, with
+        ``constructor_parameter`` (if any) as a constructor keyword.
         """
-        return self.model_class(self.params_class(**values))
+        values = dict(values)
+        extra = {}
+        if self.constructor_parameter:
+            extra[self.constructor_parameter] = values.pop(self.constructor_parameter)
+        return self.model_class(self.params_class(**values), **extra)
 
     def _port_meta(self, name: str) -> tuple[str, str]:
         info = getattr(self.model_class, "port_info", {})
