@@ -644,6 +644,26 @@ class MasterAlgorithm:
         """Advance the whole system from ``t_n`` to ``t_{n+1}``."""
         raise NotImplementedError
 
+    def _feed_and_step(self, u: Unit, n: int, t: float, h: float, Y, U) -> bool:
+        """Copy unit ``u``'s inputs from the bus and step it if it is due at step ``n``.
+
+        Returns True when it stepped (a unit of m base steps steps when n % m == 0).
+        """
+        if u.m == 1:
+            for ui, yi in u.copies:
+                U[ui] = Y[yi]
+            if u.general:
+                u.transfer(Y, U)
+            u.set_inputs()
+            u.do_step(t, h)
+            return True
+        if n % u.m == 0:
+            u.transfer(Y, U)
+            u.set_inputs()
+            self._step_unit(u, n, t)
+            return True
+        return False
+
     def _step_unit(self, u: Unit, n: int, t: float) -> None:
         k = self.n_steps - n
         if k > u.m:
@@ -669,19 +689,7 @@ class GaussSeidel(MasterAlgorithm):
             if u.block:
                 u.solve(Y, U, t, h)
                 continue
-            if u.m == 1:
-                for ui, yi in u.copies:
-                    U[ui] = Y[yi]
-                if u.general:
-                    u.transfer(Y, U)
-                u.set_inputs()
-                u.do_step(t, h)
-                u.get_outputs()
-                continue
-            if n % u.m == 0:
-                u.transfer(Y, U)
-                u.set_inputs()
-                self._step_unit(u, n, t)
+            if self._feed_and_step(u, n, t, h, Y, U):
                 u.get_outputs()
 
 
@@ -698,17 +706,7 @@ class Jacobi(MasterAlgorithm):
         for u in entries:                 # 1. step from values at t_n
             if u.block:
                 continue
-            if u.m == 1:
-                for ui, yi in u.copies:
-                    U[ui] = Y[yi]
-                if u.general:
-                    u.transfer(Y, U)
-                u.set_inputs()
-                u.do_step(t, h)
-            elif n % u.m == 0:
-                u.transfer(Y, U)
-                u.set_inputs()
-                self._step_unit(u, n, t)
+            self._feed_and_step(u, n, t, h, Y, U)
         for u in entries:                 # 2. loop blocks (outside inputs still at t_n)
             if u.block:
                 u.solve(Y, U, t, h)
