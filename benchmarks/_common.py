@@ -124,3 +124,13 @@ def alternate(contenders: dict[str, Callable[[], float]], repeat: int) -> dict[s
         for name, fn in contenders.items():
             samples[name].append(fn())
     return samples
+
+
+def print_report(header: str, samples: dict[str, list[float]], sim_time: float, floor: str) -> None:
+    """Print the median table (ratios to ``floor``) and each contender's real-time factor."""
+    print(header)
+    print(median_table(samples, floor=floor))
+    print()
+    width = max(len(name) for name in samples)
+    for name, xs in samples.items():
+        print(f"RTF {name:<{width}} {sim_time / statistics.median(xs):8.2f}")

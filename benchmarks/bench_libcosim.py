@@ -17,7 +17,6 @@ Connections with a gain or offset are not translated (they raise).
 
 from __future__ import annotations
 
-import statistics
 import sys
 import tempfile
 import time
@@ -26,7 +25,7 @@ from xml.sax.saxutils import quoteattr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import alternate, engine_run, median_table, parser  # noqa: E402
+from _common import alternate, engine_run, parser, print_report  # noqa: E402
 
 
 def _initial_value(name: str, value) -> str:
@@ -110,12 +109,8 @@ def main(argv=None) -> int:
     libcosim_run(config, 10)                   # warm-up
     samples = alternate(contenders, args.repeat)
     sim = gs.experiment.stop - gs.experiment.start
-    print(f"{args.topology}: {sim:g} s simulated, {n_steps} base steps of {gs.experiment.step:g} s, "
-          f"{args.repeat} runs each (medians)")
-    print(median_table(samples, floor="libcosim fixedStep"))
-    print()
-    for name, xs in samples.items():
-        print(f"RTF {name:<34} {sim / statistics.median(xs):8.2f}")
+    print_report(f"{args.topology}: {sim:g} s simulated, {n_steps} base steps of {gs.experiment.step:g} s, "
+                 f"{args.repeat} runs each (medians)", samples, sim, floor="libcosim fixedStep")
     return 0
 
 

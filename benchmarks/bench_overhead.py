@@ -22,13 +22,12 @@ Prints the medians, the ratios to the floor and the real-time factor
 
 from __future__ import annotations
 
-import statistics
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import alternate, engine_run, floor_run, median_table, parser  # noqa: E402
+from _common import alternate, engine_run, floor_run, parser, print_report  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -45,12 +44,8 @@ def main(argv=None) -> int:
     }
     engine_run(system, record=False)           # warm-up: FMU build cache, imports
     samples = alternate(contenders, args.repeat)
-    print(f"{args.topology}: {sim:g} s simulated, base step {ex.step:g} s, "
-          f"{args.repeat} runs each (medians)")
-    print(median_table(samples, floor="floor (bare ctypes loop)"))
-    print()
-    for name, xs in samples.items():
-        print(f"RTF {name:<30} {sim / statistics.median(xs):8.2f}")
+    print_report(f"{args.topology}: {sim:g} s simulated, base step {ex.step:g} s, "
+                 f"{args.repeat} runs each (medians)", samples, sim, floor="floor (bare ctypes loop)")
     return 0
 
 

@@ -63,6 +63,7 @@ the block's inputs at the loop's solution at ``t_{n+1}``.
 from __future__ import annotations
 
 import ctypes
+import abc
 import warnings
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -471,7 +472,7 @@ class LoopBlock:
 
 
 # --------------------------------------------------------------------------- algorithms
-class MasterAlgorithm:
+class MasterAlgorithm(abc.ABC):
     """Base of the master algorithms: plan building, initialisation, macro steps.
 
     Parameters
@@ -640,9 +641,9 @@ class MasterAlgorithm:
             u.get_outputs()
             u.end = 0
 
-    def step(self, n: int) -> None:  # pragma: no cover - abstract
+    @abc.abstractmethod
+    def step(self, n: int) -> None:
         """Advance the whole system from ``t_n`` to ``t_{n+1}``."""
-        raise NotImplementedError
 
     def _feed_and_step(self, u: Unit, n: int, t: float, h: float, Y, U) -> bool:
         """Copy unit ``u``'s inputs from the bus and step it if it is due at step ``n``.

@@ -25,6 +25,7 @@ the residual is first order in ``h``.
 
 from __future__ import annotations
 
+import abc
 import math
 from operator import itemgetter
 from pathlib import Path
@@ -41,11 +42,12 @@ def csv_value(x: float) -> str:
     return repr(float(x))
 
 
-class Observer:
+class Observer(abc.ABC):
     """Base class: ``observe(n, t)`` at each communication point, ``close()`` at the end."""
 
-    def observe(self, n: int, t: float) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def observe(self, n: int, t: float) -> None:
+        """Called at every communication point t_n = start + n h (s)."""
 
     def close(self) -> None:
         """Release files; idempotent."""
