@@ -13,6 +13,7 @@ import csv
 import importlib.util
 import json
 import math
+import os
 import shutil
 from pathlib import Path
 
@@ -507,3 +508,31 @@ def test_progress_callback_and_bar(tmp_path):
     assert all(b[0] > a[0] for a, b in zip(seen, seen[1:]))
     _, data = read_csv(res.results_csv)
     assert len(data) == 101 and data[-1, 1] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_recording_failure_mid_run_fails_the_run_and_keeps_earlier_rows(tmp_path, monkeypatch):
+    """The formatter child dying mid-run is a failed run (RecordingError), not a lost file."""
+    from cosim import csvstream
+    from cosim.errors import RecordingError
+    sy = mock_system(["clk"], [], stop=2.0, step=0.001, record=["clk.y"])
+    kills = {"n": 0}
+    real_emit = csvstream.ChildCSVStream._emit
+
+    def emit_then_kill(self, values):
+        real_emit(self, values)
+        kills["n"] += 1
+        if kills["n"] == 1 and self.path.name == "results.csv":
+            self._proc.stdin.close()           # the child sees EOF, writes what it has, exits
+            self._proc.wait()
+            self._fd = os.open(os.devnull, os.O_RDONLY)   # next write fails like a broken pipe
+
+    monkeypatch.setattr(csvstream.ChildCSVStream, "_emit", emit_then_kill)
+    monkeypatch.setattr(csvstream, "_BATCH_VALUES", 200)
+    res = run_mock(sy, {"clk": clock_slave("clk")}, tmp_path, format_child=True)
+    assert res.status == "failed" and isinstance(res.error, RecordingError)
+    assert 0.0 < res.error.time < 2.0 and res.error.path.endswith("results.csv")
+    header, data = read_csv(tmp_path / "results.csv")
+    assert header == ["time", "clk.y"] and len(data) >= 100
+    np.testing.assert_allclose(data[:, 1], data[:, 0], rtol=0, atol=1e-15)   # kept rows are right
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["error"]["type"] == "RecordingError"

@@ -15,7 +15,7 @@ Hierarchy::
 
 from __future__ import annotations
 
-__all__ = ["CosimError", "FMUError", "ConvergenceError", "ConfigurationError",
+__all__ = ["CosimError", "FMUError", "ConvergenceError", "ConfigurationError", "RecordingError",
            "AlgebraicLoopError", "STATUS_NAMES", "status_name"]
 
 #: ``fmi2Status`` names by value (FMI 2.0 standard, section 2.1.3).
@@ -146,3 +146,30 @@ class ConvergenceError(CosimError):
         return {"type": type(self).__name__, "component": ", ".join(self.components),
                 "function": "fixed-point iteration", "status": "not converged",
                 "time": self.time, "message": str(self)}
+
+
+class RecordingError(CosimError):
+    """A result file could not be written (disk full, formatter process died).
+
+    Parameters
+    ----------
+    path : str
+        The file.
+    time : float
+        Communication point (s) of the write that failed.
+    reason : str
+        The operating system's message.
+    """
+
+    def __init__(self, path: str, time: float, reason: str):
+        self.path, self.time, self.reason = str(path), time, reason
+        super().__init__(f"{self.path}: recording failed at t = {time:.9g} s: {reason}; rows "
+                         f"before that are in the file; check the free disk space")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.time, self.reason))
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (``summary.json``'s ``error``)."""
+        return {"type": type(self).__name__, "component": None, "function": "record",
+                "status": "error", "time": self.time, "path": self.path, "message": str(self)}

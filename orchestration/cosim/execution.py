@@ -24,12 +24,13 @@ import math
 import shutil
 import tempfile
 import time as _time
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Mapping
 
 from .algorithms import Bus, MasterAlgorithm, make_algorithm, step_multiples, time_grid, _multiple
-from .errors import ConfigurationError, CosimError, FMUError
+from .errors import ConfigurationError, CosimError, FMUError, RecordingError
 from .observers import BondEnergyObserver, EnergyLog, PassivityObserver, Recorder
 from .slave import FMUSlave
 from .system import Bond, System, VarRef
@@ -50,9 +51,14 @@ class RunOptions:
         Show a tqdm progress bar.
     record : bool
         Write ``results.csv`` and ``energy.csv``.
-    flush_every : int
-        CSV rows between flushes; 1 keeps every finished step on disk even if
-        the process dies inside an FMU.
+    flush_interval : float
+        Longest wall time (s) a recorded row stays in memory before it goes to
+        disk (an FMU failure flushes everything; only a hard crash of this
+        process can lose the last ``flush_interval``). 0 writes and flushes
+        every row as it is made (crash-proof, slower).
+    format_child : bool, optional
+        Format the CSV text in a child process on the other core (default: on
+        a multi-core machine); see :mod:`cosim.csvstream`.
     passivity_atol : float
         A passivity check passes when ``min_margin >= -passivity_atol`` (J).
     progress_callback : callable, optional
@@ -65,7 +71,8 @@ class RunOptions:
     out_dir: Path
     progress: bool = False
     record: bool = True
-    flush_every: int = 1
+    flush_interval: float = 0.1
+    format_child: bool | None = None
     passivity_atol: float = 1e-9
     progress_callback: Callable[[float, float], None] | None = None
     logging_on: bool = False
@@ -271,9 +278,9 @@ class _Run:
         self.observers = [bond_obs] + pas
         if opt.record:
             self.out.mkdir(parents=True, exist_ok=True)
-            rec = Recorder(self.out / "results.csv", self.bus, self.recorded, self.every,
-                           opt.flush_every)
-            log = EnergyLog(self.out / "energy.csv", [bond_obs] + pas, self.every, opt.flush_every)
+            stream = dict(flush_interval=opt.flush_interval, child=opt.format_child)
+            rec = Recorder(self.out / "results.csv", self.bus, self.recorded, self.every, **stream)
+            log = EnergyLog(self.out / "energy.csv", [bond_obs] + pas, self.every, **stream)
             self.recorders = [rec, log]
             self.observers += self.recorders
 
@@ -287,6 +294,7 @@ class _Run:
         bar = _progress_bar(N, opt.progress)
         tick = max(1, N // 200)
         step = alg.step
+        t = start
         try:
             for n in range(N):
                 step(n)
@@ -300,16 +308,23 @@ class _Run:
                         bar.update(tick)
                     if opt.progress_callback is not None:
                         opt.progress_callback(t, sy.experiment.stop)
+            for r in self.recorders:
+                r.finish(N, start + N * h)
+                r.close()      # inside the timed loop: the files are complete when it returns
+        except OSError as exc:
+            raise RecordingError(getattr(exc, "filename", None) or self.out, t, str(exc)) from exc
         finally:
             if bar is not None:
                 bar.close()
-        for r in self.recorders:
-            r.finish(N, start + N * h)
 
     # -- teardown
     def close(self, error: CosimError | None) -> None:
         for r in self.recorders:
-            r.close()
+            try:
+                r.close()      # a no-op unless the loop ended early
+            except OSError as exc:
+                warnings.warn(f"{r.path}: could not finish the file: {exc}"
+                              + (f" (after the run failed: {error})" if error else ""))
         bad = {}
         if isinstance(error, FMUError):
             bad[error.component] = error.status if isinstance(error.status, int) else 3

@@ -363,11 +363,12 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``cosim export TOPOLOGY --format osp -o DIR`` to a subparsers object."""
     p = subparsers.add_parser("export", help="export a topology for other FMI tools (OSP)")
     p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
-    p.add_argument("--format", choices=["osp", "ssp"], default="osp",
+    p.add_argument("--format", choices=["osp", "ssp", "fmu"], default="osp",
                    help="osp: OspSystemStructure.xml + FMUs in a folder (libcosim); "
-                        "ssp: an SSP 1.0 archive")
+                        "ssp: an SSP 1.0 archive; fmu: the whole network as one "
+                        "co-simulation FMU")
     p.add_argument("-o", "--output", metavar="DIR_OR_FILE", required=True,
-                   help="osp: output folder; ssp: the .ssp file")
+                   help="osp: output folder; ssp: the .ssp file; fmu: the .fmu file")
     p.add_argument("--no-copy", action="store_true",
                    help="osp: reference the FMUs by absolute URI instead of copying them")
     p.add_argument("--ecco", action="store_true",
@@ -390,6 +391,9 @@ def run_export(args) -> int:
         if args.format == "ssp":
             from .export_ssp import export_ssp
             path = export_ssp(system, args.output)
+        elif args.format == "fmu":
+            from .export_fmu import export_fmu
+            path = export_fmu(system, args.output)
         else:
             ecco = None
             if args.ecco:

@@ -31,6 +31,7 @@ from operator import itemgetter
 from pathlib import Path
 from typing import Sequence
 
+from .csvstream import open_csv_stream
 from .system import Bond, PassivitySpec, VarRef
 
 __all__ = ["Observer", "Recorder", "BondEnergyObserver", "PassivityObserver", "EnergyLog",
@@ -54,35 +55,49 @@ class Observer(abc.ABC):
 
 
 class _StreamingCSV(Observer):
-    """A CSV file written row by row and flushed every ``flush_every`` rows."""
+    """A CSV file of numeric rows, streamed by :mod:`cosim.csvstream`.
 
-    def __init__(self, path: Path, header: Sequence[str], every: int, flush_every: int):
+    Parameters
+    ----------
+    path : Path
+    header : sequence of str
+    every : int
+        Write at every ``every``-th base step.
+    flush_interval : float
+        Longest wall time (s) a row waits before it goes to the file; 0 writes
+        and flushes each row inline (crash-proof, slower).
+    child : bool, optional
+        Format the text in a child process (default: on a multi-core machine).
+    """
+
+    def __init__(self, path: Path, header: Sequence[str], every: int,
+                 flush_interval: float = 0.1, child: bool | None = None):
         if every < 1:
             raise ValueError(f"recording interval must be >= 1 base steps, got {every}")
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.every = int(every)
-        self.flush_every = max(1, int(flush_every))
-        self._file = open(self.path, "w", newline="")
-        self._file.write(",".join(header) + "\n")
-        self._file.flush()
-        self._pending = 0
-        self.rows = 0
+        self._stream = open_csv_stream(self.path, header, child=child,
+                                       flush_interval=flush_interval)
         self.last_n = -1
 
-    def _write(self, n: int, line: str) -> None:
-        self._file.write(line)
-        self.rows += 1
+    @property
+    def rows(self) -> int:
+        """Rows written so far."""
+        return self._stream.rows
+
+    def _write(self, n: int, t: float, values: Sequence[float]) -> None:
+        self._stream.write(t, values)
         self.last_n = n
-        self._pending += 1
-        if self._pending >= self.flush_every:
-            self._file.flush()
-            self._pending = 0
+
+    def finish(self, n: int, t: float) -> None:
+        """Write the last point ``n`` if the interval skipped it."""
+        if self.last_n != n and n % self.every:
+            self.every, every = 1, self.every
+            self.observe(n, t)
+            self.every = every
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.flush()
-            self._file.close()
+        self._stream.close()
 
 
 class Recorder(_StreamingCSV):
@@ -97,35 +112,26 @@ class Recorder(_StreamingCSV):
     variables : sequence of VarRef
     every : int
         Record every ``every``-th base step (output interval / base step).
-    flush_every : int
-        Rows between flushes; 1 (default) keeps every finished step on disk
-        even if the process dies in an FMU.
+    flush_interval, child
+        As :class:`cosim.csvstream.CSVStream` (wall seconds a row may wait;
+        format in a child process).
     """
 
     def __init__(self, path: Path, bus, variables: Sequence[VarRef], every: int = 1,
-                 flush_every: int = 1):
+                 flush_interval: float = 0.1, child: bool | None = None):
         self.variables = tuple(variables)
         self._Y = bus.Y
         self._idx = tuple(bus.y_slot[v] for v in self.variables)
         k = len(self._idx)
         self._get = (itemgetter(*self._idx) if k > 1 else   # one C call for the whole row
                      (lambda Y, i=self._idx[0]: (Y[i],)) if k else (lambda Y: ()))
-        super().__init__(path, ["time"] + [str(v) for v in self.variables], every, flush_every)
+        super().__init__(path, ["time"] + [str(v) for v in self.variables], every,
+                         flush_interval, child)
 
     def observe(self, n: int, t: float) -> None:
         if n % self.every:
             return
-        if self._idx:
-            self._write(n, "%.15g," % t + ",".join(map(repr, self._get(self._Y))) + "\n")
-        else:
-            self._write(n, "%.15g\n" % t)
-
-    def finish(self, n: int, t: float) -> None:
-        """Write the last point ``n`` if the interval skipped it."""
-        if self.last_n != n and n % self.every:
-            self.every, every = 1, self.every
-            self.observe(n, t)
-            self.every = every
+        self._write(n, t, self._get(self._Y))
 
 
 class BondEnergyObserver(Observer):
@@ -291,20 +297,16 @@ class EnergyLog(_StreamingCSV):
     Must be observed after the observers it logs (it reads their state).
     """
 
-    def __init__(self, path: Path, sources: Sequence, every: int = 1, flush_every: int = 1):
+    def __init__(self, path: Path, sources: Sequence, every: int = 1,
+                 flush_interval: float = 0.1, child: bool | None = None):
         self.sources = tuple(sources)
+        getters = tuple(s.values for s in self.sources)
+        self._row = (getters[0] if len(getters) == 1
+                     else lambda: [v for values in getters for v in values()])
         header = ["time"] + [c for s in self.sources for c in s.columns()]
-        super().__init__(path, header, every, flush_every)
+        super().__init__(path, header, every, flush_interval, child)
 
     def observe(self, n: int, t: float) -> None:
         if n % self.every:
             return
-        vals = [v for s in self.sources for v in s.values()]
-        self._write(n, "%.15g," % t + ",".join(map(repr, vals)) + "\n")
-
-    def finish(self, n: int, t: float) -> None:
-        """Write the last point ``n`` if the interval skipped it."""
-        if self.last_n != n and n % self.every:
-            self.every, every = 1, self.every
-            self.observe(n, t)
-            self.every = every
+        self._write(n, t, self._row())

@@ -1,0 +1,189 @@
+"""Stream rows of floats to a CSV file, formatting inline or in a child process.
+
+Turning a double into its shortest round-trip text costs about 0.4 us in
+CPython; a run recording 30 values per millisecond spends more time on text
+than on the orchestration itself. :class:`ChildCSVStream` therefore hands the
+rows as packed ``float64`` bytes, in batches, to a child Python that does the
+formatting on the other core (:mod:`cosim._csvformat`). :class:`InlineCSVStream`
+formats in this process. Both write the same bytes (one formatting function).
+
+Durability
+----------
+A row is handed on (to the file, or to the formatter, which flushes every
+chunk it gets) by the first write at least ``flush_interval`` seconds of wall
+time after the previous hand-off, when 32 KiB are buffered, and at
+:meth:`CSVStream.close`, which an FMU failure also reaches: nothing finished
+before a failure is lost. Only if this process is killed outright (a segfault
+inside an FMU) can the rows since the last hand-off be missing. ``flush_interval = 0`` writes and flushes every row inline: the old,
+slower, crash-proof behaviour.
+"""
+
+from __future__ import annotations
+
+import abc
+import errno
+import os
+import subprocess
+import sys
+from time import perf_counter
+from array import array
+from pathlib import Path
+from typing import Sequence
+
+from ._csvformat import format_rows
+
+__all__ = ["CSVStream", "InlineCSVStream", "ChildCSVStream", "open_csv_stream"]
+
+_CHILD_SCRIPT = Path(__file__).with_name("_csvformat.py")
+_BATCH_VALUES = 4096       # values (32 KiB) that make a batch whatever the clock says
+_PIPE_BYTES = 1 << 20      # pipe buffer asked for, so the parent never waits on the child
+
+
+class CSVStream(abc.ABC):
+    """A CSV file of numeric rows: the header now, then :meth:`write` per row.
+
+    Parameters
+    ----------
+    path : Path
+        The file (created; parent folders too).
+    header : sequence of str
+        Column names; the first is ``time``.
+    flush_interval : float
+        Longest wall time (s) a written row may stay in memory.
+    """
+
+    def __init__(self, path: Path, header: Sequence[str], flush_interval: float):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.ncols = len(header)
+        self.flush_interval = float(flush_interval)
+        self.rows = 0
+        self.path.write_text(",".join(header) + "\n")
+        self._buf = array("d")
+        self._batch = _BATCH_VALUES
+        self._t_flush = perf_counter()
+        self.closed = False
+
+    def write(self, t: float, values: Sequence[float]) -> None:
+        """Append the row ``(t, *values)``: time (s), then ``ncols - 1`` values."""
+        self._buf.append(t)
+        self._buf.extend(values)
+        self.rows += 1
+        now = perf_counter()
+        if now - self._t_flush >= self.flush_interval or len(self._buf) >= self._batch:
+            self._t_flush = now
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand every buffered row on toward the file."""
+        if self._buf:
+            buf, self._buf = self._buf, array("d")
+            try:
+                self._emit(buf)
+            except OSError as exc:
+                raise OSError(exc.errno, exc.strerror or str(exc), str(self.path)) from exc
+
+    @abc.abstractmethod
+    def _emit(self, values: array) -> None:
+        """Send whole rows on (to the file or the formatter)."""
+
+    def close(self) -> None:
+        """Flush and close; idempotent."""
+        if not self.closed:
+            self.closed = True
+            self.flush()
+            self._finish()
+
+    def _finish(self) -> None:
+        """Release the file or child."""
+
+
+class InlineCSVStream(CSVStream):
+    """Formats in this process (module docstring)."""
+
+    def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1):
+        super().__init__(path, header, flush_interval)
+        self._file = open(self.path, "a", newline="")
+
+    def write(self, t: float, values: Sequence[float]) -> None:
+        if self.flush_interval > 0.0:
+            super().write(t, values)
+            return
+        self._file.write(format_rows((t, *values), self.ncols))   # crash-proof: every row on disk
+        self._file.flush()
+        self.rows += 1
+
+    def _emit(self, values: array) -> None:
+        self._file.write(format_rows(values, self.ncols))
+        self._file.flush()
+
+    def _finish(self) -> None:
+        self._file.close()
+
+
+class ChildCSVStream(CSVStream):
+    """Formats in a child Python fed packed ``float64`` rows (module docstring).
+
+    Raises
+    ------
+    OSError
+        The child could not be started, or it failed (the message names the
+        file; nothing is dropped silently).
+    """
+
+    def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1):
+        super().__init__(path, header, flush_interval)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-I", "-S", str(_CHILD_SCRIPT), str(self.path), str(self.ncols)],
+            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self._fd = self._proc.stdin.fileno()
+        _widen_pipe(self._fd)
+
+    def _emit(self, values: array) -> None:
+        data = memoryview(values).cast("B")
+        try:
+            while data:
+                data = data[os.write(self._fd, data):]
+        except BrokenPipeError:
+            raise OSError(errno.EPIPE, self._child_error()) from None
+
+    def _child_error(self) -> str:
+        err = self._proc.stderr.read().decode(errors="replace").strip() if self._proc.stderr else ""
+        return (f"{self.path}: the CSV formatter process ended early (exit "
+                f"{self._proc.poll()}){': ' + err if err else ''}")
+
+    def _finish(self) -> None:
+        self._proc.stdin.close()
+        if self._proc.wait() != 0:
+            raise OSError(self._child_error())
+        self._proc.stderr.close()
+
+
+def _widen_pipe(fd: int) -> None:
+    """Ask Linux for a 1 MiB pipe buffer (``F_SETPIPE_SZ``); elsewhere keep the default."""
+    try:
+        import fcntl
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), _PIPE_BYTES)
+    except (ImportError, OSError):
+        pass
+
+
+def open_csv_stream(path: Path, header: Sequence[str], *, child: bool | None = None,
+                    flush_interval: float = 0.1) -> CSVStream:
+    """A :class:`ChildCSVStream` or an :class:`InlineCSVStream`.
+
+    Parameters
+    ----------
+    path, header
+        As :class:`CSVStream`.
+    child : bool, optional
+        Format in a child process; default: when this machine has more than
+        one CPU and ``flush_interval > 0``.
+    flush_interval : float
+        Longest wall time (s) a row stays in memory; 0 writes every row inline.
+    """
+    if child is None:
+        child = flush_interval > 0.0 and (os.cpu_count() or 1) > 1
+    if child and flush_interval > 0.0:
+        return ChildCSVStream(path, header, flush_interval)
+    return InlineCSVStream(path, header, flush_interval)

@@ -1,0 +1,106 @@
+"""Recorded rows reach the CSV file exactly, inline or through the formatter child."""
+
+from __future__ import annotations
+
+import math
+import random
+import struct
+import time
+
+import pytest
+
+from cosim._csvformat import format_rows
+from cosim.csvstream import ChildCSVStream, InlineCSVStream, open_csv_stream
+
+
+def _awkward_doubles(n: int, seed: int = 3) -> list[float]:
+    """Doubles whose shortest text is long or special: random bits, subnormals, -0.0, inf, nan."""
+    rng = random.Random(seed)
+    special = [0.0, -0.0, math.inf, -math.inf, math.nan, 5e-324, 2.2250738585072014e-308,
+               1.7976931348623157e308, 0.1, 1 / 3]
+    vals = []
+    while len(vals) < n:
+        x = struct.unpack("<d", rng.getrandbits(64).to_bytes(8, "little"))[0]
+        vals.append(x if math.isfinite(x) else rng.choice(special))
+    return special + vals
+
+
+def _rows(n_rows: int, n_vals: int):
+    vals = _awkward_doubles(n_rows * n_vals)
+    return [(k * 1e-3, vals[k * n_vals:(k + 1) * n_vals]) for k in range(n_rows)]
+
+
+def _same_bits(a: float, b: float) -> bool:
+    return struct.pack("<d", a) == struct.pack("<d", b) or (math.isnan(a) and math.isnan(b))
+
+
+@pytest.mark.parametrize("make", [
+    lambda p, h: InlineCSVStream(p, h, flush_interval=0.0),
+    lambda p, h: InlineCSVStream(p, h, flush_interval=0.1),
+    lambda p, h: ChildCSVStream(p, h, flush_interval=0.1),
+    lambda p, h: ChildCSVStream(p, h, flush_interval=0.0),
+], ids=["inline-every-row", "inline-batched", "child", "child-every-write"])
+def test_every_value_reads_back_to_the_same_double(tmp_path, make):
+    rows = _rows(3000, 7)           # 3000 x 8 x 8 B = 192 KB: several batches and pipe fills
+    path = tmp_path / "r.csv"
+    s = make(path, ["time"] + [f"c.y{i}" for i in range(7)])
+    for t, v in rows:
+        s.write(t, v)
+    s.close()
+    s.close()                       # idempotent
+    lines = path.read_text().splitlines()
+    assert lines[0] == "time," + ",".join(f"c.y{i}" for i in range(7))
+    assert len(lines) == 1 + len(rows) and s.rows == len(rows)
+    for line, (t, v) in zip(lines[1:], rows):
+        fields = line.split(",")
+        assert fields[0] == "%.15g" % t
+        assert all(_same_bits(float(f), x) for f, x in zip(fields[1:], v))
+
+
+def test_child_and_inline_write_the_same_bytes(tmp_path):
+    rows = _rows(500, 3)
+    texts = []
+    for k, child in enumerate((False, True)):
+        path = tmp_path / f"{k}.csv"
+        s = open_csv_stream(path, ["time", "a", "b", "c"], child=child)
+        assert isinstance(s, ChildCSVStream if child else InlineCSVStream)
+        for t, v in rows:
+            s.write(t, v)
+        s.close()
+        texts.append(path.read_bytes())
+    assert texts[0] == texts[1]
+    assert texts[0].decode().splitlines()[1:] == format_rows(
+        [x for t, v in rows for x in (t, *v)], 4).splitlines()
+
+
+def test_time_only_rows(tmp_path):
+    s = open_csv_stream(tmp_path / "t.csv", ["time"], child=True)
+    for n in range(5):
+        s.write(n * 0.1, ())
+    s.close()
+    assert (tmp_path / "t.csv").read_text().split() == ["time", "0", "0.1", "0.2", "0.3", "0.4"]
+
+
+def test_rows_are_on_disk_within_the_flush_interval(tmp_path):
+    """A row waits at most until the first write ``flush_interval`` s after the last hand-off."""
+    path = tmp_path / "d.csv"
+    s = ChildCSVStream(path, ["time", "y"], flush_interval=0.05)
+    s.write(0.0, (1.0,))
+    assert path.read_text().count("\n") == 1          # buffered: header only
+    time.sleep(0.06)
+    s.write(0.001, (2.0,))                            # past the interval: both rows handed on
+    deadline = time.monotonic() + 5.0
+    while path.read_text().count("\n") < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert path.read_text().splitlines()[1:] == ["0,1.0", "0.001,2.0"]
+    s.close()
+
+
+def test_child_failure_is_an_error_naming_the_file(tmp_path):
+    s = ChildCSVStream(tmp_path / "x.csv", ["time", "y"], flush_interval=0.0)
+    s._proc.kill()
+    s._proc.wait()
+    with pytest.raises(OSError, match="x.csv"):
+        for n in range(20000):           # fills the pipe of the dead child
+            s.write(n * 1e-3, (float(n),))
+        s.close()
