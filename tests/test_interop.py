@@ -236,8 +236,8 @@ def test_export_cli_writes_a_loadable_folder(tmp_path, capsys):
     assert "no_such_topology" in capsys.readouterr().err
     summed = parser.parse_args(["export", "figure5", "--format", "ssp", "-o",
                                 str(tmp_path / "f.ssp")])
-    assert run_export(summed) == 2                       # SSP 1.0 cannot sum
-    assert "joint.f_a" in capsys.readouterr().err and not (tmp_path / "f.ssp").exists()
+    assert run_export(summed) == 0                       # the sum becomes a SignalSum component
+    assert (tmp_path / "f.ssp").exists() and (tmp_path / "f.energy.json").exists()
 
 
 def test_exported_ssp_validates_and_runs_in_libcosim_like_cosim_jacobi(tmp_path):
@@ -255,6 +255,13 @@ def test_exported_ssp_validates_and_runs_in_libcosim_like_cosim_jacobi(tmp_path)
     assert ours[:, cols.index("foam.f_e")].max() > 0.1       # the foam was reached
 
 
-def test_ssp_export_refuses_a_sum_by_name(tmp_path):
-    with pytest.raises(SspExportError, match=r"connections\[4\] \(to joint.f_a\) sums 2"):
-        export_ssp(load_topology("figure5", stop=0.1), tmp_path / "x.ssp")
+
+
+def test_ssp_export_refuses_more_sources_than_the_summing_fmu_has_by_name(tmp_path):
+    system = load_topology("figure5", stop=0.1)
+    k = next(i for i, c in enumerate(system.connections) if len(c.sources) == 2)
+    wide = replace(system.connections[k], sources=system.connections[k].sources * 5)   # 10 sources
+    system = replace(system, connections=system.connections[:k] + (wide,) + system.connections[k + 1:])
+    with pytest.raises(SspExportError, match=rf"connections\[{k}\] \(to joint.f_a\) sums 10 sources"):
+        export_ssp(system, tmp_path / "x.ssp")
+    assert not (tmp_path / "x.ssp").exists()

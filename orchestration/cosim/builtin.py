@@ -35,9 +35,10 @@ from typing import Iterator
 __all__ = ["BUILTIN_FMUS", "BuildError", "default_build_dir", "fmu_path", "build_all",
            "is_builtin", "source_hash"]
 
-#: Names of the built-in FMUs (model identifiers = script file names).
+#: Names of the built-in FMUs (model identifiers = script file names). ``SignalSum``
+#: (pure Python, a summing junction) stands in for summed connections in SSP exports.
 BUILTIN_FMUS: tuple[str, ...] = ("FrictionCompensator", "TendonJoint", "TeleopController",
-                                 "Environment", "Manipulator", "Operator")
+                                 "Environment", "Manipulator", "Operator", "SignalSum")
 
 #: pythonfmu build options: get/set and serialise FMU state; no external tool needed.
 BUILD_OPTIONS: tuple[str, ...] = ("--handle-state", "--serialize-state", "--no-external-tool")

@@ -18,24 +18,41 @@ Mapping (topology.json -> SSP 1.0)
   (``osp:StepSizeHint`` per component, ``osp:FixedStepAlgorithm
   baseStepSize`` in ``ssd:DefaultExperiment``); other tools ignore them.
 
-Not expressible, refused with :class:`SspExportError`: summed connections
-(a list in ``from``). SSP 1.0 connections join one connector to one
-connector; issue 7 asks for a small summing FMU to stand in for the sum,
-which is not implemented yet. Bonds, passivity checks and outputs have no
-SSP counterpart and are not exported.
+Summed connections (a list in ``from``, ``u = gain * sum(y_i) + offset``)
+have no SSP 1.0 counterpart (a connection joins one connector to one
+connector): :func:`expand_sums` replaces each by a ``SignalSum`` component
+(the built-in summing FMU, ``y = k1*u1 + ... + k8*u8 + offset``) named
+``sum_<target component>_<target variable>``, fed by one connection per
+source, with ``k_i = gain`` and ``offset``, stepping at the base step, and
+connects its ``y`` to the target. Under a Jacobi master (libcosim's
+``fixedStep``) this adds one base step of delay on that path compared with
+the summed connection (outputs are read only after ``fmi2DoStep``); the
+exported system is the expanded one, and ``cosim run exported.ssp`` runs
+exactly it. More than eight sources are refused (:class:`SspExportError`).
+
+Bonds, passivity checks and outputs have no SSP counterpart: they are
+written beside the archive as ``<name>.energy.json`` (the topology.json
+sections, which ``cosim run <name>.ssp`` reads back automatically).
 """
 
 from __future__ import annotations
 
+import json
+import re
 import xml.etree.ElementTree as ET
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 from .errors import ConfigurationError
-from .system import Connection, System, VarRef
+from .system import Component, Connection, System, VarRef
 
-__all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_SSP_NS", "SspExportError", "ssd_document",
-           "export_ssp"]
+__all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_SSP_NS", "SUM_FMU", "SUM_INPUTS",
+           "SspExportError", "ssd_document", "expand_sums", "energy_document", "export_ssp"]
+
+#: The built-in summing FMU that stands in for summed connections, and its input count.
+SUM_FMU = "SignalSum"
+SUM_INPUTS = 8
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -82,8 +99,97 @@ def _check_connections(system: System) -> None:
         if len(c.sources) != 1:
             raise SspExportError(
                 f"connections[{i}] (to {c.target}) sums {len(c.sources)} sources; SSP 1.0 "
-                f"connections join one connector to one connector. Export to OSP "
-                f"('--format osp', an OSP Sum function) or add a summing FMU to the topology")
+                f"connections join one connector to one connector: replace the sum by a "
+                f"summing component first (expand_sums)")
+
+
+def _sum_name(target: VarRef, taken: set[str]) -> str:
+    base = re.sub(r"\W", "_", f"sum_{target.component}_{target.variable}")
+    name, k = base, 2
+    while name in taken:
+        name, k = f"{base}_{k}", k + 1
+    return name
+
+
+def expand_sums(system: System, sum_fmu: str | Path | None = None) -> System:
+    """The system with every summed connection replaced by a ``SignalSum`` component.
+
+    Parameters
+    ----------
+    system : System
+    sum_fmu : path-like, optional
+        The summing FMU (default: the built-in ``SignalSum``, built if needed).
+
+    Returns
+    -------
+    System
+        Same components plus one ``sum_<comp>_<var>`` per summed connection
+        (step = the base step; parameters ``k1..kn = gain`` when gain != 1,
+        ``offset`` when != 0), its sources wired to ``u1..un`` and its ``y``
+        to the target; bonds, passivity and outputs unchanged. A system
+        without summed connections is returned as is.
+
+    Raises
+    ------
+    SspExportError
+        A connection with more than :data:`SUM_INPUTS` sources.
+    """
+    if all(len(c.sources) == 1 for c in system.connections):
+        return system
+    if sum_fmu is None:
+        from .builtin import fmu_path
+        sum_fmu = fmu_path(SUM_FMU)
+    components = dict(system.components)
+    connections: list[Connection] = []
+    for i, c in enumerate(system.connections):
+        if len(c.sources) == 1:
+            connections.append(c)
+            continue
+        if len(c.sources) > SUM_INPUTS:
+            raise SspExportError(f"connections[{i}] (to {c.target}) sums {len(c.sources)} "
+                                 f"sources; the summing FMU {SUM_FMU} has {SUM_INPUTS} inputs: add a "
+                                 f"{SUM_FMU} component to the topology that sums some of them")
+        name = _sum_name(c.target, set(components))
+        params: dict = {}
+        if c.gain != 1.0:
+            params.update({f"k{k + 1}": float(c.gain) for k in range(len(c.sources))})
+        if c.offset != 0.0:
+            params["offset"] = float(c.offset)
+        components[name] = Component(name, Path(sum_fmu), params, system.experiment.step)
+        connections += [Connection((src,), VarRef(name, f"u{k + 1}"))
+                        for k, src in enumerate(c.sources)]
+        connections.append(Connection((VarRef(name, "y"),), c.target))
+    return replace(system, components=components, connections=tuple(connections))
+
+
+def _ref(ref: VarRef | None) -> str | None:
+    return None if ref is None else str(ref)
+
+
+def energy_document(system: System) -> dict:
+    """The ``bonds``, ``passivity`` and ``outputs`` of ``system`` as topology.json sections.
+
+    Energy variables are written explicitly (``null`` where a side has
+    none), so reading the file back gives the same bonds.
+    """
+    doc: dict = {}
+    if system.bonds:
+        doc["bonds"] = [{"name": b.name, "effort": str(b.effort), "flow": str(b.flow),
+                         "effort_energy": _ref(b.effort_energy),
+                         "flow_energy": _ref(b.flow_energy)} for b in system.bonds]
+    if system.passivity:
+        doc["passivity"] = [{"name": p.name, "e0": p.e0,
+                             "ports": [{"effort": str(q.effort), "flow": str(q.flow),
+                                        "sign": q.sign} for q in p.ports]}
+                            for p in system.passivity]
+    out: dict = {}
+    if system.outputs.interval is not None:
+        out["interval"] = system.outputs.interval
+    if system.outputs.variables:
+        out["variables"] = [str(v) for v in system.outputs.variables]
+    if out:
+        doc["outputs"] = out
+    return doc
 
 
 def _used(system: System) -> dict[str, list[str]]:
@@ -158,15 +264,19 @@ def ssd_document(system: System, resources: dict[str, str]) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def export_ssp(system: System, path: str | Path) -> Path:
+def export_ssp(system: System, path: str | Path, *, energy_file: bool = True) -> Path:
     """Write the SSP 1.0 archive ``path`` (``SystemStructure.ssd`` + ``resources/*.fmu``).
 
     Parameters
     ----------
     system : System
-        A resolved system (:func:`cosim.topology.load_topology`).
+        A resolved system (:func:`cosim.topology.load_topology`); summed
+        connections are replaced by summing components (:func:`expand_sums`).
     path : str or Path
         The ``.ssp`` file to write (parent folders created).
+    energy_file : bool
+        Also write the bonds, passivity checks and outputs beside it as
+        ``<stem>.energy.json`` (when the system has any).
 
     Returns
     -------
@@ -176,12 +286,12 @@ def export_ssp(system: System, path: str | Path) -> Path:
     Raises
     ------
     SspExportError
-        A summed connection (not expressible in SSP 1.0), a missing FMU or
-        an unknown variable.
+        A sum of more than eight sources, a missing FMU or an unknown variable.
     """
     out = Path(path)
     if out.suffix.lower() != ".ssp":
         raise SspExportError(f"output {str(out)!r}: an SSP archive must end in '.ssp'")
+    system = expand_sums(system)
     resources, files = {}, {}
     for name, comp in system.components.items():
         fmu = Path(comp.fmu)
@@ -201,4 +311,8 @@ def export_ssp(system: System, path: str | Path) -> Path:
         zf.writestr("SystemStructure.ssd", text)
         for src, arc in files.items():
             zf.write(src, arc)
+    energy = energy_document(system)
+    if energy_file and energy:
+        side = out.with_name(out.stem + ".energy.json")
+        side.write_text(json.dumps(energy, indent=2) + "\n", encoding="utf-8")
     return out
