@@ -1,7 +1,6 @@
 """Fig. 9 reproduced by co-simulation (issue 5): the transparency error with and without eq. 28's
 compensation, and the displacement after the probe's reversal over which compensation is incomplete."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -483,7 +483,7 @@ def osp_config(fmus: dict[str, Path], folder: Path) -> Path:
            f'  <Algorithm>fixedStep</Algorithm>\n  <Simulators>\n{simulators}\n  </Simulators>\n'
            f'  <Functions><Sum name="f_a" inputCount="2"/></Functions>\n'
            f'  <Connections>\n    ' + "\n    ".join(connections) + '\n  </Connections>\n'
-           f'</OspSystemStructure>\n')
+           '</OspSystemStructure>\n')
     path = folder / "OspSystemStructure.xml"
     path.write_text(xml)
     return path

@@ -9,7 +9,6 @@ shipped topologies are loaded against the built-in FMUs.
 from __future__ import annotations
 
 import json
-import math
 import uuid
 import zipfile
 from pathlib import Path

@@ -67,10 +67,26 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 
 def _load(args, topology: str):
-    return load_topology(topology, stop=getattr(args, "stop", None),
-                         step=getattr(args, "step", None),
-                         algorithm=getattr(args, "algorithm", None),
-                         sets=getattr(args, "set", None) or ())
+    """The System of a topology.json / shipped name, an SSP (``.ssp``, ``.ssd`` or
+    unzipped folder) or an ``OspSystemStructure.xml`` (file or folder), with the
+    command-line overrides; ``--energy`` is the SSP/OSP energy side file."""
+    kw = dict(stop=getattr(args, "stop", None), step=getattr(args, "step", None),
+              algorithm=getattr(args, "algorithm", None),
+              sets=getattr(args, "set", None) or ())
+    energy = getattr(args, "energy", None)
+    from .import_osp import is_osp, load_osp
+    from .import_ssp import is_ssp, load_ssp
+    if is_ssp(topology):
+        return load_ssp(topology, energy=energy, **kw)
+    if is_osp(topology):
+        return load_osp(topology, energy=energy, **kw)
+    if energy is not None:
+        from .topology import Problem
+        raise TopologyError([Problem("--energy", "--energy is for .ssp and "
+                                     "OspSystemStructure.xml inputs; a topology.json holds its "
+                                     "own bonds, passivity and outputs", None,
+                                     "put the sections into the topology file")])
+    return load_topology(topology, **kw)
 
 
 # --------------------------------------------------------------------------- simulation
@@ -267,7 +283,7 @@ def _cmd_inspect(args) -> int:
             return EXIT_BAD_INPUT
         return EXIT_OK
     try:
-        system = load_topology(target)
+        system = _load(args, target)
     except TopologyError as exc:
         return _report_problems(exc)
     from .graph import describe_system
@@ -278,7 +294,7 @@ def _cmd_inspect(args) -> int:
 def _cmd_graph(args) -> int:
     from .graph import draw_png, to_dot
     try:
-        system = load_topology(args.topology)
+        system = _load(args, args.topology)
     except TopologyError as exc:
         return _report_problems(exc)
     dot = to_dot(system)
@@ -309,6 +325,10 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter (repeatable); the value is read as the variable's type")
+    p.add_argument("--energy", metavar="FILE.json",
+                   help="for an .ssp or OspSystemStructure.xml: a JSON file with the topology.json "
+                        "'bonds', 'passivity' and 'outputs' sections (default: <name>.energy.json "
+                        "beside it, if present)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
 
@@ -360,6 +380,12 @@ def build_parser() -> argparse.ArgumentParser:
     from .export_osp import add_export_parser
     add_analyze_parser(sub)
     add_export_parser(sub)
+    from .identify import add_identify_parser
+    add_identify_parser(sub)
+    from .reproduction.report import add_report_parser
+    add_report_parser(sub)
+    from .sweep import add_sweep_parser
+    add_sweep_parser(sub)
     return parser
 
 

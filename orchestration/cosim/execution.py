@@ -25,7 +25,7 @@ import shutil
 import tempfile
 import time as _time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping
 
@@ -33,7 +33,7 @@ from .algorithms import Bus, MasterAlgorithm, make_algorithm, step_multiples, ti
 from .errors import ConfigurationError, CosimError, FMUError, RecordingError
 from .observers import BondEnergyObserver, EnergyLog, PassivityObserver, Recorder
 from .slave import FMUSlave
-from .system import Bond, System, VarRef
+from .system import System, VarRef
 
 __all__ = ["RunOptions", "RunResult", "simulate", "recorded_variables",
            "evaluate_e0"]

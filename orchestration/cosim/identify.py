@@ -112,7 +112,7 @@ def read_loop(path: str | Path, x_column: str = "joint.q1", f_column: str = "con
         Missing file, missing column (with a did-you-mean among the header
         names), a non-numeric cell, or fewer than 3 rows.
     """
-    from .topology import _did_you_mean
+    from .topology import did_you_mean
     p = Path(path)
     if not p.is_file():
         raise IdentifyError(f"{p}: no such file (give the CSV of a force-displacement loop, e.g. "
@@ -123,7 +123,7 @@ def read_loop(path: str | Path, x_column: str = "joint.q1", f_column: str = "con
     cols = []
     for role, name in (("--x-column", x_column), ("--f-column", f_column)):
         if name not in header:
-            hint = _did_you_mean(name, header)
+            hint = did_you_mean(name, header)
             raise IdentifyError(f"{p}: no column {name!r} ({role}); columns: {', '.join(header)}"
                                 + (f" ({hint})" if hint else ""))
         cols.append(header.index(name))

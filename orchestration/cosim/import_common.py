@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .system import System
-from .topology import Problem, TopologyError, _did_you_mean, load_topology
+from .topology import Problem, TopologyError, did_you_mean, load_topology
 
 __all__ = ["Origin", "Draft", "ENERGY_SECTIONS", "ENERGY_SUFFIX", "energy_path_for",
            "read_energy_file", "resolve", "jsonpath"]
@@ -148,7 +148,7 @@ def read_energy_file(path: str | Path) -> dict:
                                      str(p))])
     allowed = (*ENERGY_SECTIONS, *_ENERGY_EXTRA_KEYS)
     bad = [Problem(jsonpath(k), f"unknown key {k!r} in an energy file (it holds only "
-                   f"{', '.join(ENERGY_SECTIONS)})", str(p), _did_you_mean(k, allowed))
+                   f"{', '.join(ENERGY_SECTIONS)})", str(p), did_you_mean(k, allowed))
            for k in doc if k not in allowed]
     if bad:
         raise TopologyError(bad)

@@ -47,7 +47,7 @@ from .system import (Bond, Component, Connection, Experiment, OutputSpec, Passiv
 
 __all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
-           "SCHEMA_VERSION_URI"]
+           "SCHEMA_VERSION_URI", "did_you_mean"]
 
 #: Master algorithms the loader accepts (``experiment.algorithm``).
 ALGORITHMS: tuple[str, ...] = ("gauss-seidel", "jacobi")
@@ -123,7 +123,7 @@ def resolve_topology(name_or_path: str | Path) -> Path:
     stem = path.name[:-5] if path.name.endswith(".json") else path.name
     if str(path.parent) in ("", ".") and stem in shipped:
         return shipped[stem]
-    hint = _did_you_mean(stem, shipped)
+    hint = did_you_mean(stem, shipped)
     raise TopologyError([Problem("$", f"no topology file {str(name_or_path)!r} and no shipped "
                                  f"topology of that name (shipped: {', '.join(shipped)})",
                                  str(name_or_path), hint)])
@@ -143,7 +143,9 @@ def model_description(path: str | Path):
 
 
 # --------------------------------------------------------------------------- helpers
-def _did_you_mean(word: str, candidates: Iterable[str], prefix: str = "") -> str | None:
+def did_you_mean(word: str, candidates: Iterable[str], prefix: str = "") -> str | None:
+    """``"did you mean <prefix><match>?"`` for the candidates closest to ``word``
+    (a case-only difference first, then spelling); None when none is close."""
     cands = list(candidates)
     lower = {c.lower(): c for c in cands}
     if word.lower() in lower and lower[word.lower()] != word:
@@ -228,7 +230,7 @@ class _Context:
             return None
         if ref.component not in self.components():
             self.add(path, f"unknown component {ref.component!r} in {text!r}",
-                     _did_you_mean(ref.component, self.components()))
+                     did_you_mean(ref.component, self.components()))
             return None
         info = self.fmus.get(ref.component)
         if info is None:
@@ -244,8 +246,8 @@ class _Context:
     def _suggest_var(ref: VarRef, info: _FmuInfo, prefer: Sequence[str]) -> str | None:
         preferred = [n for n, v in info.variables.items() if v.causality in prefer]
         prefix = f"{ref.component}."
-        return (_did_you_mean(ref.variable, preferred, prefix) if preferred else None) \
-            or _did_you_mean(ref.variable, info.variables, prefix)
+        return (did_you_mean(ref.variable, preferred, prefix) if preferred else None) \
+            or did_you_mean(ref.variable, info.variables, prefix)
 
     def real_variable(self, text: Any, path: str, role: str):
         found = self.variable(text, path, prefer=("output",))
@@ -290,7 +292,7 @@ def _schema_problem(ctx: _Context, err, schema: dict) -> None:
         for key in err.instance:
             if key not in allowed:
                 ctx.add(_jsonpath([*err.absolute_path, key]), f"unknown key {key!r}",
-                        _did_you_mean(key, allowed) or f"allowed keys: {', '.join(allowed)}")
+                        did_you_mean(key, allowed) or f"allowed keys: {', '.join(allowed)}")
         return
     if err.validator == "oneOf" and err.context:
         best = min(err.context, key=lambda e: len(list(e.absolute_path)))
@@ -342,7 +344,7 @@ def _resolve_fmu(ctx: _Context, name: str, spec: str, path: str) -> Path | None:
     looks_like_name = candidate.suffix.lower() != ".fmu" and "/" not in spec and "\\" not in spec
     if looks_like_name:
         ctx.add(path, f"component {name!r}: {spec!r} is neither a built-in FMU nor an .fmu file",
-                _did_you_mean(spec, names) or (f"built-in FMUs: {', '.join(names)}" if names else None))
+                did_you_mean(spec, names) or (f"built-in FMUs: {', '.join(names)}" if names else None))
     else:
         ctx.add(path, f"component {name!r}: FMU file not found: {candidate}",
                 "paths are relative to the topology file")
@@ -459,7 +461,7 @@ def _parameter(ctx: _Context, comp: str, name: str, value: Any, path: str,
     if var is None:
         params = [n for n, v in info.variables.items() if v.causality == "parameter"]
         ctx.add(path, f"unknown parameter {comp}.{name}: the FMU {info.path.name} has no variable "
-                f"{name!r}", _did_you_mean(name, params, f"{comp}.")
+                f"{name!r}", did_you_mean(name, params, f"{comp}.")
                 or (f"parameters: {', '.join(params)}" if params else None), cmd)
         return False, None
     if var.causality != "parameter" or var.variability not in ("fixed", "tunable"):
@@ -513,7 +515,7 @@ def _apply_sets(ctx: _Context, params: dict[str, dict], sets: Sequence[str]) -> 
             continue
         if ref.component not in ctx.components():
             ctx.add(path, f"unknown component {ref.component!r}",
-                    _did_you_mean(ref.component, ctx.components()), command_line=True)
+                    did_you_mean(ref.component, ctx.components()), command_line=True)
             continue
         ok, conv = _parameter(ctx, ref.component, ref.variable, value, path, from_text=True)
         if ok:
@@ -564,7 +566,7 @@ def _algorithm(ctx: _Context, algorithm: str | None) -> str:
     path = "--algorithm" if algorithm is not None else "$.experiment.algorithm"
     if isinstance(value, str) and value not in ALGORITHMS:
         ctx.add(path, f"unknown algorithm {value!r}; cosim knows {', '.join(ALGORITHMS)}",
-                _did_you_mean(value, ALGORITHMS), command_line=algorithm is not None)
+                did_you_mean(value, ALGORITHMS), command_line=algorithm is not None)
     return value
 
 

@@ -43,9 +43,7 @@ cosim never imports ``teleop_models``: the conditions are restated here from the
 
 from __future__ import annotations
 
-import logging
 import math
-import os
 import tempfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -314,44 +312,14 @@ def run_points(topology: str, points: Sequence[dict], *, stop: float, workers: i
         The sweep rows, in the order of ``points`` (``status``, ``passivity.theorem1.min_margin`` (J),
         ``passivity.theorem1.passed``, ``metric.*`` of :func:`run_metrics`, ...).
     """
-    from tqdm import tqdm
-
-    from ..sweep import SweepSpec, run_point
-    # plain floats: the point runner writes each value as ``--set comp.var=repr(value)``
+    from ..sweep import SweepSpec
+    from ..sweep import run_points as sweep_points
     points = [{k: float(v) for k, v in p.items()} for p in points]
     with tempfile.TemporaryDirectory(prefix="cosim_theorem1_") as tmp:
-        spec = SweepSpec(topology=topology, grid=(), out_dir=Path(out_dir or tmp).resolve(), stop=stop,
-                         metrics=METRICS, record=True, workers=workers)
-        bar = tqdm(total=len(points), unit="run", desc="theorem1", disable=not progress)
-        if workers == 0 or len(points) <= 1:
-            rows = []
-            for p in points:
-                rows.append(run_point(spec, p))
-                bar.update(1)
-        else:
-            rows = _run_dask(spec, list(points), workers, bar)
-        bar.close()
-    return rows
-
-
-def _run_dask(spec, points: list[dict], workers: int | None, bar) -> list[dict]:
-    from dask.distributed import Client, LocalCluster, as_completed
-
-    from ..sweep import point_id, run_point
-    n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      host="127.0.0.1", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-        futures = {client.submit(run_point, spec, p, pure=False): k for k, p in enumerate(points)}
-        rows: list[dict | None] = [None] * len(points)
-        for fut in as_completed(futures):
-            k = futures[fut]
-            try:
-                rows[k] = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a dead worker is that point's failure
-                rows[k] = {"id": point_id(points[k]), **points[k], "status": "failed",
-                           "error": f"worker: {type(exc).__name__}: {exc}"}
-            bar.update(1)
-    return rows  # type: ignore[return-value]
+        spec = SweepSpec(topology=topology, grid=(), out_dir=Path(out_dir or tmp).resolve(),
+                         stop=stop, metrics=METRICS, record=True,
+                         workers=workers if len(points) > 1 else 0)
+        return sweep_points(spec, points, progress=progress)
 
 
 # --------------------------------------------------------------------------- the map
