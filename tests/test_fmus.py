@@ -264,7 +264,7 @@ FRESH_SCRIPT = textwrap.dedent("""
 
 FRESH_INPUTS = {"FrictionCompensator": {"q": 1e-3}, "TendonJoint": {"f_a": 2.0, "f_e": 0.2},
                 "TeleopController": {"x_m": 1e-3, "x_s": -1e-3}, "Environment": {"x": 0.03, "v": 0.1},
-                "Manipulator": {"f": 0.5}, "Operator": {"x": 1e-3}}
+                "Manipulator": {"f": 0.5}, "Operator": {"x": 1e-3}, "SignalSum": {"u1": 1.0, "u2": 0.5}}
 
 
 @pytest.fixture(scope="session")
@@ -301,6 +301,7 @@ def test_each_fmu_simulates_alone_in_a_fresh_venv(builtin_fmus, fresh_python, tm
         pytest.approx(0.9, abs=1e-12)
     assert fresh["Operator"]["x_ref"][0] > 0.0
     assert 19.0 < fresh["TeleopController"]["f_s"][1] <= 20.0   # K (x_m - x_s) <= 1e4 * 2 mm
+    assert fresh["SignalSum"]["y"][1] == pytest.approx(1.5, rel=2e-3)   # max |u1 + u2| = 1.5
 
 
 # ---------------------------------------------------------------------------
@@ -367,7 +368,8 @@ def test_two_instances_of_one_fmu_do_not_interfere(builtin_fmus):
 
 
 def test_all_six_kinds_in_one_process_match_the_library_exactly(builtin_fmus):
-    insts = {n: Instance(p, f"six_{n}") for n, p in builtin_fmus.items()}   # all alive at once
+    insts = {n: Instance(p, f"six_{n}") for n, p in builtin_fmus.items()
+             if n in LIBRARY}                              # the six model FMUs, all alive at once
     h = 5e-4
     waves = {n: random_inputs(LIBRARY[n], 200, i, SCALES[n]) for i, n in enumerate(insts)}
     models = {n: LIBRARY[n]() for n in insts}
@@ -395,7 +397,7 @@ def drive_one(inst: Instance, model, u: dict[str, float], h: float, k: int):
 # FMU state, bad parameters, bad inputs
 # ---------------------------------------------------------------------------
 def test_state_save_restore_is_bit_identical(builtin_fmus):
-    for name, path in builtin_fmus.items():
+    for name, path in ((n, p) for n, p in builtin_fmus.items() if n in LIBRARY):
         inst = Instance(path, f"state_{name}")
         outs = LIBRARY[name].output_names
         wave = random_inputs(LIBRARY[name], 60, 7, SCALES[name])

@@ -496,6 +496,7 @@ class FrictionCompensator(Block):
         self._p = [q0 - e for e in self._e]
         self._W = 0.0
         self._U0 = sum(el.spring.energy(e) for el, e in zip(self._elements, self._e))
+        self._memo: list | None = None   # [input q, preview, f_comp, E] (see _preview)
 
     def _state_attrs(self) -> tuple[str, ...]:
         return ("_u", "_q", "_p", "_e", "_W", "_U0")
@@ -507,27 +508,45 @@ class FrictionCompensator(Block):
 
     # -- feed-through evaluation -----------------------------------------
     def _preview(self) -> tuple[list[float], list[float], float]:
-        """Sliders, extensions and slide work for the current input (not committed)."""
+        """Sliders, extensions and slide work for the current input (not committed).
+
+        Memoised for the current input object and committed state (a master
+        reads ``f_comp`` and ``E`` several times per sample); every change of
+        the committed state (:meth:`_advance`, :meth:`reset`,
+        :meth:`set_state`) drops the memo.
+        """
         q = self._u["q"]
+        memo = self._memo
+        if memo is not None and memo[0] is q:
+            return memo[1]
+        q_prev = self._q
         ps, es, w = [], [], self._W
         for el, p, e in zip(self._elements, self._p, self._e):
-            p1, e1 = _update(el, q, self._q, p, e)
+            p1, e1 = _update(el, q, q_prev, p, e)
             w += el.f_cc * abs(p1 - p)
             ps.append(p1)
             es.append(e1)
-        return ps, es, w
+        result = (ps, es, w)
+        self._memo = [q, result, None, None]
+        return result
 
     @property
     def f_comp(self) -> float:
         """Compensator force ``sum_i k_ci(q - p_i')`` (N) at the current input."""
         _, es, _ = self._preview()
-        return float(sum(el.spring.force(e) for el, e in zip(self._elements, es)))
+        memo = self._memo
+        if memo[2] is None:
+            memo[2] = float(sum(el.spring.force(e) for el, e in zip(self._elements, es)))
+        return memo[2]
 
     @property
     def E(self) -> float:
         """Work ``int f_comp dq`` (J) up to the current input (exact along straight segments)."""
         _, es, w = self._preview()
-        return w + sum(el.spring.energy(e) for el, e in zip(self._elements, es)) - self._U0
+        memo = self._memo
+        if memo[3] is None:
+            memo[3] = w + sum(el.spring.energy(e) for el, e in zip(self._elements, es)) - self._U0
+        return memo[3]
 
     @property
     def slider_positions(self) -> tuple[float, ...]:
@@ -558,3 +577,16 @@ class FrictionCompensator(Block):
     def _advance(self, dt: float) -> None:
         self._p, self._e, self._W = self._preview()
         self._q = self._u["q"]
+        # At the committed input every slider stays (q == q_prev) and the slide work
+        # gains f_CC |p - p| = +0.0 per element, which leaves W unchanged unless W is
+        # -0.0: the preview (and f_comp, E) of the committed state is the one just made.
+        memo = self._memo
+        if self._W != 0.0 or math.copysign(1.0, self._W) > 0.0:
+            memo[1] = (self._p, self._e, self._W)
+        else:
+            self._memo = None
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state returned by :meth:`get_state` (and drop the memo)."""
+        super().set_state(state)
+        self._memo = None

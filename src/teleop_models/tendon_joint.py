@@ -36,6 +36,15 @@ omega_h`` (``omega = sqrt(k_ref (1/m1 + 1/m2))``, ``k_ref`` the tendon's
 largest stiffness; also ``sqrt(sigma0_i/m_i)`` for a LuGre surface) and
 ``h <= max_substep``. Defaults (0.02, 1e-4 s) give 10 sub-steps per 0.5 ms.
 
+Two implementations of the step, chosen at construction by the laws' exact
+types: the general one (:meth:`TendonJoint._substep`, any tendon and
+friction law) and, for the common case of a :class:`LinearTendon` without
+slack and two :class:`~teleop_models.friction.CoulombViscous` surfaces
+without Stribeck level, a specialised loop
+(:meth:`TendonJoint._advance_linear_coulomb`, about 3x faster) that does the
+same floating-point operations in the same order, so both give the same
+results to the bit (``tests/test_fast_paths.py``).
+
 Energy books (J)
 ----------------
 ``E_a = int f_a v1 dt`` and ``E_e = int f_e v2 dt`` add ``f_a (q1+ - q1)``,
@@ -481,6 +490,12 @@ class TendonJoint(Block):
         self._reg = (0, 0)            # last active set (warm start)
         self._E_a = self._E_e = self._E_damp = 0.0
         self._E_fric1 = self._E_fric2 = self._E_num = 0.0
+        self._nh_cache: dict[float, tuple[int, float]] = {}
+        self._fast = _fast_path_applies(tendon, self._fr1, self._fr2)
+        if self._fast:   # (m1, m2, c1, c2, k_t, c of each surface, k_t/2) as plain floats
+            self._fast_consts = (p.m1, p.m2, p.c1, p.c2, tendon.k_t, self._fr1.c, self._fr2.c,
+                                 0.5 * tendon.k_t)
+            self._fast_cache: dict[float, tuple] = {}
 
     def _state_attrs(self) -> tuple[str, ...]:
         return ("_u", "_q1", "_q2", "_v1", "_v2", "_z1", "_z2", "_F", "_reg",
@@ -553,11 +568,137 @@ class TendonJoint(Block):
 
     # -- time ------------------------------------------------------------
     def _advance(self, dt: float) -> None:
-        n = self.substeps(dt)
-        h = dt / n
+        if self._fast:
+            self._advance_linear_coulomb(dt)
+        else:
+            self._advance_general(dt)
+
+    def _split(self, dt: float) -> tuple[int, float]:
+        """``(n, h)``: sub-step count and length for ``dt`` (cached per ``dt``)."""
+        nh = self._nh_cache.get(dt)
+        if nh is None:
+            n = self.substeps(dt)
+            nh = (n, dt / n)
+            if len(self._nh_cache) < 16:
+                self._nh_cache[dt] = nh
+        return nh
+
+    def _advance_general(self, dt: float) -> None:
+        """Any tendon, any friction laws: :meth:`_substep` ``n`` times."""
+        n, h = self._split(dt)
         f_a, f_e = self._u["f_a"], self._u["f_e"]
         for _ in range(n):
             self._substep(h, f_a, f_e)
+
+    def _fast_constants(self, dt: float) -> tuple:
+        """What :meth:`_advance_linear_coulomb` keeps fixed over a step of ``dt`` s
+        (cached per ``dt``): ``n, h``, effective masses ``a_i = m_i + h (c_i +
+        c_fi)`` (kg), friction impulse bounds ``h r_i`` and their negatives (N s),
+        ``h / a_i`` (s/kg) and ``k_t h`` (N s/m)."""
+        n, h = self._split(dt)
+        m1, m2, c1, c2, k, cf1, cf2, _ = self._fast_consts
+        r1, r2 = self._fr1.f_c, self._fr2.f_c
+        a1 = m1 + h * (c1 + cf1)
+        a2 = m2 + h * (c2 + cf2)
+        hr1, hr2 = h * r1, h * r2
+        per_dt = (n, h, a1, a2, hr1, hr2, -hr1, -hr2, h / a1, h / a2, k * h)
+        if len(self._fast_cache) < 16:
+            self._fast_cache[dt] = per_dt
+        return per_dt
+
+    def _advance_linear_coulomb(self, dt: float) -> None:
+        """:meth:`_advance_general` specialised to a linear tendon and two
+        :class:`CoulombViscous` surfaces without Stribeck level.
+
+        The same floating-point operations in the same order as the general
+        path (so the results are equal to the bit), with what does not change
+        over the step hoisted out of the sub-step loop: ``a_i``, ``h r_i``,
+        ``h f_a``, ``h/a_i``, and per active set the terms of
+        :func:`_linear_force`; ``step_law`` is ``(0, c_i, f_c_i)``,
+        ``new_state`` and ``stored_energy`` are 0; the tendon energy at the
+        sub-step start is the one computed at the end of the previous
+        sub-step. A missed warm start falls back to :func:`_solve_linear`.
+        """
+        per_dt = self._fast_cache.get(dt) or self._fast_constants(dt)
+        n, h, a1, a2, hr1, hr2, nhr1, nhr2, ga1, ga2, kh = per_dt
+        m1, m2, c1, c2, k, cf1, cf2, half_k = self._fast_consts
+        f_a, f_e = self._u["f_a"], self._u["f_e"]
+        hfa = h * (f_a - 0.0)
+        hfe = h * (f_e + 0.0)
+        q1, q2, v1, v2 = self._q1, self._q2, self._v1, self._v2
+        E_a, E_e, E_damp = self._E_a, self._E_e, self._E_damp
+        E_fric1, E_fric2, E_num = self._E_fric1, self._E_fric2, self._E_num
+        s1, s2 = self._reg
+        g1 = ga1 if s1 else 0.0
+        g2 = ga2 if s2 else 0.0
+        o1, o2 = hr1 * s1, hr2 * s2
+        den = 1.0 + kh * (g1 + g2)
+        xi = q1 - q2
+        U = half_k * xi * xi
+        F = self._F
+        for _ in range(n):
+            p1 = m1 * v1 + hfa
+            p2 = m2 * v2 - hfe
+            # _solve_linear: the force of the warm-started active set (s1, s2) ...
+            F = k * (xi + g1 * (p1 - o1) - g2 * (p2 - o2)) / den
+            hF = h * F
+            y1 = p1 - hF
+            y2 = p2 + hF
+            # ... kept if its regimes are (s1, s2); then implicit_velocity, |v|
+            if s1 > 0:
+                hit = y1 > hr1
+                v1n = (y1 - hr1) / a1
+                w1 = v1n
+            elif s1:
+                hit = y1 < nhr1
+                v1n = (y1 + hr1) / a1
+                w1 = -v1n
+            else:
+                hit = nhr1 <= y1 <= hr1
+                v1n = w1 = 0.0
+            if s2 > 0:
+                hit = hit and y2 > hr2
+                v2n = (y2 - hr2) / a2
+                w2 = v2n
+            elif s2:
+                hit = hit and y2 < nhr2
+                v2n = (y2 + hr2) / a2
+                w2 = -v2n
+            else:
+                hit = hit and nhr2 <= y2 <= hr2
+                v2n = w2 = 0.0
+            if not hit:   # regime change: the exact kink scan of the general path
+                F, (s1, s2) = _solve_linear(_Step(h, xi, a1, p1, hr1, a2, p2, hr2), k, (s1, s2))
+                hF = h * F
+                y1 = p1 - hF
+                y2 = p2 + hF
+                v1n = implicit_velocity(a1, y1, hr1)
+                v2n = implicit_velocity(a2, y2, hr2)
+                w1, w2 = abs(v1n), abs(v2n)
+                g1 = ga1 if s1 else 0.0
+                g2 = ga2 if s2 else 0.0
+                o1, o2 = hr1 * s1, hr2 * s2
+                den = 1.0 + kh * (g1 + g2)
+            hv1 = h * v1n
+            hv2 = h * v2n
+            q1n = q1 + hv1
+            q2n = q2 + hv2
+            xin = q1n - q2n
+            dv1 = v1n - v1
+            dv2 = v2n - v2
+            Un = half_k * xin * xin
+            E_a += f_a * (q1n - q1)
+            E_e += f_e * (q2n - q2)
+            E_damp += h * (c1 * v1n * v1n + c2 * v2n * v2n)
+            E_fric1 += hv1 * (0.0 + cf1 * v1n) + hr1 * w1
+            E_fric2 += hv2 * (0.0 + cf2 * v2n) + hr2 * w2
+            E_num += 0.5 * (m1 * dv1 * dv1 + m2 * dv2 * dv2) + F * (xin - xi) - (Un - U)
+            q1, q2, v1, v2, xi, U = q1n, q2n, v1n, v2n, xin, Un
+        self._q1, self._q2, self._v1, self._v2 = q1, q2, v1, v2
+        self._z1 = self._z2 = 0.0
+        self._F, self._reg = F, (s1, s2)
+        self._E_a, self._E_e, self._E_damp = E_a, E_e, E_damp
+        self._E_fric1, self._E_fric2, self._E_num = E_fric1, E_fric2, E_num
 
     def _substep(self, h: float, f_a: float, f_e: float) -> None:
         """One implicit sub-step of ``h`` s, then its energy books."""
@@ -590,6 +731,14 @@ class TendonJoint(Block):
                         + F * (xin - xi) - (tendon.energy(xin) - tendon.energy(xi)))
         self._q1, self._q2, self._v1, self._v2, self._z1, self._z2 = q1n, q2n, v1n, v2n, z1n, z2n
         self._F = F
+
+
+def _fast_path_applies(tendon: Tendon, fr1: FrictionLaw, fr2: FrictionLaw) -> bool:
+    """True when :meth:`TendonJoint._advance_linear_coulomb` gives the general result:
+    a linear tendon without slack and two Coulomb/viscous surfaces without Stribeck level
+    (exact types: a subclass may override what the specialised loop inlines)."""
+    return (type(tendon) is LinearTendon and not tendon.slack
+            and all(type(fr) is CoulombViscous and fr.f_s is None for fr in (fr1, fr2)))
 
 
 def _check_friction(name: str, law: FrictionLaw | None, f_c: float) -> FrictionLaw:
