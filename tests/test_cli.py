@@ -253,7 +253,7 @@ def test_inspect_builtin_fmu_and_topology(capsys, builtin_dir):
     assert code == 0 and "f_c2" in out and "input" in out
     code, out, _ = run_cli(capsys, "inspect", "teleop_foam")
     assert code == 0
-    assert "component joint:" in out and "(step 0.0005 s)" in out
+    assert "component joint:" in out and "(step 0.001 s)" in out
     assert "controller.f_s + compensator.f_comp -> joint.f_a" in out
     assert "hunt_crossley (set)" in out
     assert "figure5: int(controller.f_s*joint.v1 + -foam.f_e*joint.v2) dt + e0 >= 0" in out

@@ -62,11 +62,19 @@ def worst_relative(fmu_rows: np.ndarray, cosim_rows: np.ndarray, system: System)
     return out
 
 
+def multirate_teleop(**overrides) -> System:
+    """teleop_foam (1 ms) with the joint at 0.5 ms: the multi-rate case (an inner container)."""
+    system = load_topology("teleop_foam", algorithm="jacobi", **overrides)
+    comps = {n: replace(c, step=5e-4 if n == "joint" else c.step)
+             for n, c in system.components.items()}
+    return replace(system, components=comps, experiment=replace(system.experiment, step=5e-4))
+
+
 @pytest.fixture(scope="module")
 def teleop(tmp_path_factory):
     """teleop_foam (sums, 0.5 ms joint, feed-through outputs), Jacobi, exported and run."""
     tmp = tmp_path_factory.mktemp("teleop")
-    system = load_topology("teleop_foam", stop=STOP, algorithm="jacobi")
+    system = multirate_teleop(stop=STOP)
     fmu = export_fmu(system, tmp / "Network.fmu")
     return system, fmu, run_cosim(system, tmp / "cosim")
 
@@ -114,8 +122,7 @@ def test_changed_parameter_start_value_acts_like_set(teleop, tmp_path):
     """Setting a network parameter in fmpy == ``--set`` in cosim (here controller.B = 20)."""
     from fmpy import simulate_fmu
     system, fmu, _ = teleop
-    changed = load_topology("teleop_foam", stop=0.3, algorithm="jacobi",
-                            sets=["controller.B=20"])
+    changed = multirate_teleop(stop=0.3, sets=["controller.B=20"])
     ref = run_cosim(changed, tmp_path / "cosim")
     rows = simulate_fmu(str(fmu), stop_time=0.3, output_interval=1e-3,
                         start_values={"controller.B": 20.0},
@@ -218,7 +225,7 @@ def test_connection_between_two_faster_rates_is_refused():
 
 def test_sum_of_sources_on_both_sides_of_a_rate_boundary_is_refused():
     """joint.f_a = controller.f_s + compensator.f_comp with the compensator at the joint's 0.5 ms."""
-    system = _with_steps(load_topology("teleop_foam", algorithm="jacobi"), compensator=0.0005)
+    system = _with_steps(multirate_teleop(), compensator=0.0005)
     with pytest.raises(FmuExportError, match=r"connections\[7\] \(to joint\.f_a.*sums sources "
                                              r"of different steps"):
         plan_network(system, Path("SignalSum.fmu"))

@@ -121,8 +121,12 @@ def figure5_contact() -> System:
 
 
 def teleop_foam_contact() -> System:
-    """teleop_foam unchanged, 1.5 s, Jacobi: the slave reaches the foam at about 0.75 s."""
-    return load_topology("teleop_foam", stop=1.5, algorithm="jacobi")
+    """teleop_foam with the joint at 0.5 ms (multi-rate), 1.5 s, Jacobi: the slave reaches the
+    foam at about 0.75 s."""
+    system = load_topology("teleop_foam", stop=1.5, algorithm="jacobi")
+    comps = {n: replace(c, step=5e-4 if n == "joint" else c.step)
+             for n, c in system.components.items()}
+    return replace(system, components=comps, experiment=replace(system.experiment, step=5e-4))
 
 
 def figure5_without_sum() -> System:

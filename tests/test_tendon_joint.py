@@ -209,7 +209,10 @@ def test_linear_solver_satisfies_the_inclusion_from_any_warm_start():
 def test_substeps_follow_tendon_frequency():
     joint = TendonJoint()
     assert joint.omega == pytest.approx(math.sqrt(1e4 * (1 / 0.1 + 1 / 0.3)), rel=1e-15)
-    assert joint.substeps(5e-4) == 10 and joint.substeps(1e-3) == 19
+    # omega h <= 0.04 allows h = 1.096e-4 s, so max_substep = 1e-4 s decides: 5 per 0.5 ms, 10 per 1 ms
+    assert joint.substeps(5e-4) == 5 and joint.substeps(1e-3) == 10
+    finer = TendonJoint(TendonJointParams(omega_h=0.02))          # now omega decides: 365 rad/s x h <= 0.02
+    assert finer.substeps(5e-4) == 10 and finer.substeps(1e-3) == 19
     stiff = TendonJoint(friction1=LuGre(sigma0=1e6, sigma1=0.0, sigma2=0.0, f_c=0.5))
     assert stiff.omega == pytest.approx(math.sqrt(1e6 / 0.1), rel=1e-15)
 

@@ -496,9 +496,10 @@ SHIPPED = ["teleop_foam", "teleop_foam_nocomp", "figure5", "figure5_nocomp", "th
 def test_shipped_topologies_load_against_the_builtin_fmus(name, builtin_dir):
     system = load_topology(name)
     assert all(c.fmu.parent == builtin_dir for c in system.components.values())
-    assert system.experiment.step == pytest.approx(5e-4, rel=1e-12)      # the joint's step
+    joint_step = 5e-4 if name.startswith(("figure5", "theorem1")) else 1e-3   # multi-rate or not
+    assert system.experiment.step == pytest.approx(joint_step, rel=1e-12)   # the joint's step
     assert system.experiment.algorithm == "gauss-seidel"
-    assert system.components["joint"].step == pytest.approx(5e-4, rel=1e-12)
+    assert system.components["joint"].step == pytest.approx(joint_step, rel=1e-12)
     assert system.components["controller"].step == pytest.approx(1e-3, rel=1e-12)
     assert system.outputs.interval == pytest.approx(1e-3, rel=1e-12)
     passivity = {p.name: p for p in system.passivity}

@@ -34,7 +34,10 @@ surface gets ``v == 0.0`` exactly and keeps its position to the bit.
 Sub-steps per communication step ``dt``: the fewest with ``omega h <=
 omega_h`` (``omega = sqrt(k_ref (1/m1 + 1/m2))``, ``k_ref`` the tendon's
 largest stiffness; also ``sqrt(sigma0_i/m_i)`` for a LuGre surface) and
-``h <= max_substep``. Defaults (0.02, 1e-4 s) give 10 sub-steps per 0.5 ms.
+``h <= max_substep``. Defaults (0.04, 1e-4 s) give h = 0.1 ms (``omega h =
+0.037`` for the reference plant), 10 sub-steps per 1 ms: the monolithic
+reference's plant step (:mod:`teleop_models.scenario`). Backward Euler's
+algorithmic damping ratio is about ``omega h / 2`` (reported as ``E_num``).
 
 Two implementations of the step, chosen at construction by the laws' exact
 types: the general one (:meth:`TendonJoint._substep`, any tendon and
@@ -301,7 +304,7 @@ class TendonJointParams:
     k_t: float = field(default=10000.0, metadata={"unit": "N/m", "description": "tendon stiffness k_t"})
     f_c1: float = field(default=0.55, metadata={"unit": "N", "description": "actuator Coulomb friction level"})
     f_c2: float = field(default=0.45, metadata={"unit": "N", "description": "joint Coulomb friction level (f_cb2, eq. 8)"})
-    omega_h: float = field(default=0.02, metadata={
+    omega_h: float = field(default=0.04, metadata={
         "unit": "1", "description": "bound on omega*h of the internal sub-step (accuracy)"})
     max_substep: float = field(default=1e-4, metadata={
         "unit": "s", "description": "longest internal implicit sub-step"})
