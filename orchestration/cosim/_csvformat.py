@@ -17,6 +17,7 @@ of input it flushes, closes and exits 0.
 
 from __future__ import annotations
 
+import os
 import sys
 from array import array
 
@@ -63,4 +64,6 @@ def _serve(path: str, ncols: int) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover - exercised through cosim.csvstream
-    sys.exit(_serve(sys.argv[1], int(sys.argv[2])))
+    code = _serve(sys.argv[1], int(sys.argv[2]))
+    sys.stdout.flush()
+    os._exit(code)          # the file is closed: skip the interpreter's teardown

@@ -364,7 +364,7 @@ def component_order(names: Sequence[str], edges: Mapping[tuple[str, str], bool])
 class Unit:
     """One component's hot-path record: its slave's bound calls and transfer plan."""
     __slots__ = ("name", "slave", "m", "copies", "general", "set_inputs", "do_step",
-                 "get_outputs", "end", "block")
+                 "get_outputs", "end", "block", "fused")
 
     def __init__(self, name: str, slave, m: int, transfers):
         self.name, self.slave, self.m = name, slave, m
@@ -374,6 +374,12 @@ class Unit:
         self.get_outputs = slave.get_outputs
         self.end = 0
         self.block = False
+        self.fused = None      # set/doStep/get in one call (GaussSeidel, m == 1), see bind_fused
+
+    def bind_fused(self) -> None:
+        """Use the slave's ``step_and_publish()`` when it has one (after the bus is bound)."""
+        make = getattr(self.slave, "step_and_publish", None)
+        self.fused = make() if (make is not None and self.m == 1) else None
 
     def transfer(self, Y, U) -> None:
         """Write this component's connected inputs into ``U`` from ``Y``."""
@@ -504,6 +510,8 @@ class MasterAlgorithm(abc.ABC):
         self.loops = find_algebraic_loops(system, slaves, bus)
         self.units = {n: Unit(n, slaves[n], self.multiples[n], bus.transfers[n])
                       for n in system.components}
+        for u in self.units.values():
+            u.bind_fused()
         groups = self._loop_groups()
         self.order = self._order(groups)
         self.entries = self._entries(groups)
@@ -690,7 +698,14 @@ class GaussSeidel(MasterAlgorithm):
             if u.block:
                 u.solve(Y, U, t, h)
                 continue
-            if self._feed_and_step(u, n, t, h, Y, U):
+            fused = u.fused
+            if fused is not None:             # m == 1: copy inputs, then set/doStep/get
+                for ui, yi in u.copies:
+                    U[ui] = Y[yi]
+                if u.general:
+                    u.transfer(Y, U)
+                fused(t, h)
+            elif self._feed_and_step(u, n, t, h, Y, U):
                 u.get_outputs()
 
 

@@ -87,15 +87,27 @@ class CSVStream(abc.ABC):
     def _emit(self, values: array) -> None:
         """Send whole rows on (to the file or the formatter)."""
 
-    def close(self) -> None:
-        """Flush and close; idempotent."""
+    def end_writing(self) -> None:
+        """Flush and say no more rows come (a child formats the rest meanwhile); idempotent.
+
+        Closing several streams is quicker as ``end_writing()`` on all, then
+        :meth:`close` on all: their children finish side by side.
+        """
         if not self.closed:
             self.closed = True
             self.flush()
-            self._finish()
+            self._end()
+
+    def close(self) -> None:
+        """:meth:`end_writing`, then wait until the file is complete; idempotent."""
+        self.end_writing()
+        self._finish()
+
+    def _end(self) -> None:
+        """Signal the end of the rows."""
 
     def _finish(self) -> None:
-        """Release the file or child."""
+        """Release the file or child (called once or more)."""
 
 
 class InlineCSVStream(CSVStream):
@@ -117,7 +129,7 @@ class InlineCSVStream(CSVStream):
         self._file.write(format_rows(values, self.ncols))
         self._file.flush()
 
-    def _finish(self) -> None:
+    def _end(self) -> None:
         self._file.close()
 
 
@@ -152,10 +164,14 @@ class ChildCSVStream(CSVStream):
         return (f"{self.path}: the CSV formatter process ended early (exit "
                 f"{self._proc.poll()}){': ' + err if err else ''}")
 
-    def _finish(self) -> None:
+    def _end(self) -> None:
         self._proc.stdin.close()
+
+    def _finish(self) -> None:
+        if self._proc.stderr.closed:
+            return
         if self._proc.wait() != 0:
-            raise OSError(self._child_error())
+            raise OSError(errno.EIO, self._child_error(), str(self.path))
         self._proc.stderr.close()
 
 

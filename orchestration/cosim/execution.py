@@ -310,6 +310,8 @@ class _Run:
                         opt.progress_callback(t, sy.experiment.stop)
             for r in self.recorders:
                 r.finish(N, start + N * h)
+                r.end_writing()
+            for r in self.recorders:
                 r.close()      # inside the timed loop: the files are complete when it returns
         except OSError as exc:
             raise RecordingError(getattr(exc, "filename", None) or self.out, t, str(exc)) from exc

@@ -85,16 +85,16 @@ class _StreamingCSV(Observer):
         """Rows written so far."""
         return self._stream.rows
 
-    def _write(self, n: int, t: float, values: Sequence[float]) -> None:
-        self._stream.write(t, values)
-        self.last_n = n
-
     def finish(self, n: int, t: float) -> None:
         """Write the last point ``n`` if the interval skipped it."""
         if self.last_n != n and n % self.every:
             self.every, every = 1, self.every
             self.observe(n, t)
             self.every = every
+
+    def end_writing(self) -> None:
+        """No more rows (the file is completed in the background until :meth:`close`)."""
+        self._stream.end_writing()
 
     def close(self) -> None:
         self._stream.close()
@@ -131,7 +131,8 @@ class Recorder(_StreamingCSV):
     def observe(self, n: int, t: float) -> None:
         if n % self.every:
             return
-        self._write(n, t, self._get(self._Y))
+        self._stream.write(t, self._get(self._Y))
+        self.last_n = n
 
 
 class BondEnergyObserver(Observer):
@@ -162,17 +163,17 @@ class BondEnergyObserver(Observer):
         self.energy = [0.0] * len(self.bonds)
         self._power = [0.0] * len(self.bonds)
         self._e0 = [(0.0, 0.0)] * len(self.bonds)
+        self._columns = None
 
     def observe(self, n: int, t: float) -> None:
-        Y, h, E, P = self._Y, self.h, self.energy, self._power
+        Y, h = self._Y, self.h
         if n == 0:
             self._e0 = [(Y[a] if a is not None else 0.0, Y[b] if b is not None else 0.0)
                         for a, b in self._side]
+            self._columns = None           # rebuilt with these e0 by values()
         else:
-            for k in range(len(P)):
-                E[k] += P[k] * h
-        for k, (e, f) in enumerate(self._ef):
-            P[k] = Y[e] * Y[f]
+            self.energy = [E + p * h for E, p in zip(self.energy, self._power)]
+        self._power = [Y[e] * Y[f] for e, f in self._ef]
 
     def side_energies(self, k: int) -> tuple[float | None, float | None]:
         """Change since ``t_0`` of bond ``k``'s effort-side and flow-side energy outputs (J)."""
@@ -202,15 +203,13 @@ class BondEnergyObserver(Observer):
 
     def values(self) -> list[float]:
         """Current values of :meth:`columns` (nan where undefined)."""
-        out = []
-        Y, nan = self._Y, math.nan
-        for k, (a, b) in enumerate(self._side):
-            E = self.energy[k]
-            ea = Y[a] - self._e0[k][0] if a is not None else nan
-            eb = Y[b] - self._e0[k][1] if b is not None else nan
-            r = (eb - ea if a is not None and b is not None else eb - E if b is not None
-                 else E - ea if a is not None else nan)
-            out += (E, ea, eb, r)
+        if self._columns is None:
+            self._columns = tuple(_bond_columns(a, b, e0a, e0b)
+                                  for (a, b), (e0a, e0b) in zip(self._side, self._e0))
+        Y = self._Y
+        out: list[float] = []
+        for f, E in zip(self._columns, self.energy):
+            out += f(Y, E)
         return out
 
     def summary(self) -> dict:
@@ -224,6 +223,29 @@ class BondEnergyObserver(Observer):
                            "effort_energy_variable": str(b.effort_energy) if b.effort_energy else None,
                            "flow_energy_variable": str(b.flow_energy) if b.flow_energy else None}
         return res
+
+
+def _bond_columns(a, b, e0a: float, e0b: float):
+    """``f(Y, E) -> (energy, effort_energy, flow_energy, residual)`` of one bond (J): the
+    side energies since t_0 from bus slots ``a``/``b`` (None: that side has none), the
+    residual by :meth:`BondEnergyObserver.residual`'s rule (nan where undefined)."""
+    nan = math.nan
+    if a is not None and b is not None:
+        def both(Y, E):
+            ea, eb = Y[a] - e0a, Y[b] - e0b
+            return (E, ea, eb, eb - ea)
+        return both
+    if b is not None:
+        def flow_side(Y, E):
+            eb = Y[b] - e0b
+            return (E, nan, eb, eb - E)
+        return flow_side
+    if a is not None:
+        def effort_side(Y, E):
+            ea = Y[a] - e0a
+            return (E, ea, nan, E - ea)
+        return effort_side
+    return lambda Y, E: (E, nan, nan, nan)
 
 
 class PassivityObserver(Observer):
@@ -300,13 +322,19 @@ class EnergyLog(_StreamingCSV):
     def __init__(self, path: Path, sources: Sequence, every: int = 1,
                  flush_interval: float = 0.1, child: bool | None = None):
         self.sources = tuple(sources)
-        getters = tuple(s.values for s in self.sources)
-        self._row = (getters[0] if len(getters) == 1
-                     else lambda: [v for values in getters for v in values()])
+        first, *rest = (s.values for s in self.sources)
+
+        def row() -> list[float]:
+            out = first()
+            for values in rest:
+                out += values()
+            return out
+        self._row = row
         header = ["time"] + [c for s in self.sources for c in s.columns()]
         super().__init__(path, header, every, flush_interval, child)
 
     def observe(self, n: int, t: float) -> None:
         if n % self.every:
             return
-        self._write(n, t, self._row())
+        self._stream.write(t, self._row())
+        self.last_n = n

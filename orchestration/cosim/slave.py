@@ -87,6 +87,34 @@ class SlaveLike(Protocol):
     def get_state(self, state=None): ...
     def set_state(self, state) -> None: ...
     def free_state(self, state) -> None: ...
+    def step_and_publish(self):
+        """One callable ``f(t, h)`` doing :meth:`set_inputs`, :meth:`do_step` and
+        :meth:`get_outputs` (same calls, checks and errors) in a single Python
+        frame: the master's hot path. None when the slave exchanges Integer or
+        Boolean values (then the three methods are used)."""
+        n_in, vin, pin, ints_in = self._in
+        n_out, vout, pout, ints_out = self._out
+        if ints_in or ints_out:
+            return None
+        c, fset, fstep, fget, fail = self._c, self._fSetReal, self._fDoStep, self._fGetReal, \
+            self.api.fail
+        slave = self
+
+        def step(t: float, h: float) -> None:
+            if n_in:
+                st = fset(c, vin, n_in, pin)
+                if st > _OK_MAX:
+                    raise fail("fmi2SetReal", st, slave.time)
+            st = fstep(c, t, h, slave._noset)
+            if st > _OK_MAX:
+                raise fail("fmi2DoStep", st, t)
+            slave.time = t + h
+            if n_out:
+                st = fget(c, vout, n_out, pout)
+                if st > _OK_MAX:
+                    raise fail("fmi2GetReal", st, slave.time)
+        return step
+
     def enable_rollback(self, on: bool = True) -> None: ...
     def get_value(self, name: str) -> Any: ...
 
