@@ -60,7 +60,7 @@ from typing import Callable, Iterable, Iterator, Sequence
 from .errors import ConfigurationError
 from .system import System, VarRef
 from .topology import (Problem, TopologyError, did_you_mean, load_topology, model_description,
-                       resolve_topology)
+                       number_or_text, resolve_topology)
 
 __all__ = ["SweepSpec", "SweepResult", "parse_grid", "grid_points", "point_id", "run_point",
            "run_sweep", "run_points", "read_sweep", "sweep_report", "add_sweep_parser", "SWEEP_CSV", "STATUSES"]
@@ -162,13 +162,7 @@ class SweepResult:
 # --------------------------------------------------------------------------- grid
 def _value(text: str):
     """A grid value from text: int, else float, else the stripped text (enumerations)."""
-    text = text.strip()
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return text
+    return number_or_text(text.strip())
 
 
 def _linspace(text: str, rhs: str) -> tuple[float, ...]:
@@ -464,7 +458,9 @@ def _simulate_point(spec: SweepSpec, point: dict, run_dir: Path) -> dict:
                            sets=[*spec.sets, *_set_texts(point)])
     if run_dir.exists():
         shutil.rmtree(run_dir)
-    result = simulate(system, RunOptions(out_dir=run_dir, record=spec.record),
+    # format_child=False: every core already runs a worker; a formatter process per file
+    # would only add its start-up (about 20 ms of CPU) to each point
+    result = simulate(system, RunOptions(out_dir=run_dir, record=spec.record, format_child=False),
                       slave_factory=_cached_slave)
     summary = result.summary(system)
     row = {"status": result.status, **_error_columns(result.error), **_summary_columns(summary)}

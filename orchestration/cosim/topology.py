@@ -47,7 +47,7 @@ from .system import (Bond, Component, Connection, Experiment, OutputSpec, Passiv
 
 __all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
-           "SCHEMA_VERSION_URI", "did_you_mean"]
+           "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text"]
 
 #: Master algorithms the loader accepts (``experiment.algorithm``).
 ALGORITHMS: tuple[str, ...] = ("gauss-seidel", "jacobi")
@@ -407,14 +407,19 @@ def _convert(var, value: Any, from_text: bool) -> tuple[Any, str | None]:
     return None, f"has type {kind}, which cosim cannot set"
 
 
+def number_or_text(text: str) -> int | float | str:
+    """``text`` as an int, else a float, else unchanged (an enumeration or string value)."""
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
 def _from_text(kind: str, text: str) -> Any:
     if kind in ("Real", "Integer", "Enumeration"):
-        for conv in (int, float):
-            try:
-                return conv(text)
-            except ValueError:
-                pass
-        return text
+        return number_or_text(text)
     if kind == "Boolean":
         return {"true": True, "1": True, "false": False, "0": False}.get(text.strip().lower(), text)
     return text
