@@ -6,7 +6,7 @@ Usage::
 
 Runs ``teleop_foam`` (the probe operator repeats its 4 s cosine stroke for the
 whole run: ``x_ref = depth/2 (1 - cos(2 pi t / period))``) with
-``outputs.interval`` set to the base step (0.5 ms: one ``results.csv`` and
+``outputs.interval`` removed, i.e. the base step (1 ms: one ``results.csv`` and
 ``energy.csv`` row per base step), in a child process, the way ``cosim run``
 does (``simulate`` with recording on). The parent samples the child's
 ``VmRSS`` (``/proc/<pid>/status``, itself and its descendants, e.g. a CSV
@@ -61,7 +61,7 @@ def _topology(stop: float, folder: Path) -> Path:
     from cosim.topology import resolve_topology
     doc = json.loads(resolve_topology("teleop_foam").read_text())
     doc["experiment"]["stop"] = stop
-    doc["outputs"]["interval"] = 0.0005
+    doc["outputs"].pop("interval", None)          # the default: every base step
     path = folder / "teleop_foam_every_step.json"
     path.write_text(json.dumps(doc, indent=1))
     return path
@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     report = json.loads(stdout.strip().splitlines()[-1])
     total = time.perf_counter() - t0
-    print(f"teleop_foam, {stop:g} s simulated, one row per 0.5 ms base step, exit {proc.returncode}"
+    print(f"teleop_foam, {stop:g} s simulated, one row per base step, exit {proc.returncode}"
           f" ({'ok' if report['ok'] else report['error']})")
     print(f"stepping wall time {report['wall_time']:.1f} s (RTF {stop / report['wall_time']:.2f}),"
           f" process total {total:.1f} s")

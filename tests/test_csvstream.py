@@ -6,6 +6,7 @@ import math
 import random
 import struct
 import time
+from pathlib import Path
 
 import pytest
 
@@ -73,12 +74,14 @@ def test_child_and_inline_write_the_same_bytes(tmp_path):
         [x for t, v in rows for x in (t, *v)], 4).splitlines()
 
 
-def test_time_only_rows(tmp_path):
-    s = open_csv_stream(tmp_path / "t.csv", ["time"], child=True)
+@pytest.mark.parametrize("plan", [None, []])
+@pytest.mark.parametrize("child", [False, True])
+def test_time_only_rows(tmp_path, child, plan):
+    s = open_csv_stream(tmp_path / "t.csv", ["time"], child=child, width=1, plan=plan)
     for n in range(5):
         s.write(n * 0.1, ())
     s.close()
-    assert (tmp_path / "t.csv").read_text().split() == ["time", "0", "0.1", "0.2", "0.3", "0.4"]
+    assert (tmp_path / "t.csv").read_text() == "time\n0\n0.1\n0.2\n0.3\n0.4\n"
 
 
 def test_rows_are_on_disk_within_the_flush_interval(tmp_path):
@@ -104,3 +107,45 @@ def test_child_failure_is_an_error_naming_the_file(tmp_path):
         for n in range(20000):           # fills the pipe of the dead child
             s.write(n * 1e-3, (float(n),))
         s.close()
+
+
+def test_energy_row_plan_gives_the_same_bits_as_the_python_values():
+    """The raw row + column plan that EnergyLog streams == BondEnergyObserver.values() bit for bit,
+    for every kind of bond (both side energies, flow side only, effort side only, none)."""
+    from array import array
+    from types import SimpleNamespace
+
+    from cosim._csvformat import compile_plan
+    from cosim.observers import BondEnergyObserver, PassivityObserver
+    from cosim.system import Bond, PassivitySpec, Port, VarRef
+    rng = random.Random(7)
+    refs = [VarRef("c", f"y{i}") for i in range(16)]
+    bus = SimpleNamespace(Y=[rng.uniform(-3, 3) for _ in refs], y_slot={r: i for i, r in enumerate(refs)})
+    sides = [(refs[2], refs[3]), (None, refs[6]), (refs[9], None), (None, None)]
+    bonds = [Bond(f"b{k}", refs[4 * k], refs[4 * k + 1], a, b) for k, (a, b) in enumerate(sides)]
+    bond = BondEnergyObserver(bus, bonds, 1e-3)
+    spec = PassivitySpec("p", (Port(refs[0], refs[1], 1.0), Port(refs[4], refs[5], -1.0)), 0.25)
+    pas = PassivityObserver(spec, bus, 0.25, 1e-3)
+    for n in range(40):
+        bus.Y[:] = [y + rng.gauss(0, 0.1) for y in bus.Y]
+        bond.observe(n, n * 1e-3)
+        pas.observe(n, n * 1e-3)
+        w1, plan1 = bond.raw_columns(1)
+        w2, plan2 = pas.raw_columns(1 + w1)
+        raw = array("d", [n * 1e-3])
+        for part in bond.raw_values() + pas.raw_values():
+            raw.extend(part)
+        assert len(raw) == 1 + w1 + w2
+        got = compile_plan(plan1 + plan2)(raw.tolist())
+        want = bond.values() + pas.values()
+        assert len(got) == len(want) == len(bond.columns()) + len(pas.columns())
+        assert all(_same_bits(g, w) for g, w in zip(got, want)), (n, got, want)
+    assert sum(math.isnan(v) for v in want) == 1 + 1 + 3   # flow-only, effort-only, none
+
+
+def test_bad_plan_is_refused():
+    from cosim._csvformat import compile_plan
+    with pytest.raises(ValueError, match="bad column plan operation"):
+        compile_plan([["v", 1], ["exec", 2]])
+    with pytest.raises(ValueError, match="the column plan has 1 columns, the header 2"):
+        InlineCSVStream(Path("/tmp/never.csv"), ["time", "a", "b"], width=3, plan=[["v", 1]])

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import abc
 import errno
+import json
 import os
 import subprocess
 import sys
@@ -30,7 +31,7 @@ from array import array
 from pathlib import Path
 from typing import Sequence
 
-from ._csvformat import format_rows
+from ._csvformat import compile_plan, format_rows
 
 __all__ = ["CSVStream", "InlineCSVStream", "ChildCSVStream", "open_csv_stream"]
 
@@ -50,12 +51,24 @@ class CSVStream(abc.ABC):
         Column names; the first is ``time``.
     flush_interval : float
         Longest wall time (s) a written row may stay in memory.
+    width, plan : optional
+        Raw rows of ``width`` doubles and the column plan that turns them into
+        the ``len(header) - 1`` columns after the time (:mod:`cosim._csvformat`);
+        default: the rows are the columns.
     """
 
-    def __init__(self, path: Path, header: Sequence[str], flush_interval: float):
+    def __init__(self, path: Path, header: Sequence[str], flush_interval: float,
+                 width: int | None = None, plan: Sequence | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.ncols = len(header)
+        self.width = self.ncols if width is None else int(width)
+        self.plan = None if plan is None or (not plan and self.width == 1) else \
+            [list(op) for op in plan]
+        if self.plan is not None and len(self.plan) != self.ncols - 1:
+            raise ValueError(f"{self.path}: the column plan has {len(self.plan)} columns, the "
+                             f"header {self.ncols - 1} after the time")
+        self._plan_fn = compile_plan(self.plan)
         self.flush_interval = float(flush_interval)
         self.rows = 0
         self.path.write_text(",".join(header) + "\n")
@@ -65,9 +78,20 @@ class CSVStream(abc.ABC):
         self.closed = False
 
     def write(self, t: float, values: Sequence[float]) -> None:
-        """Append the row ``(t, *values)``: time (s), then ``ncols - 1`` values."""
+        """Append the row ``(t, *values)``: time (s), then ``width - 1`` values."""
         self._buf.append(t)
         self._buf.extend(values)
+        self._row_done()
+
+    def write_parts(self, t: float, *parts: Sequence[float]) -> None:
+        """Append the row ``(t, *parts[0], *parts[1], ...)`` (``width`` values in all)."""
+        buf = self._buf
+        buf.append(t)
+        for part in parts:
+            buf.extend(part)
+        self._row_done()
+
+    def _row_done(self) -> None:
         self.rows += 1
         now = perf_counter()
         if now - self._t_flush >= self.flush_interval or len(self._buf) >= self._batch:
@@ -113,20 +137,13 @@ class CSVStream(abc.ABC):
 class InlineCSVStream(CSVStream):
     """Formats in this process (module docstring)."""
 
-    def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1):
-        super().__init__(path, header, flush_interval)
+    def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1,
+                 width: int | None = None, plan: Sequence | None = None):
+        super().__init__(path, header, flush_interval, width, plan)
         self._file = open(self.path, "a", newline="")
 
-    def write(self, t: float, values: Sequence[float]) -> None:
-        if self.flush_interval > 0.0:
-            super().write(t, values)
-            return
-        self._file.write(format_rows((t, *values), self.ncols))   # crash-proof: every row on disk
-        self._file.flush()
-        self.rows += 1
-
     def _emit(self, values: array) -> None:
-        self._file.write(format_rows(values, self.ncols))
+        self._file.write(format_rows(values, self.width, self._plan_fn))
         self._file.flush()
 
     def _end(self) -> None:
@@ -143,10 +160,12 @@ class ChildCSVStream(CSVStream):
         file; nothing is dropped silently).
     """
 
-    def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1):
-        super().__init__(path, header, flush_interval)
+    def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1,
+                 width: int | None = None, plan: Sequence | None = None):
+        super().__init__(path, header, flush_interval, width, plan)
+        args = [str(self.path), str(self.width)] + ([json.dumps(self.plan)] if self.plan else [])
         self._proc = subprocess.Popen(
-            [sys.executable, "-I", "-S", str(_CHILD_SCRIPT), str(self.path), str(self.ncols)],
+            [sys.executable, "-I", "-S", str(_CHILD_SCRIPT), *args],
             stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         self._fd = self._proc.stdin.fileno()
         _widen_pipe(self._fd)
@@ -185,12 +204,13 @@ def _widen_pipe(fd: int) -> None:
 
 
 def open_csv_stream(path: Path, header: Sequence[str], *, child: bool | None = None,
-                    flush_interval: float = 0.1) -> CSVStream:
+                    flush_interval: float = 0.1, width: int | None = None,
+                    plan: Sequence | None = None) -> CSVStream:
     """A :class:`ChildCSVStream` or an :class:`InlineCSVStream`.
 
     Parameters
     ----------
-    path, header
+    path, header, width, plan
         As :class:`CSVStream`.
     child : bool, optional
         Format in a child process; default: when this machine has more than
@@ -201,5 +221,5 @@ def open_csv_stream(path: Path, header: Sequence[str], *, child: bool | None = N
     if child is None:
         child = flush_interval > 0.0 and (os.cpu_count() or 1) > 1
     if child and flush_interval > 0.0:
-        return ChildCSVStream(path, header, flush_interval)
-    return InlineCSVStream(path, header, flush_interval)
+        return ChildCSVStream(path, header, flush_interval, width, plan)
+    return InlineCSVStream(path, header, flush_interval, width, plan)

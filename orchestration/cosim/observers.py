@@ -68,16 +68,19 @@ class _StreamingCSV(Observer):
         and flushes each row inline (crash-proof, slower).
     child : bool, optional
         Format the text in a child process (default: on a multi-core machine).
+    width, plan : optional
+        Raw rows and their column plan (:class:`cosim.csvstream.CSVStream`).
     """
 
     def __init__(self, path: Path, header: Sequence[str], every: int,
-                 flush_interval: float = 0.1, child: bool | None = None):
+                 flush_interval: float = 0.1, child: bool | None = None,
+                 width: int | None = None, plan: Sequence | None = None):
         if every < 1:
             raise ValueError(f"recording interval must be >= 1 base steps, got {every}")
         self.path = Path(path)
         self.every = int(every)
         self._stream = open_csv_stream(self.path, header, child=child,
-                                       flush_interval=flush_interval)
+                                       flush_interval=flush_interval, width=width, plan=plan)
         self.last_n = -1
 
     @property
@@ -164,6 +167,10 @@ class BondEnergyObserver(Observer):
         self._power = [0.0] * len(self.bonds)
         self._e0 = [(0.0, 0.0)] * len(self.bonds)
         self._columns = None
+        present = [slot for pair in self._side for slot in pair if slot is not None]
+        self._side_get = (itemgetter(*present) if len(present) > 1 else
+                          (lambda Y, i=present[0]: (Y[i],)) if present else (lambda Y: ()))
+        self._e0_present: tuple = (0.0,) * len(present)
 
     def observe(self, n: int, t: float) -> None:
         Y, h = self._Y, self.h
@@ -171,6 +178,8 @@ class BondEnergyObserver(Observer):
             self._e0 = [(Y[a] if a is not None else 0.0, Y[b] if b is not None else 0.0)
                         for a, b in self._side]
             self._columns = None           # rebuilt with these e0 by values()
+            self._e0_present = tuple(e for pair, e0 in zip(self._side, self._e0)
+                                     for slot, e in zip(pair, e0) if slot is not None)
         else:
             self.energy = [E + p * h for E, p in zip(self.energy, self._power)]
         self._power = [Y[e] * Y[f] for e, f in self._ef]
@@ -211,6 +220,38 @@ class BondEnergyObserver(Observer):
         for f, E in zip(self._columns, self.energy):
             out += f(Y, E)
         return out
+
+    def raw_columns(self, offset: int) -> tuple[int, list]:
+        """``(width, plan)`` of this observer's part of a raw energy row starting at ``offset``.
+
+        The part holds the side-energy outputs present, their values at t_0,
+        then the bond energies (:meth:`raw_values`); the plan (see
+        :mod:`cosim._csvformat`) makes :meth:`columns` from it with the same
+        operations as :meth:`values`.
+        """
+        present = [(k, side) for k, pair in enumerate(self._side)
+                   for side, slot in enumerate(pair) if slot is not None]
+        where = {key: offset + i for i, key in enumerate(present)}
+        n = len(present)
+        plan = []
+        for k, (a, b) in enumerate(self._side):
+            E = offset + 2 * n + k
+            ea = ["d", where[k, 0], where[k, 0] + n] if a is not None else ["nan"]
+            eb = ["d", where[k, 1], where[k, 1] + n] if b is not None else ["nan"]
+            if a is not None and b is not None:
+                r = ["dd", *eb[1:], *ea[1:]]
+            elif b is not None:
+                r = ["dv", *eb[1:], E]
+            elif a is not None:
+                r = ["vd", E, *ea[1:]]
+            else:
+                r = ["nan"]
+            plan += [["v", E], ea, eb, r]
+        return 2 * n + len(self.bonds), plan
+
+    def raw_values(self) -> tuple:
+        """The parts of :meth:`raw_columns`' row: side outputs, their t_0 values, energies."""
+        return self._side_get(self._Y), self._e0_present, self.energy
 
     def summary(self) -> dict:
         """``{bond: {"energy", "effort_energy", "flow_energy", "residual", ...}}`` (J)."""
@@ -312,6 +353,14 @@ class PassivityObserver(Observer):
     def values(self) -> list[float]:
         return [self.energy, self.margin]
 
+    def raw_columns(self, offset: int) -> tuple[int, list]:
+        """``(width, plan)`` of this observer's raw part (``E``, ``margin``) at ``offset``."""
+        return 2, [["v", offset], ["v", offset + 1]]
+
+    def raw_values(self) -> tuple:
+        """The one part of :meth:`raw_columns`' row."""
+        return ((self.energy, self.margin),)
+
 
 class EnergyLog(_StreamingCSV):
     """Streams the bond and passivity observers' energies to ``energy.csv``.
@@ -322,19 +371,20 @@ class EnergyLog(_StreamingCSV):
     def __init__(self, path: Path, sources: Sequence, every: int = 1,
                  flush_interval: float = 0.1, child: bool | None = None):
         self.sources = tuple(sources)
-        first, *rest = (s.values for s in self.sources)
-
-        def row() -> list[float]:
-            out = first()
-            for values in rest:
-                out += values()
-            return out
-        self._row = row
         header = ["time"] + [c for s in self.sources for c in s.columns()]
-        super().__init__(path, header, every, flush_interval, child)
+        width, plan = 1, []
+        for source in self.sources:      # raw rows; the columns are made where the text is
+            w, ops = source.raw_columns(width)
+            width += w
+            plan += ops
+        self._parts = tuple(s.raw_values for s in self.sources)
+        super().__init__(path, header, every, flush_interval, child, width, plan)
 
     def observe(self, n: int, t: float) -> None:
         if n % self.every:
             return
-        self._stream.write(t, self._row())
+        parts = []
+        for raw in self._parts:
+            parts += raw()
+        self._stream.write_parts(t, *parts)
         self.last_n = n
