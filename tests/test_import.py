@@ -257,3 +257,20 @@ def test_missing_step_asks_for_step_and_energy_file_is_checked(builtin_fmus, tmp
     (p,) = info.value.problems
     assert (p.file, p.path, p.suggestion) == (str(bad), "$.outputs.variables[0]",
                                               "did you mean Foam.f_e?")
+
+
+def test_exported_ssp_runs_here_exactly_like_its_topology(tmp_path):
+    """`cosim export --format ssp` then `cosim run x.ssp`: the org.teleop-cosim annotation keeps the
+    topology's Gauss-Seidel coupling, the SignalSum adds no delay under it, and the energy side file
+    brings the bonds and the passivity check back: results.csv is byte-identical, margins equal."""
+    topo_out, ssp_out = tmp_path / "topology", tmp_path / "ssp"
+    assert main(["run", "teleop_foam", "--stop", "0.3", "-o", str(topo_out), "--no-progress"]) == 0
+    assert main(["export", "teleop_foam", "--format", "ssp", "--stop", "0.3",
+                 "-o", str(tmp_path / "tf.ssp")]) == 0
+    with zipfile.ZipFile(tmp_path / "tf.ssp") as zf:
+        assert 'cosim:MasterAlgorithm name="gauss-seidel"' in zf.read("SystemStructure.ssd").decode()
+    assert main(["run", str(tmp_path / "tf.ssp"), "-o", str(ssp_out), "--no-progress"]) == 0
+    assert (ssp_out / "results.csv").read_bytes() == (topo_out / "results.csv").read_bytes()
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (topo_out, ssp_out))
+    assert b["algorithm"] == "gauss-seidel"
+    assert b["passivity"]["figure5"]["min_margin"] == a["passivity"]["figure5"]["min_margin"]

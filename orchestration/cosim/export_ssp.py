@@ -58,6 +58,10 @@ SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_SSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: Our own annotation (SSP 1.0 section 5: vendor annotations): the topology's master algorithm,
+#: so ``cosim run`` of an exported archive couples as the topology did (libcosim ignores it).
+COSIM_SSP_NS = "urn:teleop-cosim:ssp-annotations"
+COSIM_ANNOTATION = "org.teleop-cosim"
 OSP_ANNOTATION = "com.opensimulationplatform"
 
 
@@ -244,6 +248,7 @@ def ssd_document(system: System, resources: dict[str, str]) -> str:
     _check_connections(system)
     root = ET.Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": SSD_NS, "xmlns:ssc": SSC_NS, "xmlns:ssv": SSV_NS, "xmlns:osp": OSP_SSP_NS,
+        "xmlns:cosim": COSIM_SSP_NS,
         "name": system.name, "version": "1.0"})
     sys_el = ET.SubElement(root, "ssd:System", name=system.name)
     elements = ET.SubElement(sys_el, "ssd:Elements")
@@ -260,6 +265,8 @@ def ssd_document(system: System, resources: dict[str, str]) -> str:
                         type=OSP_ANNOTATION)
     ET.SubElement(ET.SubElement(ann, "osp:Algorithm"), "osp:FixedStepAlgorithm",
                   baseStepSize=_g(ex.step))
+    ours = ET.SubElement(de.find("ssd:Annotations"), "ssc:Annotation", type=COSIM_ANNOTATION)
+    ET.SubElement(ours, "cosim:MasterAlgorithm", name=str(ex.algorithm))
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 

@@ -22,7 +22,9 @@ What is read (SSP 1.0, ``SystemStructure.ssd``)
   ``osp:StepSizeHint value`` per component (its step) and
   ``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize`` in the
   DefaultExperiment (the base step; the algorithm then defaults to
-  ``jacobi``, which is what libcosim's fixed-step master does).
+  ``jacobi``, which is what libcosim's fixed-step master does), unless our own
+  ``org.teleop-cosim`` annotation (written by ``cosim export``) names the
+  topology's algorithm.
 
 Without a base step the step is the smallest ``StepSizeHint`` if every
 component has one, else ``--step`` must give it (a clear error says so);
@@ -57,8 +59,10 @@ SSD_FILE = "SystemStructure.ssd"
 _NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
        "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
        "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-       "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
+       "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+       "cosim": "urn:teleop-cosim:ssp-annotations"}
 _OSP_ANNOTATION = "com.opensimulationplatform"
+_COSIM_ANNOTATION = "org.teleop-cosim"
 _FMU_TYPE = "application/x-fmu-sharedlibrary"
 _VALUE_TAGS = ("Real", "Integer", "Boolean", "String", "Enumeration")
 
@@ -382,7 +386,23 @@ class _Reader:
             self.draft.problem(de_path, "the SSP gives no step size (no osp:FixedStepAlgorithm "
                                "baseStepSize, and not every component has an osp:StepSizeHint)",
                                "pass --step H (s)")
+        ours = self._cosim_algorithm(de)
+        if ours is not None:            # written by `cosim export`: couple as the topology did
+            exp["algorithm"] = ours
+            self.draft.origin("$.experiment.algorithm", f"{de_path}/ssd:Annotations/"
+                              "ssc:Annotation/cosim:MasterAlgorithm/@name")
         self.draft.doc["experiment"] = exp
+
+    @staticmethod
+    def _cosim_algorithm(de: ET.Element | None) -> str | None:
+        if de is None:
+            return None
+        for ann in de.findall("ssd:Annotations/ssc:Annotation", _NS):
+            if ann.get("type") == _COSIM_ANNOTATION:
+                algo = ann.find("cosim:MasterAlgorithm", _NS)
+                if algo is not None and algo.get("name"):
+                    return algo.get("name")
+        return None
 
     def _base_step(self, de: ET.Element | None) -> float | None:
         if de is None:
@@ -425,8 +445,9 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
         Base step (s); rescales the file's steps (ratios kept), required when
         the file has none.
     algorithm : str, optional
-        ``"jacobi"`` or ``"gauss-seidel"`` (default: jacobi with an OSP
-        fixed-step annotation, else gauss-seidel).
+        ``"jacobi"`` or ``"gauss-seidel"`` (default: the ``org.teleop-cosim``
+        annotation's, else jacobi with an OSP fixed-step annotation, else
+        gauss-seidel).
     sets : sequence of str
         ``comp.var=value`` parameter overrides.
     energy : path-like, optional
