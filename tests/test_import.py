@@ -195,8 +195,8 @@ def test_foreign_osp_fixture_runs_here_like_in_libcosim(builtin_fmus, tmp_path):
 
 
 def test_osp_export_reads_back_as_the_same_system(tmp_path):
-    """export_osp -> load_osp: same components, parameters, steps, connections; the
-    exported power bond comes back with its effort and flow."""
+    """export_osp -> load_osp: same components, parameters, steps, connections; every bond and
+    the passivity check come back (the power bond from the XML, the rest from the energy file)."""
     import warnings
     system = figure5_contact()
     with warnings.catch_warnings():
@@ -207,8 +207,12 @@ def test_osp_export_reads_back_as_the_same_system(tmp_path):
     assert {n: (c.parameters, c.step) for n, c in back.components.items()} == \
         {n: (c.parameters, c.step) for n, c in system.components.items()}
     assert sorted(map(repr, back.connections)) == sorted(map(repr, system.connections))
-    assert [(b.name, b.effort, b.flow) for b in back.bonds] == [
-        (b.name, b.effort, b.flow) for b in system.bonds if b.name == "environment"]
+    assert sorted((b.name, b.effort, b.flow) for b in back.bonds) == sorted(
+        (b.name, b.effort, b.flow) for b in system.bonds)
+    assert [(p.name, p.ports, p.e0) for p in back.passivity] == [
+        (p.name, p.ports, p.e0) for p in system.passivity]
+    (tmp_path / "OspSystemStructure.energy.json").unlink()       # the XML alone: the power bond
+    assert [b.name for b in load_osp(config).bonds] == ["environment"]
 
 
 # --------------------------------------------------------------------------- bad input
@@ -274,3 +278,19 @@ def test_exported_ssp_runs_here_exactly_like_its_topology(tmp_path):
     a, b = (json.loads((d / "summary.json").read_text()) for d in (topo_out, ssp_out))
     assert b["algorithm"] == "gauss-seidel"
     assert b["passivity"]["figure5"]["min_margin"] == a["passivity"]["figure5"]["min_margin"]
+
+
+def test_exported_osp_folder_runs_here_with_its_passivity_check(tmp_path):
+    """`cosim export --format osp` writes OspSystemStructure.energy.json; `cosim run DIR` reads it
+    back: the same passivity entry and bonds, run with Jacobi (libcosim's fixedStep), which equals
+    `cosim run teleop_foam --algorithm jacobi` byte for byte."""
+    osp, jac = tmp_path / "osp", tmp_path / "jacobi"
+    assert main(["export", "teleop_foam", "--format", "osp", "--stop", "0.3", "-o", str(osp)]) == 0
+    assert (osp / "OspSystemStructure.energy.json").is_file()
+    assert main(["run", str(osp), "-o", str(tmp_path / "run"), "--no-progress"]) == 0
+    assert main(["run", "teleop_foam", "--stop", "0.3", "--algorithm", "jacobi", "-o", str(jac),
+                 "--no-progress"]) == 0
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (jac, tmp_path / "run"))
+    assert b["algorithm"] == "jacobi" and set(b["bonds"]) == set(a["bonds"])
+    assert b["passivity"]["figure5"]["min_margin"] == a["passivity"]["figure5"]["min_margin"]
+    assert (tmp_path / "run" / "results.csv").read_bytes() == (jac / "results.csv").read_bytes()

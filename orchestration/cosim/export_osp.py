@@ -35,6 +35,7 @@ Jacobi-type, multirate master).
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import warnings
 import xml.etree.ElementTree as ET
@@ -334,7 +335,9 @@ def export_osp(system: System, out_dir: str | Path, *, copy_fmus: bool = True,
     Returns
     -------
     Path
-        The written ``OspSystemStructure.xml``.
+        The written ``OspSystemStructure.xml``; beside it
+        ``OspSystemStructure.energy.json`` holds the bonds, passivity checks and
+        outputs (what OSP cannot say), which ``cosim run DIR`` reads back.
 
     Raises
     ------
@@ -355,6 +358,11 @@ def export_osp(system: System, out_dir: str | Path, *, copy_fmus: bool = True,
         warnings.warn(OspExportWarning(msg), stacklevel=2)
     path = out / CONFIG_NAME
     path.write_text(text, encoding="utf-8")
+    from .export_ssp import energy_document
+    energy = energy_document(system)
+    if energy:       # what OSP cannot say; `cosim run DIR` reads it back (cosim.import_common)
+        side = out / (Path(CONFIG_NAME).stem + ".energy.json")
+        side.write_text(json.dumps(energy, indent=2) + "\n", encoding="utf-8")
     return path
 
 
