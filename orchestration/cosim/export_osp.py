@@ -368,8 +368,9 @@ def export_osp(system: System, out_dir: str | Path, *, copy_fmus: bool = True,
 
 # --------------------------------------------------------------------------- CLI
 def add_export_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``cosim export TOPOLOGY --format osp -o DIR`` to a subparsers object."""
-    p = subparsers.add_parser("export", help="export a topology for other FMI tools (OSP)")
+    """Add ``cosim export TOPOLOGY --format osp|ssp|fmu -o OUT`` to a subparsers object."""
+    p = subparsers.add_parser(
+        "export", help="export a topology for other FMI tools (OSP, SSP, one network FMU)")
     p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
     p.add_argument("--format", choices=["osp", "ssp", "fmu"], default="osp",
                    help="osp: OspSystemStructure.xml + FMUs in a folder (libcosim); "
