@@ -101,12 +101,33 @@ def test_rows_are_on_disk_within_the_flush_interval(tmp_path):
 
 def test_child_failure_is_an_error_naming_the_file(tmp_path):
     s = ChildCSVStream(tmp_path / "x.csv", ["time", "y"], flush_interval=0.0)
-    s._proc.kill()
-    s._proc.wait()
-    with pytest.raises(OSError, match="x.csv"):
-        for n in range(20000):           # fills the pipe of the dead child
+    s._formatter.proc.kill()
+    s._formatter.proc.wait()
+    with pytest.raises(OSError, match=r"the CSV formatter process ended \(exit -9\).*x\.csv"):
+        for n in range(20000):           # the first hand-off meets the dead child
             s.write(n * 1e-3, (float(n),))
         s.close()
+    t = ChildCSVStream(tmp_path / "y.csv", ["time", "y"])   # a new formatter takes over
+    t.write(0.0, (1.0,))
+    t.close()
+    assert (tmp_path / "y.csv").read_text() == "time,y\n0,1.0\n"
+
+
+def test_one_formatter_serves_interleaved_files_and_survives_runs(tmp_path):
+    """Several files through the process's one formatter child, interleaved, closed in any order."""
+    streams = [ChildCSVStream(tmp_path / f"{k}.csv", ["time", "a"], flush_interval=0.0)
+               for k in range(3)]
+    assert len({id(s._formatter) for s in streams}) == 1
+    for n in range(300):
+        for k, s in enumerate(streams):
+            s.write(n * 1e-3, (float(k * 1000 + n),))
+    for s in streams:
+        s.end_writing()
+    for s in reversed(streams):
+        s.close()
+    for k in range(3):
+        lines = (tmp_path / f"{k}.csv").read_text().splitlines()
+        assert len(lines) == 301 and lines[-1] == f"0.299,{float(k * 1000 + 299)!r}"
 
 
 def test_energy_row_plan_gives_the_same_bits_as_the_python_values():

@@ -522,13 +522,13 @@ def test_recording_failure_mid_run_fails_the_run_and_keeps_earlier_rows(tmp_path
         real_emit(self, values)
         kills["n"] += 1
         if kills["n"] == 1 and self.path.name == "results.csv":
-            self._proc.stdin.close()           # the child sees EOF, writes what it has, exits
-            self._proc.wait()
-            self._fd = os.open(os.devnull, os.O_RDONLY)   # next write fails like a broken pipe
+            self._formatter.proc.stdin.close()  # the formatter ends after the first hand-off
+            self._formatter.proc.wait()          # (it formats what it got, then exits)
 
     monkeypatch.setattr(csvstream.ChildCSVStream, "_emit", emit_then_kill)
     monkeypatch.setattr(csvstream, "_BATCH_VALUES", 200)
-    res = run_mock(sy, {"clk": clock_slave("clk")}, tmp_path, format_child=True)
+    with pytest.warns(UserWarning, match="could not finish the file"):
+        res = run_mock(sy, {"clk": clock_slave("clk")}, tmp_path, format_child=True)
     assert res.status == "failed" and isinstance(res.error, RecordingError)
     assert 0.0 < res.error.time < 2.0 and res.error.path.endswith("results.csv")
     header, data = read_csv(tmp_path / "results.csv")

@@ -26,16 +26,25 @@ same order, as the Python they replace, so the values are the same bits)::
 
 No plan: the columns are ``raw[1:]``.
 
-Child protocol: ``python -I -S _csvformat.py PATH WIDTH [PLAN_JSON]``; the
-parent writes raw rows as native ``float64`` (``array('d')`` bytes, ``WIDTH``
-values a row, whole rows only) to the child's stdin; the child appends their
-text to ``PATH`` and flushes after every chunk it reads; at end of input it
-flushes, closes and exits 0.
+Child protocol: ``python -I -S _csvformat.py``: one formatter process serves
+any number of files. The parent writes frames ``<I stream, <B kind, <I n``
+followed by ``n`` payload bytes to the child's stdin:
+
+* kind 0, open: payload JSON ``{"path", "width", "plan"}``; the file (its
+  header already written) is opened for appending;
+* kind 1, rows: whole raw rows as native ``float64`` bytes; their text is
+  appended and the file flushed;
+* kind 2, close: the file is closed and the child answers on its stdout with
+  ``<I stream, <I m`` and ``m`` bytes of error text (``m = 0``: the file is
+  complete).
+
+At end of input the child closes what is open and exits 0.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 import sys
 from array import array
 
@@ -91,28 +100,62 @@ def format_rows(values, width: int, plan=None) -> str:
     return "".join(parts)
 
 
-def _serve(path: str, width: int, plan=None) -> int:
-    """Child main loop: stdin bytes -> appended CSV text (module docstring)."""
-    row_bytes = 8 * width
-    stdin = sys.stdin.buffer
-    pending = b""
-    with open(path, "a", newline="") as out:
-        while True:
-            chunk = stdin.read1(1 << 20)
-            if not chunk:
-                break
-            data = pending + chunk
-            whole = len(data) - len(data) % row_bytes
-            pending = data[whole:]
-            if whole:
-                out.write(format_rows(array("d", data[:whole]), width, plan))
-                out.flush()
-    return 0 if not pending else 1
+FRAME = struct.Struct("<IBI")
+ACK = struct.Struct("<II")
+
+
+class _File:
+    """One open output of the child: file, raw width, compiled plan."""
+
+    def __init__(self, spec: dict):
+        self.width = int(spec["width"])
+        self.plan = compile_plan(spec.get("plan"))
+        self.out = open(spec["path"], "a", newline="")
+
+    def rows(self, data: bytes) -> None:
+        self.out.write(format_rows(array("d", data), self.width, self.plan))
+        self.out.flush()
+
+
+def _read(stream, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = stream.read(n - len(data))
+        if not chunk:
+            raise EOFError
+        data += chunk
+    return data
+
+
+def _serve() -> int:
+    """Child main loop: frames on stdin -> CSV files (module docstring)."""
+    import json
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    files: dict[int, _File] = {}
+    while True:
+        try:
+            sid, kind, n = FRAME.unpack(_read(stdin, FRAME.size))
+            payload = _read(stdin, n)
+        except EOFError:
+            break
+        if kind == 0:
+            files[sid] = _File(json.loads(payload))
+        elif kind == 1:
+            files[sid].rows(payload)
+        else:
+            error = b""
+            try:
+                files.pop(sid).out.close()
+            except (KeyError, OSError) as exc:
+                error = repr(exc).encode()
+            stdout.write(ACK.pack(sid, len(error)) + error)
+            stdout.flush()
+    for f in files.values():
+        f.out.close()
+    return 0
 
 
 if __name__ == "__main__":  # pragma: no cover - exercised through cosim.csvstream
-    import json
-    code = _serve(sys.argv[1], int(sys.argv[2]),
-                  compile_plan(json.loads(sys.argv[3])) if len(sys.argv) > 3 else None)
+    code = _serve()
     sys.stdout.flush()
-    os._exit(code)          # the file is closed: skip the interpreter's teardown
+    os._exit(code)          # every file is closed: skip the interpreter's teardown

@@ -31,7 +31,7 @@ from array import array
 from pathlib import Path
 from typing import Sequence
 
-from ._csvformat import compile_plan, format_rows
+from ._csvformat import ACK, FRAME, compile_plan, format_rows
 
 __all__ = ["CSVStream", "InlineCSVStream", "ChildCSVStream", "open_csv_stream"]
 
@@ -150,8 +150,65 @@ class InlineCSVStream(CSVStream):
         self._file.close()
 
 
+class _Formatter:
+    """The one formatter child of this process, shared by every :class:`ChildCSVStream`.
+
+    One process for all files keeps this process plus one formatter on a
+    2-core machine (a child per file made three runnable processes at every
+    hand-off, which cost the stepping loop about 6 %); it is started on first
+    use, kept for later runs, and replaced after a fork or a death.
+    """
+
+    _current: "_Formatter | None" = None
+
+    def __init__(self):
+        self.pid = os.getpid()
+        self.proc = subprocess.Popen([sys.executable, "-I", "-S", str(_CHILD_SCRIPT)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE)
+        self.fd = self.proc.stdin.fileno()
+        _widen_pipe(self.fd)
+        self.next_id = 1
+        self.acks: dict[int, bytes] = {}
+
+    @classmethod
+    def get(cls) -> "_Formatter":
+        f = cls._current
+        if f is None or f.pid != os.getpid() or f.proc.poll() is not None:
+            f = cls._current = cls()
+        return f
+
+    def send(self, sid: int, kind: int, payload) -> None:
+        data = memoryview(payload).cast("B") if isinstance(payload, array) else memoryview(payload)
+        frame = memoryview(FRAME.pack(sid, kind, len(data)))
+        try:
+            for part in (frame, data):
+                while part:
+                    part = part[os.write(self.fd, part):]
+        except OSError:              # a broken pipe, or its end already closed
+            raise OSError(errno.EPIPE, self.error()) from None
+
+    def wait_closed(self, sid: int) -> bytes:
+        """Block until the child confirms stream ``sid`` closed; its error text (b"" if none)."""
+        out = self.proc.stdout
+        while sid not in self.acks:
+            head = out.read(ACK.size)
+            if len(head) < ACK.size:
+                raise OSError(errno.EIO, self.error())
+            got, n = ACK.unpack(head)
+            self.acks[got] = out.read(n)
+        return self.acks.pop(sid)
+
+    def error(self) -> str:
+        code = self.proc.poll()
+        if code is None:
+            return "the CSV formatter process stopped answering"
+        err = self.proc.stderr.read().decode(errors="replace").strip()
+        return f"the CSV formatter process ended (exit {code}){': ' + err if err else ''}"
+
+
 class ChildCSVStream(CSVStream):
-    """Formats in a child Python fed packed ``float64`` rows (module docstring).
+    """Formats in this process's formatter child, fed packed ``float64`` rows.
 
     Raises
     ------
@@ -163,35 +220,36 @@ class ChildCSVStream(CSVStream):
     def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1,
                  width: int | None = None, plan: Sequence | None = None):
         super().__init__(path, header, flush_interval, width, plan)
-        args = [str(self.path), str(self.width)] + ([json.dumps(self.plan)] if self.plan else [])
-        self._proc = subprocess.Popen(
-            [sys.executable, "-I", "-S", str(_CHILD_SCRIPT), *args],
-            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        self._fd = self._proc.stdin.fileno()
-        _widen_pipe(self._fd)
+        self._formatter = _Formatter.get()
+        self._id = self._formatter.next_id
+        self._formatter.next_id += 1
+        spec = {"path": str(self.path), "width": self.width, "plan": self.plan}
+        self._call(0, json.dumps(spec).encode())
+        self._waiting = False
+
+    def _call(self, kind: int, payload) -> None:
+        try:
+            self._formatter.send(self._id, kind, payload)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
 
     def _emit(self, values: array) -> None:
-        data = memoryview(values).cast("B")
-        try:
-            while data:
-                data = data[os.write(self._fd, data):]
-        except BrokenPipeError:
-            raise OSError(errno.EPIPE, self._child_error()) from None
-
-    def _child_error(self) -> str:
-        err = self._proc.stderr.read().decode(errors="replace").strip() if self._proc.stderr else ""
-        return (f"{self.path}: the CSV formatter process ended early (exit "
-                f"{self._proc.poll()}){': ' + err if err else ''}")
+        self._call(1, values)
 
     def _end(self) -> None:
-        self._proc.stdin.close()
+        self._call(2, b"")
+        self._waiting = True
 
     def _finish(self) -> None:
-        if self._proc.stderr.closed:
+        if not self._waiting:
             return
-        if self._proc.wait() != 0:
-            raise OSError(errno.EIO, self._child_error(), str(self.path))
-        self._proc.stderr.close()
+        self._waiting = False
+        try:
+            error = self._formatter.wait_closed(self._id)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
+        if error:
+            raise OSError(errno.EIO, error.decode(errors="replace"), str(self.path))
 
 
 def _widen_pipe(fd: int) -> None:

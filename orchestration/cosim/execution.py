@@ -314,7 +314,7 @@ class _Run:
             for r in self.recorders:
                 r.close()      # inside the timed loop: the files are complete when it returns
         except OSError as exc:
-            raise RecordingError(getattr(exc, "filename", None) or self.out, t, str(exc)) from exc
+            raise RecordingError(exc.filename or self.out, t, exc.strerror or str(exc)) from exc
         finally:
             if bar is not None:
                 bar.close()
@@ -325,7 +325,7 @@ class _Run:
             try:
                 r.close()      # a no-op unless the loop ended early
             except OSError as exc:
-                warnings.warn(f"{r.path}: could not finish the file: {exc}"
+                warnings.warn(f"{r.path}: could not finish the file: {exc.strerror or exc}"
                               + (f" (after the run failed: {error})" if error else ""))
         bad = {}
         if isinstance(error, FMUError):
