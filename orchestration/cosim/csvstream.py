@@ -112,10 +112,10 @@ class CSVStream(abc.ABC):
         """Send whole rows on (to the file or the formatter)."""
 
     def end_writing(self) -> None:
-        """Flush and say no more rows come (a child formats the rest meanwhile); idempotent.
+        """Flush and say no more rows come (the formatter goes on meanwhile); idempotent.
 
         Closing several streams is quicker as ``end_writing()`` on all, then
-        :meth:`close` on all: their children finish side by side.
+        :meth:`close` on all: the formatter finishes them while nobody waits.
         """
         if not self.closed:
             self.closed = True
