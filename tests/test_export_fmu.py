@@ -259,6 +259,22 @@ def test_cli_exports_and_reports_bad_output_name(tmp_path, capsys):
     bad = parser.parse_args(["export", "figure5", "--format", "fmu", "-o", str(tmp_path / "N.zip")])
     assert run_export(bad) == 2
     assert "must end in '.fmu'" in capsys.readouterr().err
+    more = parser.parse_args(["export", "figure5", "--format", "fmu", "-o", str(tmp_path / "E.fmu"),
+                              "--stop", "0.01", "--expose", "joint.E_diss"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FmuExportWarning)
+        assert run_export(more) == 0
+    from fmpy import read_model_description
+    outputs = {v.name for v in read_model_description(str(tmp_path / "E.fmu")).modelVariables
+               if v.causality == "output"}
+    assert "joint.E_diss" in outputs and "joint.E_diss" not in {
+        v.name for v in read_model_description(str(tmp_path / "N.fmu")).modelVariables}
+    typo = parser.parse_args(["export", "figure5", "--format", "fmu", "-o", str(tmp_path / "T.fmu"),
+                              "--expose", "joint.E_dis"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FmuExportWarning)
+        assert run_export(typo) == 2
+    assert "did you mean 'E_diss'" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- semantics gap

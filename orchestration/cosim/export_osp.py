@@ -383,6 +383,9 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--ecco", action="store_true",
                    help="osp: use libcosim's ECCO algorithm (energy-based step control over the "
                         "exported power bonds; initial step = the base step)")
+    p.add_argument("--expose", action="append", default=[], metavar="COMP.VAR",
+                   help="fmu: also expose this member variable as an output (repeatable); the "
+                        "recorded outputs, free inputs and all parameters are exposed anyway")
     p.add_argument("--stop", type=float, metavar="T", help="stop time (s)")
     p.add_argument("--step", type=float, metavar="H", help="base step (s)")
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
@@ -402,7 +405,7 @@ def run_export(args) -> int:
             path = export_ssp(system, args.output)
         elif args.format == "fmu":
             from .export_fmu import export_fmu
-            path = export_fmu(system, args.output)
+            path = export_fmu(system, args.output, expose=args.expose)
         else:
             ecco = None
             if args.ecco:
