@@ -166,7 +166,6 @@ class BondEnergyObserver(Observer):
         self.energy = [0.0] * len(self.bonds)
         self._power = [0.0] * len(self.bonds)
         self._e0 = [(0.0, 0.0)] * len(self.bonds)
-        self._columns = None
         present = [slot for pair in self._side for slot in pair if slot is not None]
         self._side_get = (itemgetter(*present) if len(present) > 1 else
                           (lambda Y, i=present[0]: (Y[i],)) if present else (lambda Y: ()))
@@ -177,7 +176,6 @@ class BondEnergyObserver(Observer):
         if n == 0:
             self._e0 = [(Y[a] if a is not None else 0.0, Y[b] if b is not None else 0.0)
                         for a, b in self._side]
-            self._columns = None           # rebuilt with these e0 by values()
             self._e0_present = tuple(e for pair, e0 in zip(self._side, self._e0)
                                      for slot, e in zip(pair, e0) if slot is not None)
         else:
@@ -211,14 +209,20 @@ class BondEnergyObserver(Observer):
         return cols
 
     def values(self) -> list[float]:
-        """Current values of :meth:`columns` (nan where undefined)."""
-        if self._columns is None:
-            self._columns = tuple(_bond_columns(a, b, e0a, e0b)
-                                  for (a, b), (e0a, e0b) in zip(self._side, self._e0))
-        Y = self._Y
-        out: list[float] = []
-        for f, E in zip(self._columns, self.energy):
-            out += f(Y, E)
+        """Current values of :meth:`columns` (nan where undefined).
+
+        The reference reading of the columns; ``energy.csv`` gets the same
+        bits from :meth:`raw_columns`' plan (tests/test_csvstream.py).
+        """
+        out = []
+        Y, nan = self._Y, math.nan
+        for k, (a, b) in enumerate(self._side):
+            E = self.energy[k]
+            ea = Y[a] - self._e0[k][0] if a is not None else nan
+            eb = Y[b] - self._e0[k][1] if b is not None else nan
+            r = (eb - ea if a is not None and b is not None else eb - E if b is not None
+                 else E - ea if a is not None else nan)
+            out += (E, ea, eb, r)
         return out
 
     def raw_columns(self, offset: int) -> tuple[int, list]:
@@ -264,29 +268,6 @@ class BondEnergyObserver(Observer):
                            "effort_energy_variable": str(b.effort_energy) if b.effort_energy else None,
                            "flow_energy_variable": str(b.flow_energy) if b.flow_energy else None}
         return res
-
-
-def _bond_columns(a, b, e0a: float, e0b: float):
-    """``f(Y, E) -> (energy, effort_energy, flow_energy, residual)`` of one bond (J): the
-    side energies since t_0 from bus slots ``a``/``b`` (None: that side has none), the
-    residual by :meth:`BondEnergyObserver.residual`'s rule (nan where undefined)."""
-    nan = math.nan
-    if a is not None and b is not None:
-        def both(Y, E):
-            ea, eb = Y[a] - e0a, Y[b] - e0b
-            return (E, ea, eb, eb - ea)
-        return both
-    if b is not None:
-        def flow_side(Y, E):
-            eb = Y[b] - e0b
-            return (E, nan, eb, eb - E)
-        return flow_side
-    if a is not None:
-        def effort_side(Y, E):
-            ea = Y[a] - e0a
-            return (E, ea, nan, E - ea)
-        return effort_side
-    return lambda Y, E: (E, nan, nan, nan)
 
 
 class PassivityObserver(Observer):
