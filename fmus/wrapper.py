@@ -26,13 +26,16 @@ Life cycle (FMI 2.0 co-simulation, as pythonfmu 0.7 drives it):
   naming the input, so no NaN ever reaches an output;
 * ``fmi2DoStep`` steps the model over the communication interval (inputs
   held, zero-order hold) and checks that the outputs are finite;
-* ``fmi2GetReal``/``fmi2SetReal`` take a fast path: pythonfmu's default
-  looks every value reference up, type-checks it and calls one lambda per
-  variable; here each distinct list of value references a master uses
-  (usually one per direction) is compiled once into one accessor (an
-  ``operator.attrgetter`` over the model's outputs, or a tuple of setters)
-  and reused, with the same values and the same ``TypeError`` for a
-  non-Real reference (see ``docs/performance.md``);
+* ``fmi2GetReal``/``fmi2SetReal`` take a fast path (issue 8; pythonfmu's
+  default looks every value reference up, type-checks it and calls one
+  lambda per variable): each distinct list of value references a master
+  uses (usually one per direction) is compiled once and reused. A set of
+  inputs is one call of the model's bulk writer (``Block.input_writer``,
+  all values checked finite at once); ``fmi2DoStep`` reads all outputs in
+  one call (``Block.output_reader``), checks them with one sum and keeps
+  the tuple, from which ``fmi2GetReal`` picks its values until the next
+  set or step. Same values and the same ``TypeError`` for a non-Real
+  reference as the default (see ``docs/performance.md``);
 * ``fmi2GetFMUstate``/``fmi2SetFMUstate`` save/restore the model's complete
   private state (``Block.get_state``/``set_state``) with the held inputs;
   serialisation uses pickle (the bytes stay with the master that made them).
@@ -50,7 +53,7 @@ import os
 import pickle
 import sys
 from dataclasses import MISSING, dataclass, fields
-from operator import attrgetter
+from operator import itemgetter
 from typing import Any, Callable, ClassVar, Mapping
 from xml.etree.ElementTree import Element, SubElement
 
@@ -241,17 +244,22 @@ class BlockSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._values: dict[str, Any] = {p.name: p.start for p in self.parameters}
         self._start_time = 0.0
-        self._bad_inputs: dict[str, float] = {}
-        self._model = self.build_model(dict(self._values))
-        self._inputs: dict[str, float] = {n: self._model.input(n) for n in self.model_class.input_names}
-        self._outputs: tuple[tuple[str, Callable[[], float]], ...] = tuple(
-            (name, self._output_getter(name)) for name in self.model_class.output_names)
+        self._bad_inputs: dict[str, float] = {}    # non-finite inputs held back from the model
+        self._readers: dict[tuple[int, ...], tuple] = {}
+        self._writers: dict[tuple[int, ...], tuple] = {}
+        self._input_setters: dict[str, Callable[[float], None]] = {}
+        self._bind(self.build_model(dict(self._values)))
         self._register_ports()
         self._register_parameters()
-        self._all_outputs = attrgetter(*self.model_class.output_names) \
-            if len(self.model_class.output_names) > 1 else None
-        self._readers: dict[tuple[int, ...], Callable[[], list]] = {}
-        self._writers: dict[tuple[int, ...], Callable[[Any], None]] = {}
+
+    def _bind(self, model) -> None:
+        """Make ``model`` the wrapped one: bound methods for the hot path, caches dropped."""
+        self._model = model
+        self._step = model.stepper()
+        self._all_outputs = model.output_reader(self.model_class.output_names)
+        self._out_cache: tuple | None = None    # all outputs, valid until the next set/step
+        self._readers.clear()
+        self._writers.clear()
 
     # -- declaration -------------------------------------------------------
     #: An FMU parameter that is a keyword of the model's constructor rather
@@ -284,12 +292,12 @@ class BlockSlave(Fmi2Slave):
                 name, unit=unit, description=text, causality=Fmi2Causality.input,
                 variability=Fmi2Variability.continuous,
                 getter=self._input_getter(name), setter=self._input_setter(name)))
-        for name, getter in self._outputs:
+        for name in self.model_class.output_names:
             unit, text = self._port_meta(name)
             self.register_variable(RealWithUnit(
                 name, unit=unit, description=text, causality=Fmi2Causality.output,
                 variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
-                getter=getter))
+                getter=self._output_getter(name)))
 
     def _register_parameters(self) -> None:
         for spec in self.parameters:
@@ -302,20 +310,20 @@ class BlockSlave(Fmi2Slave):
                 self.register_variable(RealWithUnit(spec.name, unit=spec.unit, **common))
 
     def _input_getter(self, name: str) -> Callable[[], float]:
-        inputs = self._inputs
-        return lambda: inputs[name]
+        bad = self._bad_inputs
+        return lambda: bad[name] if name in bad else self._model.input(name)
 
     def _input_setter(self, name: str) -> Callable[[float], None]:
-        inputs, bad = self._inputs, self._bad_inputs
+        bad = self._bad_inputs
 
         def setter(value: float) -> None:
-            inputs[name] = value
             if _finite(value):
                 self._model.set_input(name, value)
-                if bad:
-                    bad.pop(name, None)
+                bad.pop(name, None)
             else:
                 bad[name] = value
+            self._out_cache = None
+        self._input_setters[name] = setter
         return setter
 
     def _output_getter(self, name: str) -> Callable[[], float]:
@@ -344,23 +352,38 @@ class BlockSlave(Fmi2Slave):
             raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
         return var
 
-    def _compile_reader(self, vrs: tuple[int, ...]) -> Callable[[], list]:
-        """One callable returning the values of ``vrs`` (floats, in order)."""
-        variables = [self._real_var(vr) for vr in vrs]
-        outputs = set(self.model_class.output_names)
-        if vrs and all(v.causality == Fmi2Causality.output and v.name in outputs
-                       for v in variables):
-            names = [v.name for v in variables]
-            if len(names) == 1:
-                name = names[0]
-                return lambda: [float(getattr(self._model, name))]
-            get = attrgetter(*names)
-            return lambda: list(map(float, get(self._model)))
-        getters = tuple(v.getter for v in variables)
-        return lambda: [float(g()) for g in getters]
+    def _compile_reader(self, vrs: tuple[int, ...]) -> tuple[Callable | None, Callable | None]:
+        """How :meth:`get_real` reads ``vrs``: ``(pick, None)`` or ``(None, reader)``.
 
-    def _compile_writer(self, vrs: tuple[int, ...]) -> Callable[[Any], None]:
-        """One callable setting ``vrs`` from a sequence of values (in order)."""
+        Outputs only: ``pick`` (an ``itemgetter`` of indices or of a slice)
+        takes them from the tuple of all outputs, which :meth:`do_step`
+        computes and checks once per step (and :meth:`_refresh_outputs`
+        again only after a new input). Anything else: ``reader()`` calls the
+        variables' getters.
+        """
+        variables = [self._real_var(vr) for vr in vrs]
+        position = {name: i for i, name in enumerate(self.model_class.output_names)}
+        if vrs and all(v.causality == Fmi2Causality.output and v.name in position
+                       for v in variables):
+            index = [position[v.name] for v in variables]
+            first = index[0]
+            if index == list(range(first, first + len(index))):
+                return itemgetter(slice(first, first + len(index))), None
+            return itemgetter(*index), None
+        getters = tuple(v.getter for v in variables)
+        return None, lambda: [float(g()) for g in getters]
+
+    def _refresh_outputs(self) -> tuple:
+        self._out_cache = values = self._all_outputs()
+        return values
+
+    def _compile_writer(self, vrs: tuple[int, ...]) -> tuple[Callable[[Any], None], tuple | None]:
+        """How :meth:`set_real` writes ``vrs``: ``(write, names)``.
+
+        Inputs only: ``write`` is the model's bulk writer (every value checked
+        finite at once, ``ValueError`` otherwise) and ``names`` the inputs;
+        anything else: ``write`` calls the variables' setters, ``names`` is None.
+        """
         variables = [self._real_var(vr) for vr in vrs]
         for v in variables:
             if v.setter is None:
@@ -369,45 +392,50 @@ class BlockSlave(Fmi2Slave):
         inputs = set(self.model_class.input_names)
         if all(v.causality == Fmi2Causality.input and v.name in inputs for v in variables):
             names = tuple(v.name for v in variables)
-            held, bad = self._inputs, self._bad_inputs
-
-            def write_inputs(values) -> None:
-                set_input = self._model.set_input
-                for name, value in zip(names, values):
-                    held[name] = value
-                    if value - value == 0.0:          # finite (nan and +-inf give nan)
-                        set_input(name, value)
-                        if bad:
-                            bad.pop(name, None)
-                    else:
-                        bad[name] = value
-            return write_inputs
+            return self._model.input_writer(names), names
         setters = tuple(v.setter for v in variables)
 
         def write(values) -> None:
             for setter, value in zip(setters, values):
                 setter(value)
-        return write
+        return write, None
 
     def get_real(self, vrs):
         """Values of the Real variables ``vrs`` (pythonfmu's ``fmi2GetReal`` hook)."""
         key = tuple(vrs)
-        reader = self._readers.get(key)
-        if reader is None:
-            reader = self._compile_reader(key)
-            if len(self._readers) < self._MAX_CACHED:
-                self._readers[key] = reader
-        return reader()
+        pick, reader = self._readers.get(key) or self._cache(self._readers, key, self._compile_reader)
+        if reader is not None:
+            return reader()
+        return list(pick(self._out_cache or self._refresh_outputs()))
 
     def set_real(self, vrs, values) -> None:
-        """Set the Real variables ``vrs`` (pythonfmu's ``fmi2SetReal`` hook)."""
+        """Set the Real variables ``vrs`` (pythonfmu's ``fmi2SetReal`` hook).
+
+        A non-finite input is held back from the model (the next
+        :meth:`do_step` refuses, naming it); the others are set.
+        """
+        self._out_cache = None
         key = tuple(vrs)
-        writer = self._writers.get(key)
-        if writer is None:
-            writer = self._compile_writer(key)
-            if len(self._writers) < self._MAX_CACHED:
-                self._writers[key] = writer
-        writer(values)
+        write, names = self._writers.get(key) or self._cache(self._writers, key, self._compile_writer)
+        if names is None:
+            write(values)
+            return
+        try:
+            write(values)
+        except ValueError:          # a non-finite value (or an overflowing sum): one by one
+            setters = self._input_setters
+            for name, value in zip(names, values):
+                setters[name](value)
+            return
+        if self._bad_inputs:
+            for name in names:
+                self._bad_inputs.pop(name, None)
+
+    def _cache(self, cache: dict, key: tuple, compile_: Callable) -> Any:
+        entry = compile_(key)
+        if len(cache) < self._MAX_CACHED:
+            cache[key] = entry
+        return entry
 
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 (pythonfmu's signature)
         """modelDescription.xml with a ``UnitDefinitions`` section for the declared units."""
@@ -439,11 +467,11 @@ class BlockSlave(Fmi2Slave):
             raise
 
     def _rebuild(self) -> None:
-        model = self.build_model(dict(self._values))
-        for name, value in self._inputs.items():
-            if _finite(value):
-                model.set_input(name, value)
-        self._model = model
+        model, old = self.build_model(dict(self._values)), self._model
+        for name in self.model_class.input_names:
+            if name not in self._bad_inputs:
+                model.set_input(name, old.input(name))
+        self._bind(model)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._bad_inputs:
@@ -453,17 +481,19 @@ class BlockSlave(Fmi2Slave):
                      f"{name}.", Fmi2Status.error)
             return False
         try:
-            self._model.step(step_size)
+            if not step_size > 0.0:
+                raise ValueError(f"the step size must be > 0, got {step_size}")
+            self._step(step_size)
         except (ValueError, ArithmeticError) as exc:
+            self._out_cache = None
             self.log(f"{self.modelName} instance {self.instance_name!r}: step at t = {current_time} s "
                      f"failed: {exc}", Fmi2Status.error)
             return False
-        if self._all_outputs is not None:
-            total = sum(self._all_outputs(self._model))
-            if total - total == 0.0:   # all finite; nan/inf (or an overflow) -> check one by one
-                return True
-        for name, get in self._outputs:
-            value = get()
+        self._out_cache = values = self._all_outputs()
+        total = sum(values)
+        if total - total == 0.0:   # all finite; nan/inf (or an overflow) -> check one by one
+            return True
+        for name, value in zip(self.model_class.output_names, values):
             if not _finite(value):
                 self.log(f"{self.modelName} instance {self.instance_name!r}: output {name} = {value} "
                          f"after the step at t = {current_time} s", Fmi2Status.error)
@@ -472,19 +502,18 @@ class BlockSlave(Fmi2Slave):
 
     # -- FMU state (fmi2GetFMUstate / fmi2SetFMUstate) ------------------------
     def _get_fmu_state(self) -> dict[str, Any]:
-        return {"values": dict(self._values), "inputs": dict(self._inputs),
-                "bad_inputs": dict(self._bad_inputs), "model": self._model.get_state()}
+        return {"values": dict(self._values), "bad_inputs": dict(self._bad_inputs),
+                "model": self._model.get_state()}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         if state["values"] != self._values:
             self._values.clear()
             self._values.update(state["values"])
-            self._model = self.build_model(dict(self._values))
-        self._inputs.clear()
-        self._inputs.update(state["inputs"])
+            self._bind(self.build_model(dict(self._values)))
         self._bad_inputs.clear()
         self._bad_inputs.update(state["bad_inputs"])
         self._model.set_state(state["model"])
+        self._out_cache = None
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:

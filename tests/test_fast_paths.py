@@ -112,6 +112,40 @@ def test_joint_fast_path_survives_state_round_trip():
     assert _drive(a, rng_a, 100, True) == _drive(b, rng_b, 100, False)
 
 
+def test_joint_one_frame_output_reader_equals_the_properties():
+    """``output_reader(output_names)`` (one frame, inlined) gives every property to the bit
+    along 20 random fast runs; a subset, or a joint off the fast path, uses the default."""
+    for seed in range(20):
+        joint = _random_joint(random.Random(seed))
+        read = joint.output_reader(joint.output_names)
+        rng = random.Random(500 + seed)
+        for _ in range(60):
+            _drive(joint, rng, 1, True)
+            assert [float(v).hex() for v in read()] == \
+                [float(getattr(joint, n)).hex() for n in joint.output_names]
+    lugre = TendonJoint(friction2=LuGre(1e5, 0.0, 0.01, 0.5))
+    lugre.set_input("f_a", 1.5)
+    lugre.step(1e-3)
+    assert lugre.output_reader(lugre.output_names)() == tuple(
+        getattr(lugre, n) for n in lugre.output_names)
+    assert TendonJoint().output_reader(("q2", "E_e"))() == (0.0, 0.0)
+
+
+def test_bulk_input_writer_checks_all_values_and_names():
+    """``Block.input_writer``: one call sets every input; a non-finite value stores
+    nothing and names the inputs; an unknown input fails when the writer is made."""
+    joint = TendonJoint()
+    write = joint.input_writer(("f_e", "f_a"))
+    write([0.25, -1.5])
+    assert (joint.input("f_a"), joint.input("f_e")) == (-1.5, 0.25)
+    for bad in ([float("nan"), 1.0], [1.0, float("inf")], [1e308, 1e308]):
+        with pytest.raises(ValueError, match="f_e"):
+            write(bad)
+        assert (joint.input("f_a"), joint.input("f_e")) == (-1.5, 0.25)
+    with pytest.raises(KeyError, match="f_a, f_e"):
+        joint.input_writer(("f_a", "f_x"))
+
+
 def test_compensator_memo_is_bit_identical_to_fresh_evaluation():
     """Random q (held, repeated, reversing) with reads before and after each commit and a
     state round trip: memoised f_comp, E, sliders equal a fresh evaluation to the bit."""

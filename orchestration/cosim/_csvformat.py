@@ -71,7 +71,18 @@ def compile_plan(plan):
             raise ValueError(f"bad column plan operation {op!r}")
         exprs.append(_OPS[name].format(*idx))
     body = "(" + ", ".join(exprs) + ",)" if exprs else "()"
-    return eval("lambda r: " + body, {"NAN": float("nan")})  # noqa: S307 - built from checked ops
+    env = {"NAN": float("nan"), "FMT": _row_format(len(exprs))}
+    fn = eval("lambda r: " + body, env)  # noqa: S307 - built from checked ops
+    fn.ncols = len(exprs)
+    # the same expressions on row i of a flat list, straight into the row's text
+    at = [_OPS[op[0]].format(*(f"i + {k}" for k in op[1:])) for op in plan]
+    fn.row = eval("lambda r, i: FMT % (" + ", ".join(["r[i]"] + at) + ",)", env)  # noqa: S307
+    return fn
+
+
+def _row_format(ncols: int) -> str:
+    """``%`` format of one row: the time with ``%.15g``, each column with ``%r`` (= ``repr``)."""
+    return "%.15g" + ",%r" * ncols + "\n"
 
 
 def format_rows(values, width: int, plan=None) -> str:
@@ -89,15 +100,13 @@ def format_rows(values, width: int, plan=None) -> str:
     vals = values.tolist() if isinstance(values, array) else list(values)
     if plan is None and width == 1:
         return "".join("%.15g\n" % t for t in vals)
-    parts = []
-    add = parts.append
+    if plan is not None and not getattr(plan, "ncols", 1):      # the time column only
+        return "".join("%.15g\n" % vals[i] for i in range(0, len(vals), width))
     if plan is None:
-        for i in range(0, len(vals), width):
-            add("%.15g," % vals[i] + ",".join(map(repr, vals[i + 1:i + width])) + "\n")
-    else:
-        for i in range(0, len(vals), width):
-            add("%.15g," % vals[i] + ",".join(map(repr, plan(vals[i:i + width]))) + "\n")
-    return "".join(parts)
+        fmt = _row_format(width - 1)
+        return "".join([fmt % tuple(vals[i:i + width]) for i in range(0, len(vals), width)])
+    row = plan.row
+    return "".join([row(vals, i) for i in range(0, len(vals), width)])
 
 
 FRAME = struct.Struct("<IBI")

@@ -62,8 +62,9 @@ the block's inputs at the loop's solution at ``t_{n+1}``.
 
 from __future__ import annotations
 
-import ctypes
 import abc
+import ctypes
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -73,7 +74,8 @@ from .system import Connection, System, VarRef
 
 __all__ = ["Bus", "Unit", "LoopBlock", "MasterAlgorithm", "Jacobi", "GaussSeidel",
            "AlgebraicLoopWarning", "LoopInfo", "make_algorithm", "ALGORITHMS",
-           "step_multiples", "time_grid", "find_algebraic_loops", "component_order"]
+           "step_multiples", "time_grid", "find_algebraic_loops", "component_order",
+           "compile_gauss_seidel"]
 
 DEFAULT_TOLERANCE = 1e-10
 
@@ -653,6 +655,10 @@ class MasterAlgorithm(abc.ABC):
     def step(self, n: int) -> None:
         """Advance the whole system from ``t_n`` to ``t_{n+1}``."""
 
+    def fast_step(self):
+        """The callable ``step(n)`` the time loop uses: :meth:`step` unless specialised."""
+        return self.step
+
     def _feed_and_step(self, u: Unit, n: int, t: float, h: float, Y, U) -> bool:
         """Copy unit ``u``'s inputs from the bus and step it if it is due at step ``n``.
 
@@ -687,8 +693,19 @@ class MasterAlgorithm(abc.ABC):
 
 
 class GaussSeidel(MasterAlgorithm):
-    """Sequential stepping in :attr:`order`; inputs taken just before each step."""
+    """Sequential stepping in :attr:`order`; inputs taken just before each step.
+
+    :meth:`step` is the reference implementation; :meth:`fast_step` is the
+    same sweep generated once per system (:func:`compile_gauss_seidel`).
+    """
     name = "gauss-seidel"
+
+    def fast_step(self):
+        """The specialised ``step(n)`` (:func:`compile_gauss_seidel`), built on first use."""
+        fn = getattr(self, "_fast", None)
+        if fn is None:
+            fn = self._fast = compile_gauss_seidel(self)
+        return fn
 
     def step(self, n: int) -> None:
         t = self.start + n * self.h
@@ -729,6 +746,104 @@ class Jacobi(MasterAlgorithm):
         for u in entries:                 # 3. publish values at t_{n+1}
             if not u.block and (u.m == 1 or u.end == n + 1):
                 u.get_outputs()
+
+
+# --------------------------------------------------------------------------- specialisation
+def _number(x: float, env: dict, name: str) -> str:
+    """Source text of the float ``x``: its repr when that reads back exactly, else a name."""
+    if math.isfinite(x):
+        return repr(float(x))
+    env[name] = x
+    return name
+
+
+def _transfer_source(unit: Unit, k: int, env: dict, pad: str) -> list[str]:
+    """Lines doing :meth:`Unit.transfer` (same operations, same order)."""
+    lines = [f"{pad}U[{ui}] = Y[{yi}]" for ui, yi in unit.copies]
+    for j, (ui, ys, g, o) in enumerate(unit.general):
+        s = "(0.0" + "".join(f" + Y[{yi}]" for yi in ys) + ")"
+        if g == 1.0 and o == 0.0 and str(o) == "0.0":
+            # 1.0 * s and s + 0.0 are s bit for bit: the sum starts at +0.0, so it
+            # is never -0.0 (the one value + 0.0 would change)
+            lines.append(f"{pad}U[{ui}] = {s}")
+            continue
+        lines.append(f"{pad}U[{ui}] = {_number(g, env, f'g{k}_{j}')} * {s} + "
+                     f"{_number(o, env, f'o{k}_{j}')}")
+    return lines
+
+
+def _raw_unit_source(unit: Unit, k: int, raw, env: dict) -> list[str]:
+    """Lines for a Real-only FMU unit: what set_inputs/do_step/get_outputs do, inlined."""
+    c, fset, n_in, vin, pin, fstep, noset, fget, n_out, vout, pout, fail = raw
+    env.update({f"c{k}": c, f"set{k}": fset, f"vin{k}": vin, f"pin{k}": pin,
+                f"dostep{k}": fstep, f"get{k}": fget, f"vout{k}": vout, f"pout{k}": pout,
+                f"fail{k}": fail, f"s{k}": unit.slave, f"u{k}": unit})
+    slow = unit.m != 1
+    pad = "        " if slow else "    "
+    lines = [f"    if n % {unit.m} == 0:"] if slow else []
+    lines += _transfer_source(unit, k, env, pad)
+    if n_in:
+        lines += [f"{pad}st = set{k}(c{k}, vin{k}, {n_in}, pin{k})",
+                  f"{pad}if st > 1:",
+                  f"{pad}    raise fail{k}('fmi2SetReal', st, s{k}.time)"]
+    if slow:                                   # as MasterAlgorithm._step_unit
+        lines += [f"{pad}kk = N - n",
+                  f"{pad}if kk > {unit.m}:",
+                  f"{pad}    kk = {unit.m}",
+                  f"{pad}hk = kk * h"]
+    hk = "hk" if slow else "h"
+    lines += [f"{pad}st = dostep{k}(c{k}, t, {hk}, {noset})",
+              f"{pad}if st > 1:",
+              f"{pad}    raise fail{k}('fmi2DoStep', st, t)",
+              f"{pad}s{k}.time = t + {hk}"]
+    if slow:
+        lines.append(f"{pad}u{k}.end = n + kk")
+    if n_out:
+        lines += [f"{pad}st = get{k}(c{k}, vout{k}, {n_out}, pout{k})",
+                  f"{pad}if st > 1:",
+                  f"{pad}    raise fail{k}('fmi2GetReal', st, s{k}.time)"]
+    return lines
+
+
+def compile_gauss_seidel(alg: "GaussSeidel"):
+    """One generated ``step(n)`` doing exactly what :meth:`GaussSeidel.step` does.
+
+    Every index, value-reference array, bus pointer, ctypes function and FMU
+    handle is bound at generation time, so a macro step makes no attribute
+    look-up and no call beyond the FMI calls themselves: per Real-only FMU
+    unit the copies into ``U``, ``fmi2SetReal``, ``fmi2DoStep``,
+    ``fmi2GetReal`` with the same status checks (the same
+    :class:`~cosim.errors.FMUError` with component, function, status and
+    time), ``slave.time`` and, for a unit of ``m`` base steps, the step cut at
+    ``stop`` and ``Unit.end`` (as :meth:`MasterAlgorithm._step_unit`). Loop
+    blocks and other slaves (Integer/Boolean exchange, test doubles) are
+    called through their general methods. Same floating-point operations in
+    the same order, so the bus values are the same bits.
+    """
+    env: dict = {"start": alg.start, "h": alg.h, "N": alg.n_steps,
+                 "Y": alg.bus.Y, "U": alg.bus.U, "feed": alg._feed_and_step}
+    lines = ["def step(n):", "    t = start + n * h"]
+    for k, u in enumerate(alg.entries):
+        if u.block:
+            env[f"solve{k}"] = u.solve
+            lines.append(f"    solve{k}(Y, U, t, h)")
+            continue
+        raw = getattr(u.slave, "raw_real_calls", None)
+        raw = raw() if raw is not None else None
+        if raw is not None:
+            lines += _raw_unit_source(u, k, raw, env)
+        elif u.fused is not None:
+            env[f"fused{k}"] = u.fused
+            lines += _transfer_source(u, k, env, "    ") + [f"    fused{k}(t, h)"]
+        else:
+            env.update({f"u{k}": u, f"publish{k}": u.get_outputs})
+            lines += [f"    if feed(u{k}, n, t, h, Y, U):", f"        publish{k}()"]
+    source = "\n".join(lines) + "\n"
+    code = compile(source, f"<cosim gauss-seidel step of {alg.system.name}>", "exec")
+    exec(code, env)  # noqa: S102 - generated from the engine's own integer/float plans
+    step = env["step"]
+    step.source = source
+    return step
 
 
 ALGORITHMS = {"jacobi": Jacobi, "gauss-seidel": GaussSeidel, "gauss_seidel": GaussSeidel,

@@ -33,9 +33,10 @@ from typing import Sequence
 
 from ._csvformat import ACK, FRAME, compile_plan, format_rows
 
-__all__ = ["CSVStream", "InlineCSVStream", "ChildCSVStream", "open_csv_stream"]
+__all__ = ["CSVStream", "InlineCSVStream", "ChildCSVStream", "RowBlock", "open_csv_stream"]
 
 _CHILD_SCRIPT = Path(__file__).with_name("_csvformat.py")
+_writev = getattr(os, "writev", None)       # POSIX; elsewhere one write per part
 _BATCH_VALUES = 4096       # values (32 KiB) that make a batch whatever the clock says
 _PIPE_BYTES = 1 << 20      # pipe buffer asked for, so the parent never waits on the child
 
@@ -90,6 +91,14 @@ class CSVStream(abc.ABC):
         for part in parts:
             buf.extend(part)
         self._row_done()
+
+    def write_raw(self, data) -> None:
+        """Append whole raw rows (``k * width`` native ``float64`` values as bytes) and hand
+        every buffered row on now (:class:`RowBlock` decides when)."""
+        self._buf.frombytes(data)
+        self.rows += len(data) // (8 * self.width)
+        self._t_flush = perf_counter()
+        self.flush()
 
     def _row_done(self) -> None:
         self.rows += 1
@@ -182,8 +191,12 @@ class _Formatter:
         data = memoryview(payload).cast("B") if isinstance(payload, array) else memoryview(payload)
         frame = memoryview(FRAME.pack(sid, kind, len(data)))
         try:
+            done = _writev(self.fd, (frame, data)) if _writev else 0   # one call per frame
             for part in (frame, data):
-                while part:
+                skip = min(done, len(part))
+                done -= skip
+                part = part[skip:]
+                while part:                              # the rest of a partial write
                     part = part[os.write(self.fd, part):]
         except OSError:              # a broken pipe, or its end already closed
             raise OSError(errno.EPIPE, self.error()) from None
@@ -250,6 +263,111 @@ class ChildCSVStream(CSVStream):
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
         if error:
             raise OSError(errno.EIO, error.decode(errors="replace"), str(self.path))
+
+
+class RowBlock:
+    """Raw rows ``(t, *source_0, *source_1, ...)`` copied byte for byte from fixed buffers.
+
+    The recording hot path: :meth:`write` stores the time and copies each
+    source (a ctypes ``c_double`` array or an ``array("d")``, never resized)
+    into a preallocated block with one ``memoryview`` slice assignment each,
+    no Python float per value. The same rows go to every attached stream
+    (each makes its own columns with its column plan, :mod:`cosim._csvformat`).
+    Rows are handed on under the :class:`CSVStream` rule: by the first write
+    at least ``flush_interval`` s after the previous hand-off, when the block
+    is full (32 KiB), and by :meth:`flush`.
+
+    Parameters
+    ----------
+    streams : sequence of CSVStream
+        Each with ``width == 1 + sum(len(source))``.
+    sources : sequence of buffers of float64
+    flush_interval : float
+        Longest wall time (s) a row stays in the block; 0 hands on every row.
+
+    Attributes
+    ----------
+    write : callable
+        ``write(t)``: append one row, ``t`` the time (s), the sources as they are now.
+    """
+
+    def __init__(self, streams: Sequence[CSVStream], sources: Sequence, flush_interval: float):
+        views = [memoryview(src).cast("B") for src in sources]
+        self.width = 1 + sum(v.nbytes for v in views) // 8
+        for st in streams:
+            if st.width != self.width:
+                raise ValueError(f"{st.path}: raw width {st.width}, the row block's is {self.width}")
+        self.streams = tuple(streams)
+        self.rows = 0
+        cap = max(1, _BATCH_VALUES // self.width) * self.width       # doubles
+        data = bytearray(8 * cap)
+        B = memoryview(data)
+        D = B.cast("d")
+        spans, at = [], 8
+        for v in views:
+            spans.append((at, at + v.nbytes, v))
+            at += v.nbytes
+        interval = float(flush_interval)
+        width = self.width
+        state = {"k": 0, "t": perf_counter()}     # k: doubles used; t: last hand-off
+        self._state, self._view = state, B
+
+        def hand_on(k: int) -> None:
+            state["k"] = 0
+            self.rows += k // width
+            chunk = B[:8 * k]
+            for st in self.streams:
+                try:
+                    st.write_raw(chunk)
+                except OSError as exc:
+                    raise self._blame(st, exc) from exc
+
+        self._hand_on = hand_on
+        # one generated function: the spans are constants (module docstring of _csvformat:
+        # raw rows are plain doubles; here they are copied, never converted)
+        self._env = {"D": D, "B": B, "state": state, "perf_counter": perf_counter,
+                     "hand_on": hand_on}
+        body = ["    k = state['k']", "    D[k] = t", "    b = 8 * k"]
+        for j, (a, z, v) in enumerate(spans):
+            self._env[f"v{j}"] = v
+            body.append(f"    B[b + {a}:b + {z}] = v{j}")
+        body += [f"    k += {width}",
+                 "    now = perf_counter()",
+                 f"    if k == {cap} or now - state['t'] >= {interval!r}:",
+                 "        state['t'] = now",
+                 "        hand_on(k)",
+                 "    else:",
+                 "        state['k'] = k"]
+        self._body = body
+        self.write = self._generate("write", "t", [])
+
+    def _generate(self, name: str, args: str, head: list):
+        # the spans and sizes are constants of the generated code (no look-up per row)
+        source = "\n".join([f"def {name}({args}):"] + head + self._body) + "\n"
+        env = dict(self._env)
+        exec(compile(source, "<cosim row block>", "exec"), env)  # noqa: S102 - own layout
+        return env[name]
+
+    def observer(self, every: int = 1):
+        """``observe(n, t)``: :meth:`write` at every ``every``-th step ``n`` (one call)."""
+        head = [f"    if n % {int(every)}:", "        return"] if every != 1 else []
+        return self._generate("observe", "n, t", head)
+
+    def _blame(self, stream: CSVStream, exc: OSError) -> OSError:
+        """The error to raise: streams sharing one formatter child fail together when it
+        fails, and that is reported on the block's first file (its rows went first)."""
+        first = self.streams[0]
+        shared = getattr(stream, "_formatter", None)
+        if stream is not first and shared is not None and shared is getattr(first, "_formatter", None):
+            return OSError(exc.errno, exc.strerror, str(first.path))
+        return exc
+
+    def flush(self) -> None:
+        """Hand the rows in the block on to every stream."""
+        k = self._state["k"]
+        if k:
+            self._state["t"] = perf_counter()
+            self._hand_on(k)
 
 
 def _widen_pipe(fd: int) -> None:

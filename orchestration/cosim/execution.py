@@ -5,6 +5,18 @@
 algorithm (:mod:`cosim.algorithms`) moves values and steps, the observers
 (:mod:`cosim.observers`) watch the signal bus and write files.
 
+Hot path
+--------
+Per macro step the loop makes three Python calls: the algorithm's
+:meth:`~cosim.algorithms.MasterAlgorithm.fast_step` (for Gauss-Seidel one
+generated function with every FMI call inlined,
+:func:`~cosim.algorithms.compile_gauss_seidel`), the bond and passivity books
+(:class:`~cosim.observers.EnergyBooks`, one generated function; their state
+is written back into the observers when the loop ends, normally or not), and
+the recording (:class:`~cosim.observers.BlockRecording`: one raw row copied
+as bytes). Each is checked bit for bit against the reference methods in
+tests/test_engine_fast.py.
+
 Errors
 ------
 * :class:`~cosim.errors.ConfigurationError` (bad variable, parameter, step,
@@ -31,7 +43,7 @@ from typing import Callable, Mapping
 
 from .algorithms import Bus, MasterAlgorithm, make_algorithm, step_multiples, time_grid, _multiple
 from .errors import ConfigurationError, CosimError, FMUError, RecordingError
-from .observers import BondEnergyObserver, EnergyLog, PassivityObserver, Recorder
+from .observers import BlockRecording, BondEnergyObserver, EnergyBooks, PassivityObserver
 from .slave import FMUSlave
 from .system import System, VarRef
 
@@ -276,24 +288,26 @@ class _Run:
                for p in sy.passivity]
         self.bond_obs, self.passivity_obs = bond_obs, pas
         self.observers = [bond_obs] + pas
+        self.books = EnergyBooks(bond_obs, pas)
         if opt.record:
             self.out.mkdir(parents=True, exist_ok=True)
-            stream = dict(flush_interval=opt.flush_interval, child=opt.format_child)
-            rec = Recorder(self.out / "results.csv", self.bus, self.recorded, self.every, **stream)
-            log = EnergyLog(self.out / "energy.csv", [bond_obs] + pas, self.every, **stream)
-            self.recorders = [rec, log]
-            self.observers += self.recorders
+            self.recorders = [BlockRecording(self.out, self.bus, self.recorded, self.books,
+                                             self.every, flush_interval=opt.flush_interval,
+                                             child=opt.format_child)]
 
     # -- stepping
     def loop(self, alg: MasterAlgorithm) -> None:
         sy, opt = self.system, self.options
         start, h, N = alg.start, alg.h, alg.n_steps
-        calls = [o.observe for o in self.observers]
-        for f in calls:
-            f(0, start)
+        for o in self.observers:
+            o.observe(0, start)
+        calls = [self.books.start()] + [r.observe for r in self.recorders]
+        for r in self.recorders:      # after the books hold the t_0 state
+            r.observe(0, start)
         bar = _progress_bar(N, opt.progress)
         tick = max(1, N // 200)
-        step = alg.step
+        report = bar is not None or opt.progress_callback is not None
+        step = alg.fast_step()
         t = start
         try:
             for n in range(N):
@@ -303,7 +317,7 @@ class _Run:
                 for f in calls:
                     f(n1, t)
                 self.n_done = n1
-                if n1 % tick == 0:
+                if report and n1 % tick == 0:
                     if bar is not None:
                         bar.update(tick)
                     if opt.progress_callback is not None:
@@ -316,6 +330,7 @@ class _Run:
         except OSError as exc:
             raise RecordingError(exc.filename or self.out, t, exc.strerror or str(exc)) from exc
         finally:
+            self.books.sync()  # the observers' own state, up to the last finished step
             if bar is not None:
                 bar.close()
 

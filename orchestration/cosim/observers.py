@@ -21,21 +21,31 @@ the energy the coupling itself created or destroyed,
 ``residual = dE_flow_side - dE_effort_side`` (J), where ``dE`` is the change
 of the side's energy output since ``t_0``. For a zero-order-hold coupling
 the residual is first order in ``h``.
+
+Reference and hot path
+----------------------
+The observer classes' ``observe`` methods are the plain reference. The
+engine runs the same arithmetic generated once per system:
+:class:`EnergyBooks` (all bonds and passivity checks in one call) and
+:class:`BlockRecording` (``results.csv`` and ``energy.csv`` from one raw row
+of bytes, the columns made by the formatter with the plans of
+:class:`Recorder` / :class:`EnergyLog`), bit for bit the same files.
 """
 
 from __future__ import annotations
 
 import abc
 import math
+from array import array
 from operator import itemgetter
 from pathlib import Path
 from typing import Sequence
 
-from .csvstream import open_csv_stream
+from .csvstream import RowBlock, open_csv_stream
 from .system import Bond, PassivitySpec, VarRef
 
 __all__ = ["Observer", "Recorder", "BondEnergyObserver", "PassivityObserver", "EnergyLog",
-           "csv_value"]
+           "csv_value", "EnergyBooks", "BlockRecording"]
 
 
 def csv_value(x: float) -> str:
@@ -178,9 +188,9 @@ class BondEnergyObserver(Observer):
                         for a, b in self._side]
             self._e0_present = tuple(e for pair, e0 in zip(self._side, self._e0)
                                      for slot, e in zip(pair, e0) if slot is not None)
-        else:
-            self.energy = [E + p * h for E, p in zip(self.energy, self._power)]
-        self._power = [Y[e] * Y[f] for e, f in self._ef]
+        else:       # in place: compile_energy_books holds these two lists
+            self.energy[:] = [E + p * h for E, p in zip(self.energy, self._power)]
+        self._power[:] = [Y[e] * Y[f] for e, f in self._ef]
 
     def side_energies(self, k: int) -> tuple[float | None, float | None]:
         """Change since ``t_0`` of bond ``k``'s effort-side and flow-side energy outputs (J)."""
@@ -341,6 +351,237 @@ class PassivityObserver(Observer):
     def raw_values(self) -> tuple:
         """The one part of :meth:`raw_columns`' row."""
         return ((self.energy, self.margin),)
+
+
+def _num(x: float, env: dict, name: str) -> str:
+    """Source text of ``x``: its repr when that reads back to the same double, else a name."""
+    if math.isfinite(x):
+        return repr(float(x))
+    env[name] = x
+    return name
+
+
+class EnergyBooks:
+    """The bond and passivity observers' per-step work as one generated call on a flat state.
+
+    The state of every book lives in :attr:`W` (an ``array("d")``) while the
+    engine steps: the bond energies, the side-energy outputs' values at
+    ``t_0``, each passivity check's ``E`` and ``margin`` (the recorded part,
+    :attr:`n_recorded` values), then the powers held over the step.
+    :meth:`start` copies the observers' state at ``t_0`` in and returns
+    ``observe(n, t)``, which does for ``n >= 1`` what ``bonds.observe(n, t)``
+    then each ``passivity[k].observe(n, t)`` do: the same floating-point
+    operations in the same order (the module docstring's left Riemann sums;
+    eq. 11's margin), slots, signs, ``h`` and ``e0`` bound at generation time.
+    ``min_margin`` and ``t_min`` stay attributes of the passivity observers.
+    :meth:`sync` writes :attr:`W` back into the observers (their ``energy``,
+    ``margin``, powers), so their :meth:`summary` and ``values`` read as if
+    their own ``observe`` had run (tests/test_engine_fast.py checks the bits).
+
+    Parameters
+    ----------
+    bonds : BondEnergyObserver
+    passivity : sequence of PassivityObserver
+        On the same bus as ``bonds``.
+    """
+
+    def __init__(self, bonds: "BondEnergyObserver", passivity: Sequence["PassivityObserver"]):
+        self.bonds, self.passivity = bonds, tuple(passivity)
+        for p in self.passivity:
+            if p._Y is not bonds._Y:
+                raise ValueError("EnergyBooks: the observers watch different buses")
+        nb = len(bonds.bonds)
+        self._present = [(k, side) for k, pair in enumerate(bonds._side)
+                         for side, slot in enumerate(pair) if slot is not None]
+        npr, npas = len(self._present), len(self.passivity)
+        self.i_energy = 0                        # W[k]: bond k's energy (J)
+        self.i_e0 = nb                           # W[nb + i]: present side output i at t_0 (J)
+        self.i_pas = nb + npr                    # W[i_pas + 2j], +1: check j's E, margin (J)
+        self.n_recorded = nb + npr + 2 * npas
+        self.i_power = self.n_recorded           # bond powers (W), then the checks' powers
+        self.W = array("d", bytes(8 * (self.n_recorded + nb + npas)))
+
+    def start(self):
+        """Load the observers' state (after their ``n = 0`` observation); the ``observe`` call."""
+        b, W = self.bonds, self.W
+        nb = len(b.bonds)
+        for k in range(nb):
+            W[k] = b.energy[k]
+            W[self.i_power + k] = b._power[k]
+        for i, (k, side) in enumerate(self._present):
+            W[self.i_e0 + i] = b._e0[k][side]
+        for j, p in enumerate(self.passivity):
+            W[self.i_pas + 2 * j] = p.energy
+            W[self.i_pas + 2 * j + 1] = p.margin
+            W[self.i_power + nb + j] = p._power
+        return self._compile()
+
+    def _compile(self):
+        """Generate ``observe``: the state in closure cells, each ``Y`` slot read once,
+        the recorded part stored into :attr:`W` after every step."""
+        b, W = self.bonds, self.W
+        nb, P = len(b.bonds), self.i_power
+        env = {"Y": b._Y, "W": W}
+        cells = [f"E{k}" for k in range(nb)] + [f"P{k}" for k in range(nb)]
+        init = [W[k] for k in range(nb)] + [W[P + k] for k in range(nb)]
+        for j, p in enumerate(self.passivity):
+            cells += [f"PE{j}", f"PP{j}", f"MIN{j}", f"TMIN{j}"]
+            init += [W[self.i_pas + 2 * j], W[P + nb + j], p.min_margin, p.t_min]
+        slots = sorted({i for e, f in b._ef for i in (e, f)}
+                       | {i for p in self.passivity for e, f, _ in p._ports for i in (e, f)})
+        body = [f"        y{i} = Y[{i}]" for i in slots]
+        hb = _num(b.h, env, "hb")
+        for k, (e, f) in enumerate(b._ef):
+            body += [f"        E{k} = E{k} + P{k} * {hb}", f"        W[{k}] = E{k}",
+                     f"        P{k} = y{e} * y{f}"]
+        for j, p in enumerate(self.passivity):
+            iE = self.i_pas + 2 * j
+            terms = "".join(f" + {_num(sg, env, f's{j}_{i}')} * y{e} * y{f}"
+                            for i, (e, f, sg) in enumerate(p._ports))
+            body += [f"        PE{j} = PE{j} + PP{j} * {_num(p.h, env, f'h{j}')}",
+                     f"        W[{iE}] = PE{j}",
+                     f"        PP{j} = 0.0{terms}",
+                     f"        m = PE{j} + {_num(p.e0, env, f'e0_{j}')}",
+                     f"        W[{iE + 1}] = m",
+                     f"        if m < MIN{j}:",
+                     f"            MIN{j} = m",
+                     f"            TMIN{j} = t"]
+        names = ", ".join(cells)
+        lines = ["def make(init):", f"    ({names}{',' if cells else ''}) = init" if cells else "    pass",
+                 "    def observe(n, t):"]
+        lines += [f"        nonlocal {names}"] if cells else []
+        lines += body or ["        return None"]
+        lines += ["    def state():", f"        return ({names}{',' if cells else ''})",
+                  "    return observe, state"]
+        source = "\n".join(lines) + "\n"
+        exec(compile(source, "<cosim energy books>", "exec"), env)  # noqa: S102 - own plans
+        fn, self._state = env["make"](tuple(init))
+        fn.source = source
+        return fn
+
+    def sync(self) -> None:
+        """Write the books' state back into the observers (after the last step, or a failure).
+
+        Their ``energy``, ``margin``, powers, ``min_margin`` and ``t_min`` then read as
+        if their own ``observe`` had run up to the same step.
+        """
+        state = getattr(self, "_state", None)
+        if state is None:
+            return
+        b, nb = self.bonds, len(self.bonds.bonds)
+        v = state()
+        b.energy[:] = v[:nb]
+        b._power[:] = v[nb:2 * nb]
+        for j, p in enumerate(self.passivity):
+            p.energy, p._power, p.min_margin, p.t_min = v[2 * nb + 4 * j:2 * nb + 4 * j + 4]
+            p.margin = p.energy + p.e0
+
+    def energy_plan(self, y_base: int, w_base: int) -> list:
+        """Column plan of ``energy.csv`` over a raw row holding ``Y`` at ``y_base`` and the
+        recorded part of :attr:`W` at ``w_base`` (same columns and operations as
+        :class:`EnergyLog`'s plan, :meth:`BondEnergyObserver.raw_columns`)."""
+        b = self.bonds
+        npr = len(self._present)
+        where = {}                      # EnergyLog raw index -> index in this row
+        for i, (k, side) in enumerate(self._present):
+            where[1 + i] = y_base + b._side[k][side]
+            where[1 + npr + i] = w_base + self.i_e0 + i
+        for k in range(len(b.bonds)):
+            where[1 + 2 * npr + k] = w_base + k
+        width, plan = b.raw_columns(1)
+        for j, p in enumerate(self.passivity):
+            w, ops = p.raw_columns(1 + width)
+            where[1 + width] = w_base + self.i_pas + 2 * j
+            where[1 + width + 1] = w_base + self.i_pas + 2 * j + 1
+            width += w
+            plan += ops
+        return [[op[0], *(where[i] for i in op[1:])] for op in plan]
+
+
+class BlockRecording(Observer):
+    """``results.csv`` and ``energy.csv`` from one raw row per recorded step.
+
+    The row is ``(t, *Y, *W[:n_recorded])``: the whole signal bus and the
+    recorded part of the :class:`EnergyBooks` state, copied as bytes
+    (:class:`cosim.csvstream.RowBlock`); each file makes its columns with a
+    column plan, so the values are the same bits :class:`Recorder` and
+    :class:`EnergyLog` write. Same header, ``every``, last point and
+    durability rules as those two.
+
+    Parameters
+    ----------
+    out : Path
+        Folder of the two files.
+    bus : Bus
+    variables : sequence of VarRef
+        The recorded variables (``results.csv`` columns).
+    books : EnergyBooks
+    every : int
+    flush_interval, child
+        As :class:`cosim.csvstream.CSVStream`.
+    """
+
+    def __init__(self, out: Path, bus, variables: Sequence[VarRef], books: EnergyBooks,
+                 every: int = 1, flush_interval: float = 0.1, child: bool | None = None):
+        if every < 1:
+            raise ValueError(f"recording interval must be >= 1 base steps, got {every}")
+        self.every = int(every)
+        self.path = Path(out) / "results.csv"
+        self.energy_path = Path(out) / "energy.csv"
+        ny = len(bus.y_slot)
+        w_rec = memoryview(books.W)[:books.n_recorded]
+        sources = ([bus.Y] if ny else []) + ([w_rec] if books.n_recorded else [])
+        width = 1 + ny + books.n_recorded
+        results = ["time"] + [str(v) for v in variables]
+        energy = ["time"] + [c for o in (books.bonds, *books.passivity) for c in o.columns()]
+        opts = dict(child=child, flush_interval=flush_interval, width=width)
+        self._streams = (
+            open_csv_stream(self.path, results, **opts,
+                            plan=[["v", 1 + bus.y_slot[v]] for v in variables]),
+            open_csv_stream(self.energy_path, energy, **opts,
+                            plan=books.energy_plan(1, 1 + ny)))
+        self._block = RowBlock(self._streams, sources, flush_interval)
+        self.write = self._block.write
+        self.observe = self._block.observer(self.every)   # the per-step call, generated
+        self._finished = False
+
+    @property
+    def rows(self) -> int:
+        """Rows written so far (per file)."""
+        return self._block.rows + self._block._state["k"] // self._block.width
+
+    def observe(self, n: int, t: float) -> None:
+        """Write the row of step ``n`` at every ``every``-th step (replaced per instance by
+        the generated :meth:`cosim.csvstream.RowBlock.observer`)."""
+        if n % self.every == 0:
+            self.write(t)
+
+    def finish(self, n: int, t: float) -> None:
+        """Write the last point ``n`` (once) if the interval skipped it."""
+        if n % self.every and not self._finished:
+            self.write(t)
+        self._finished = True
+
+    def end_writing(self) -> None:
+        """No more rows (the files are completed in the background until :meth:`close`)."""
+        self._block.flush()
+        for s in self._streams:
+            s.end_writing()
+
+    def close(self) -> None:
+        """Hand on what is left and complete both files; idempotent."""
+        try:
+            if not self._streams[0].closed:
+                self._block.flush()
+        finally:
+            errors = []
+            for s in self._streams:
+                try:
+                    s.close()
+                except OSError as exc:
+                    errors.append(exc)
+            if errors:
+                raise errors[0]
 
 
 class EnergyLog(_StreamingCSV):

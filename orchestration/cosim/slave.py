@@ -91,30 +91,10 @@ class SlaveLike(Protocol):
         """One callable ``f(t, h)`` doing :meth:`set_inputs`, :meth:`do_step` and
         :meth:`get_outputs` (same calls, checks and errors) in a single Python
         frame: the master's hot path. None when the slave exchanges Integer or
-        Boolean values (then the three methods are used)."""
-        n_in, vin, pin, ints_in = self._in
-        n_out, vout, pout, ints_out = self._out
-        if ints_in or ints_out:
-            return None
-        c, fset, fstep, fget, fail = self._c, self._fSetReal, self._fDoStep, self._fGetReal, \
-            self.api.fail
-        slave = self
-
-        def step(t: float, h: float) -> None:
-            if n_in:
-                st = fset(c, vin, n_in, pin)
-                if st > _OK_MAX:
-                    raise fail("fmi2SetReal", st, slave.time)
-            st = fstep(c, t, h, slave._noset)
-            if st > _OK_MAX:
-                raise fail("fmi2DoStep", st, t)
-            slave.time = t + h
-            if n_out:
-                st = fget(c, vout, n_out, pout)
-                if st > _OK_MAX:
-                    raise fail("fmi2GetReal", st, slave.time)
-        return step
-
+        Boolean values (then the three methods are used). Optional: a slave
+        without it is driven through the three methods; :class:`FMUSlave`
+        offers :meth:`FMUSlave.raw_real_calls` instead, for masters that
+        inline the calls (:func:`cosim.algorithms.compile_gauss_seidel`)."""
     def enable_rollback(self, on: bool = True) -> None: ...
     def get_value(self, name: str) -> Any: ...
 
@@ -523,6 +503,30 @@ class FMUSlave:
             buf = g.buf
             for k, i in enumerate(g.index):
                 Y[i] = float(buf[k] != 0) if g.boolean else float(buf[k])
+
+    def raw_real_calls(self):
+        """The bound Real-only hot path as plain values, for a master that inlines it.
+
+        Returns
+        -------
+        tuple or None
+            ``(c, fSetReal, n_in, vr_in, ptr_in, fDoStep, noset, fGetReal, n_out,
+            vr_out, ptr_out, fail)``: the instance, the raw ctypes functions,
+            the value-reference arrays and bus pointers :meth:`bind` made, the
+            ``noSetFMUStatePriorToCurrentPoint`` flag and :meth:`FMI2Calls.fail`.
+            A master calling ``fSetReal(c, vr_in, n_in, ptr_in)``,
+            ``fDoStep(c, t, h, noset)``, ``fGetReal(c, vr_out, n_out, ptr_out)``
+            with the same status checks does exactly what :meth:`set_inputs`,
+            :meth:`do_step`, :meth:`get_outputs` do (it must also set
+            :attr:`time` to ``t + h``). None when Integer or Boolean values are
+            exchanged (then those methods must be used).
+        """
+        n_in, vin, pin, ints_in = self._in
+        n_out, vout, pout, ints_out = self._out
+        if ints_in or ints_out:
+            return None
+        return (self._c, self._fSetReal, n_in, vin, pin, self._fDoStep, self._noset,
+                self._fGetReal, n_out, vout, pout, self.api.fail)
 
     def do_step(self, t: float, h: float) -> None:
         """``fmi2DoStep(t, h)``: advance from communication point ``t`` (s) by ``h`` (s)."""

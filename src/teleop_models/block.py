@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any, ClassVar
+from operator import attrgetter
+from typing import Any, Callable, ClassVar, Sequence
 
 __all__ = ["Block"]
 
@@ -73,6 +74,44 @@ class Block:
         """All outputs as a dict (convenient, not fast)."""
         return {name: float(getattr(self, name)) for name in self.output_names}
 
+    # -- bulk access (a master's hot path) -------------------------------
+    def input_writer(self, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
+        """A callable setting the inputs ``names`` from one sequence of values.
+
+        Same effect as :meth:`set_input` per name, in one call: the values
+        (floats) are checked finite all at once (their sum) and stored; a
+        non-finite value (or a sum that overflows) raises ``ValueError`` and
+        stores nothing. Unknown names raise ``KeyError`` here, not per call.
+        """
+        names = tuple(names)
+        for name in names:
+            if name not in self._u:
+                self.set_input(name, 0.0)          # raises the KeyError naming the inputs
+
+        def write(values: Sequence[float]) -> None:
+            total = sum(values)
+            if total - total != 0.0:               # nan, +-inf (or an overflowing sum)
+                raise ValueError(f"{type(self).__name__}: inputs {dict(zip(names, values))} "
+                                 f"are not all finite")
+            self._u.update(zip(names, values))
+        return write
+
+    def output_reader(self, names: Sequence[str]) -> Callable[[], tuple]:
+        """A callable returning the current values of the outputs ``names`` as a tuple.
+
+        Subclasses may override it to compute outputs that share work
+        together; the values must equal ``getattr(self, name)``.
+        """
+        names = tuple(names)
+        for name in names:
+            if name not in self.output_names:
+                self.output(name)                  # raises the KeyError naming the outputs
+        if len(names) == 1:
+            name = names[0]
+            return lambda: (getattr(self, name),)
+        get = attrgetter(*names)
+        return lambda: get(self)
+
     # -- time ------------------------------------------------------------
     def step(self, dt: float, **inputs: float) -> None:
         """Advance one communication interval of ``dt`` seconds.
@@ -85,6 +124,14 @@ class Block:
         if not dt > 0.0:
             raise ValueError(f"{type(self).__name__}.step: dt must be > 0, got {dt}")
         self._advance(dt)
+
+    def stepper(self) -> Callable[[float], None]:
+        """The hot-path form of :meth:`step`: ``f(dt)`` with the inputs already set.
+
+        For a master that sets inputs with :meth:`input_writer` and checks
+        ``dt > 0`` itself; it skips the keyword handling and the check.
+        """
+        return self._advance
 
     def _advance(self, dt: float) -> None:  # pragma: no cover - interface
         raise NotImplementedError(f"{type(self).__name__} must implement _advance")

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Protocol, Sequence, runtime_checkable
 
@@ -456,6 +457,15 @@ class FrictionCompensator(Block):
     (It is not the ZOH work ``f_{k-1} (q_k - q_{k-1})`` a master computes
     from held samples; the difference is the coupling's own energy.)
 
+    Linear springs (eq. 28's two elements; any :class:`LinearCompensatorParams`
+    on Python 3.11) take a fast path chosen at construction
+    (:func:`_fast_path_applies`):
+    :meth:`_evaluate_linear` does the preview and both outputs in one pass,
+    :meth:`output_reader` returns ``(f_comp, E)`` in one frame and
+    :meth:`stepper` commits with :meth:`_advance_linear`. It performs the
+    general path's floating-point operations in the same order, so both give
+    the same results to the bit (``tests/test_fast_feedthrough_models.py``).
+
     Parameters
     ----------
     params : FrictionCompensatorParams or LinearCompensatorParams
@@ -478,6 +488,10 @@ class FrictionCompensator(Block):
             raise ValueError(f"FrictionCompensator: params = {self.params!r} must be "
                              f"FrictionCompensatorParams or LinearCompensatorParams")
         self._elements = tuple(el for el in self.params.to_params().elements if el.active)
+        self._linear = _fast_path_applies(self)
+        # per active element (Delta_i/2, f_CCi, k_ci, k_ci/2) as plain floats, for _evaluate_linear
+        self._linear_consts = tuple((0.5 * el.delta, el.f_cc, el.spring.k, 0.5 * el.spring.k)
+                                    for el in self._elements) if self._linear else ()
         self.reset(self.params.q0)
 
     # -- state -------------------------------------------------------------
@@ -530,6 +544,8 @@ class FrictionCompensator(Block):
         self._memo = [q, result, None, None]
         return result
 
+    _general_preview = _preview    # what the linear fast path inlines (see _fast_path_applies)
+
     @property
     def f_comp(self) -> float:
         """Compensator force ``sum_i k_ci(q - p_i')`` (N) at the current input."""
@@ -574,7 +590,86 @@ class FrictionCompensator(Block):
         """``sum_i f_CCi`` (N): the bound on ``|f_comp|``."""
         return sum(el.f_cc for el in self._elements)
 
+    # -- linear fast path (the eq. 28 case) ------------------------------
+    def _evaluate_linear(self, q: float) -> list:
+        """:meth:`_preview`, :attr:`f_comp` and :attr:`E` at input ``q`` in one pass,
+        specialised to linear springs (``k_c(x) = k x``, ``U(x) = k x^2 / 2``).
+
+        The same floating-point operations in the same order as the general
+        path: :func:`_update` per element, ``w += f_CCi |p_i' - p_i|``, and
+        the element forces ``k_ci e_i'`` and energies ``(k_ci/2) e_i' e_i'``
+        added from ``0.0`` left to right, which is what ``sum`` does (see
+        :func:`_fast_path_applies`); so the results are equal to the bit.
+        Stores and returns the complete memo ``[q, (p', e', w), f_comp, E]``.
+        """
+        moved = q != self._q
+        ps, es = [], []
+        w, f, U = self._W, 0.0, 0.0
+        for (half, f_cc, k, half_k), p, e in zip(self._linear_consts, self._p, self._e):
+            if moved:                       # _update: drag the slider at +-Delta/2
+                x = q - p
+                if x >= half:
+                    p1, e1 = q - half, half
+                elif x <= -half:
+                    p1, e1 = q + half, -half
+                else:
+                    p1, e1 = p, x
+            else:
+                p1, e1 = p, e
+            w += f_cc * abs(p1 - p)
+            ps.append(p1)
+            es.append(e1)
+            f += k * e1
+            U += half_k * e1 * e1
+        memo = [q, (ps, es, w), f, w + U - self._U0]
+        self._memo = memo
+        return memo
+
+    def output_reader(self, names):
+        """``(f_comp, E)`` in one frame on the linear fast path (see :meth:`Block.output_reader`).
+
+        Equal to the properties to the bit (:meth:`_evaluate_linear`); other
+        name lists, or a compensator off the fast path, use the default.
+        """
+        if not self._linear or tuple(names) != self.output_names:
+            return super().output_reader(names)
+
+        def read() -> tuple[float, float]:
+            q, memo = self._u["q"], self._memo
+            if memo is None or memo[0] is not q or memo[2] is None or memo[3] is None:
+                memo = self._evaluate_linear(q)
+            return (memo[2], memo[3])
+        return read
+
+    # -- time --------------------------------------------------------------
+    def stepper(self):
+        """:meth:`Block.stepper`: the linear or the general advance, chosen once."""
+        return self._advance_linear if self._linear else self._advance_general
+
     def _advance(self, dt: float) -> None:
+        if self._linear:
+            self._advance_linear(dt)
+        else:
+            self._advance_general(dt)
+
+    def _advance_linear(self, dt: float) -> None:
+        """:meth:`_advance_general` with the preview of :meth:`_evaluate_linear`.
+
+        The memo of the current input (either path's) is committed; it then
+        is the evaluation of the committed state too (kept under the same
+        ``-0.0`` rule as the general path) and, made by the fast path, holds
+        ``f_comp`` and ``E``, so the reads that follow cost nothing.
+        """
+        q, memo = self._u["q"], self._memo
+        if memo is None or memo[0] is not q:
+            memo = self._evaluate_linear(q)
+        self._p, self._e, self._W = memo[1]
+        self._q = q
+        if not (self._W != 0.0 or math.copysign(1.0, self._W) > 0.0):
+            self._memo = None
+
+    def _advance_general(self, dt: float) -> None:
+        """Commit the sliders of :meth:`_preview` (any spring laws)."""
         self._p, self._e, self._W = self._preview()
         self._q = self._u["q"]
         # At the committed input every slider stays (q == q_prev) and the slide work
@@ -590,3 +685,20 @@ class FrictionCompensator(Block):
         """Restore a state returned by :meth:`get_state` (and drop the memo)."""
         super().set_state(state)
         self._memo = None
+
+
+def _fast_path_applies(comp: FrictionCompensator) -> bool:
+    """True when :meth:`FrictionCompensator._evaluate_linear` gives the general result.
+
+    * every active element has a :class:`LinearSpring` (exact type: a subclass
+      may override ``force``/``energy``, which the fast path inlines);
+    * ``_preview`` is the general one (a subclass or a patch replacing it takes
+      the general path, which calls it);
+    * the element sums are plain left-to-right additions: ``sum`` of floats is
+      that before Python 3.12; from 3.12 on it is compensated (Neumaier), which
+      still rounds like the plain sum for up to two terms (one compensated step
+      adds back its own exact rounding error, giving the same nearest float).
+    """
+    return (all(type(el.spring) is LinearSpring for el in comp.elements)
+            and type(comp)._preview is FrictionCompensator._general_preview
+            and (len(comp.elements) <= 2 or sys.version_info < (3, 12)))

@@ -69,44 +69,88 @@ class Environment(Block):
         super().__init__()
         self.params = params or EnvironmentParams()
         self._E_diss = 0.0
+        # the model choice resolved once, the parameters as plain floats (hot path)
+        p = self.params
+        self._free = p.model == "free"
+        self._kelvin_voigt = p.model == "kelvin_voigt"
+        self._x_wall, self._k, self._b, self._n = p.x_wall, p.k, p.b, p.n
+        self._half_k, self._n1 = 0.5 * p.k, p.n + 1.0
+
+    def _state_attrs(self) -> tuple[str, ...]:
+        return ("_u", "_E_diss")
 
     # -- force law -------------------------------------------------------
-    def _elastic(self, d: float) -> float:
-        p = self.params
-        if d <= 0.0 or p.model == "free":
-            return 0.0
-        return p.k * d if p.model == "kelvin_voigt" else p.k * d ** p.n
+    def _law(self, d: float, v: float) -> tuple[float, float]:
+        """``(f_e, f_el)`` (N): total and elastic force at penetration ``d`` (m), velocity ``v`` (m/s).
+
+        ``f_el = k d`` (Kelvin-Voigt) or ``k d^n`` (Hunt-Crossley), damping
+        ``b v`` or ``b d^n v``, ``f_e = max(0, f_el + damping)``; both 0 out of
+        contact (``d <= 0``) and in free space.
+        """
+        if d <= 0.0 or self._free:
+            return 0.0, 0.0
+        if self._kelvin_voigt:
+            elastic, damping = self._k * d, self._b * v
+        else:
+            dn = d ** self._n
+            elastic, damping = self._k * dn, self._b * dn * v
+        total = elastic + damping
+        return (total if total > 0.0 else 0.0), elastic     # max(0.0, total)
 
     def _potential(self, d: float) -> float:
-        p = self.params
-        if d <= 0.0 or p.model == "free":
+        """Elastic potential (J): ``k d^2/2`` or ``k d^(n+1)/(n+1)``; 0 out of contact."""
+        if d <= 0.0 or self._free:
             return 0.0
-        if p.model == "kelvin_voigt":
-            return 0.5 * p.k * d * d
-        return p.k * d ** (p.n + 1.0) / (p.n + 1.0)
+        if self._kelvin_voigt:
+            return self._half_k * d * d
+        return self._k * d ** self._n1 / self._n1
 
     def force(self, x: float, v: float) -> float:
         """Environment force (N) at position ``x`` (m) and velocity ``v`` (m/s)."""
-        p = self.params
-        d = x - p.x_wall
-        if d <= 0.0 or p.model == "free":
-            return 0.0
-        damping = p.b * v if p.model == "kelvin_voigt" else p.b * d ** p.n * v
-        return max(0.0, self._elastic(d) + damping)
+        return self._law(x - self._x_wall, v)[0]
 
     # -- ports -----------------------------------------------------------
     @property
     def d(self) -> float:
-        return self._u["x"] - self.params.x_wall
+        """Penetration ``x - x_wall`` (m), positive inside the environment."""
+        return self._u["x"] - self._x_wall
 
     @property
     def f_e(self) -> float:
+        """Force on the probe (N), >= 0, pushing toward -x."""
         return self.force(self._u["x"], self._u["v"])
 
     @property
     def E(self) -> float:
+        """Energy absorbed (J): the elastic potential plus the dissipated part."""
         return self._potential(self.d) + self._E_diss
 
+    def output_reader(self, names):
+        """``(f_e, E, d)`` in one frame (see :meth:`Block.output_reader`).
+
+        :meth:`_law` and :meth:`_potential` inlined: the same operations as
+        the properties, so equal to the bit; other name lists use the default.
+        """
+        if tuple(names) != self.output_names:
+            return super().output_reader(names)
+        free, kelvin_voigt = self._free, self._kelvin_voigt
+        x_wall, k, b, n, half_k, n1 = self._x_wall, self._k, self._b, self._n, self._half_k, self._n1
+
+        def read() -> tuple[float, float, float]:
+            u = self._u
+            d = u["x"] - x_wall
+            if d <= 0.0 or free:
+                return (0.0, 0.0 + self._E_diss, d)
+            if kelvin_voigt:
+                total, U = k * d + b * u["v"], half_k * d * d
+            else:
+                dn = d ** n
+                total, U = k * dn + b * dn * u["v"], k * d ** n1 / n1
+            return ((total if total > 0.0 else 0.0), U + self._E_diss, d)
+        return read
+
     def _advance(self, dt: float) -> None:
-        x, v = self._u["x"], self._u["v"]
-        self._E_diss += (self.force(x, v) - self._elastic(x - self.params.x_wall)) * v * dt
+        """``E_diss += (f_e - f_el) v dt`` with the inputs held (rectangle rule)."""
+        v = self._u["v"]
+        f_e, elastic = self._law(self._u["x"] - self._x_wall, v)
+        self._E_diss += (f_e - elastic) * v * dt

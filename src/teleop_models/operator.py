@@ -10,12 +10,21 @@ Trajectories (t in s from the start of the run):
 * ``sine``:  x_ref = offset + amplitude sin(2 pi t / period).
 
 Time is counted as t = t_base + n * dt (integer steps), never t += dt.
+
+:func:`reference` and :func:`reference_integral` are the definitions (and the
+output properties use them). :class:`Operator` steps with the same
+floating-point operations in the same order, with the trajectory choice and
+the constants resolved at construction and the reference at the current
+time cached (``cos``/``sin`` at a step's end are the next step's start
+values), so its results equal the definitions to the bit
+(``tests/test_fast_manipulator_operator.py``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
 
 from .block import Block
 from .params import require_choice, require_finite, require_nonnegative, require_positive
@@ -65,6 +74,39 @@ def reference_integral(params: OperatorParams, t0: float, t1: float) -> float:
     return params.offset * (t1 - t0) - params.amplitude / w * (math.cos(w * t1) - math.cos(w * t0))
 
 
+class _Trajectory:
+    """:func:`reference` and :func:`reference_integral` of one ``params``, constants
+    precomputed (same operations, same order, so the same bits).
+
+    ``at(t)`` returns ``(t, p, x_ref, v_ref)``: time (s), the primitive's
+    trigonometric term ``p`` (``sin(w t)`` for probe, ``cos(w t)`` for sine),
+    reference position (m) and velocity (m/s). The integral of ``x_ref`` over
+    ``[t0, t1]`` is ``lin (t1 - t0) - amp (p1 - p0)`` (m s).
+    """
+
+    __slots__ = ("w", "probe", "offset", "scale", "v_scale", "lin", "amp")
+
+    def __init__(self, params: OperatorParams) -> None:
+        self.w = w = 2.0 * math.pi / params.period
+        self.probe = params.trajectory == "probe"
+        self.offset = params.offset
+        if self.probe:
+            half = 0.5 * params.depth
+            self.scale, self.v_scale = half, half * w
+            self.lin, self.amp = params.offset + half, half / w
+        else:
+            self.scale, self.v_scale = params.amplitude, params.amplitude * w
+            self.lin, self.amp = params.offset, params.amplitude / w
+
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """``(t, p, x_ref, v_ref)`` at time ``t`` (s)."""
+        wt = self.w * t
+        c, s = math.cos(wt), math.sin(wt)
+        if self.probe:
+            return t, s, self.offset + self.scale * (1.0 - c), self.v_scale * s
+        return t, c, self.offset + self.scale * s, self.v_scale * c
+
+
 class Operator(Block):
     """Hand impedance tracking :func:`reference`.
 
@@ -92,6 +134,16 @@ class Operator(Block):
         self._n = 0
         self._h = 0.0
         self._E = 0.0
+        self._trajectory = _Trajectory(self.params)
+        self._now = self._trajectory.at(self.time)   # reference at self.time (not state)
+
+    def _state_attrs(self) -> tuple[str, ...]:
+        return ("_u", "_t_base", "_n", "_h", "_E")
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state of :meth:`get_state` (the cached reference is recomputed)."""
+        super().set_state(state)
+        self._now = self._trajectory.at(self.time)
 
     @property
     def time(self) -> float:
@@ -115,12 +167,36 @@ class Operator(Block):
     def E(self) -> float:
         return self._E
 
+    def output_reader(self, names: Sequence[str]) -> Callable[[], tuple]:
+        """All outputs (``output_names``, in order) in one call, from the cached
+        reference at the current time; other ``names``: :meth:`Block.output_reader`.
+        The values equal the properties to the bit."""
+        names = tuple(names)
+        if names != self.output_names:
+            return super().output_reader(names)
+        k_h, b_h = self.params.k_h, self.params.b_h
+
+        def read() -> tuple:
+            _, _, x_ref, v_ref = self._now
+            u = self._u
+            return k_h * (x_ref - u["x"]) + b_h * (v_ref - u["v"]), x_ref, v_ref, self._E
+        return read
+
     def _advance(self, dt: float) -> None:
-        p, x, v, t0 = self.params, self._u["x"], self._u["v"], self.time
+        """``E += v [k_h (int x_ref dt - x dt) + b_h (x_ref(t1) - x_ref(t0) - v dt)]``
+        over ``[t0, t1 = t0 + dt]``, then the clock moves to ``t_base + n dt``
+        (nothing changes if the trajectory raises)."""
+        p, x, v, traj = self.params, self._u["x"], self._u["v"], self._trajectory
+        t0, p0, x_ref0, _ = self._now
         t1 = t0 + dt
-        spring = p.k_h * (reference_integral(p, t0, t1) - x * dt)
-        damper = p.b_h * (reference(p, t1)[0] - reference(p, t0)[0] - v * dt)
+        end = traj.at(t1)
+        _, p1, x_ref1, _ = end
+        spring = p.k_h * (traj.lin * (t1 - t0) - traj.amp * (p1 - p0) - x * dt)
+        damper = p.b_h * (x_ref1 - x_ref0 - v * dt)
+        t_base, n, h = (self._t_base, self._n, dt) if dt == self._h else (t0, 0, dt)
+        n += 1
+        t = t_base + n * h           # the new time (:attr:`time`)
+        # t and t1 are never -0.0 (n h > 0, dt > 0), so t == t1 means the same bits
+        now = end if t == t1 else traj.at(t)
         self._E += v * (spring + damper)
-        if dt != self._h:
-            self._t_base, self._n, self._h = self.time, 0, dt
-        self._n += 1
+        self._t_base, self._n, self._h, self._now = t_base, n, h, now

@@ -569,7 +569,33 @@ class TendonJoint(Block):
                 + self._tendon.energy(self._q1 - self._q2)
                 + self._fr1.stored_energy(self._z1) + self._fr2.stored_energy(self._z2))
 
+    def output_reader(self, names):
+        """All outputs in one frame when the fast path applies (see :meth:`Block.output_reader`).
+
+        The same operations as the properties, inlined for a linear tendon and
+        Coulomb surfaces (``force = k_t s``, ``energy = k_t s^2/2``, no stored
+        surface energy: ``+ 0.0``, kept so that ``-0.0`` rounds the same way).
+        """
+        if not self._fast or tuple(names) != self.output_names:
+            return super().output_reader(names)
+        m1, m2 = self.params.m1, self.params.m2
+        k_t = self._tendon.k_t
+
+        def read() -> tuple:
+            q1, q2, v1, v2 = self._q1, self._q2, self._v1, self._v2
+            s = q1 - q2
+            E_damp, E_fric1, E_fric2, E_num = self._E_damp, self._E_fric1, self._E_fric2, self._E_num
+            E_stored = 0.5 * (m1 * v1 * v1 + m2 * v2 * v2) + 0.5 * k_t * s * s + 0.0 + 0.0
+            return (q1, v1, q2, v2, k_t * s, s, self._E_a, self._E_e, E_stored,
+                    E_damp + E_fric1 + E_fric2 + E_num, E_damp, E_fric1 + E_fric2,
+                    E_fric1, E_fric2, E_num)
+        return read
+
     # -- time ------------------------------------------------------------
+    def stepper(self):
+        """:meth:`Block.stepper`: the fast or the general advance, chosen once."""
+        return self._advance_linear_coulomb if self._fast else self._advance_general
+
     def _advance(self, dt: float) -> None:
         if self._fast:
             self._advance_linear_coulomb(dt)
