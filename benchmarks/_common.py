@@ -11,6 +11,7 @@ import argparse
 import statistics
 import tempfile
 import time
+from ctypes import c_double
 from pathlib import Path
 from typing import Callable
 
@@ -70,10 +71,12 @@ def floor_run(system) -> float:
     minimal Gauss-Seidel loop: per component due at step ``n`` (its step is a
     multiple ``m`` of the base step), copy its connected inputs from the
     preallocated ``c_double`` output buffer, then raw ``fmi2SetReal``,
-    ``fmi2DoStep``, ``fmi2GetReal`` on preallocated ctypes arrays. No status
-    checks, no observers, no recording. Only Real-only, loop-free systems
-    with the Gauss-Seidel algorithm are supported (the shipped teleoperator
-    topologies are).
+    ``fmi2DoStep``, ``fmi2GetReal`` on preallocated ctypes arrays, through the
+    same untyped function pointers and ctypes arguments the engine uses
+    (:meth:`cosim.slave.FMUSlave.raw_real_calls`). No status checks, no
+    observers, no recording. Only Real-only, loop-free systems with the
+    Gauss-Seidel algorithm are supported (the shipped teleoperator topologies
+    are).
     """
     from cosim.execution import RunOptions, _Run
     tmp = Path(tempfile.mkdtemp(prefix="floor_"))
@@ -85,18 +88,19 @@ def floor_run(system) -> float:
             raise ValueError("floor_run: systems with iterated algebraic loops are not supported")
         plan = []
         for u in alg.entries:
-            s = u.slave
-            if s._in[3] or s._out[3]:
+            raw = u.slave.raw_real_calls()
+            if raw is None:
                 raise ValueError(f"floor_run: {u.name} exchanges Integer/Boolean values")
-            plan.append((u.m, tuple(u.copies), tuple(u.general), s._c,
-                         s._fSetReal, s._in[1], s._in[0], s._in[2], s._fDoStep,
-                         s._fGetReal, s._out[1], s._out[0], s._out[2]))
+            c, fset, nin, vin, pin, fstep, noset, fget, nout, vout, pout, _ = raw
+            plan.append((u.m, tuple(u.copies), tuple(u.general), c, fset, vin, nin, pin, fstep,
+                         noset, c_double(u.m * alg.h), fget, vout, nout, pout))
         Y, U = run.bus.Y, run.bus.U
         start, h, N = alg.start, alg.h, alg.n_steps
+        tv = c_double()
         t0 = time.perf_counter()
         for n in range(N):
-            t = start + n * h
-            for (m, copies, general, c, fset, vin, nin, pin, fstep, fget, vout, nout,
+            tv.value = start + n * h
+            for (m, copies, general, c, fset, vin, nin, pin, fstep, noset, hv, fget, vout, nout,
                  pout) in plan:
                 if n % m:
                     continue
@@ -109,7 +113,7 @@ def floor_run(system) -> float:
                     U[ui] = g * s_ + o
                 if nin:
                     fset(c, vin, nin, pin)
-                fstep(c, t, m * h, 1)
+                fstep(c, tv, hv, noset)
                 if nout:
                     fget(c, vout, nout, pout)
         return time.perf_counter() - t0

@@ -5,8 +5,8 @@ Usage::
     /tmp/venv/bin/python benchmarks/profile_calls.py [--topology teleop_foam]
 
 The system is set up and initialised by the engine, then stepped by a
-Gauss-Seidel loop that times each component's ``set_inputs``, ``do_step``
-and ``get_outputs`` (the engine's own slave calls) with ``perf_counter``.
+Gauss-Seidel loop that times each component's ``fmi2SetReal``, ``fmi2DoStep``
+and ``fmi2GetReal`` (the engine's untyped calls, ``FMUSlave.raw_real_calls``) with ``perf_counter``.
 Prints microseconds per call and each component's share of the FMU time.
 The timing itself adds about 0.1 us per call.
 """
@@ -21,6 +21,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import parser  # noqa: E402
+
+from ctypes import c_double  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -38,24 +40,26 @@ def main(argv=None) -> int:
         run.initialize(alg)
         Y, U = run.bus.Y, run.bus.U
         start, h = alg.start, alg.h
+        raws = [u.slave.raw_real_calls() for u in alg.entries]   # the engine's untyped calls
+        tv, hvs = c_double(), [c_double(u.m * h) for u in alg.entries]
         for n in range(alg.n_steps):
-            t = start + n * h
-            for u in alg.entries:
+            tv.value = start + n * h
+            for u, raw, hv in zip(alg.entries, raws, hvs):
                 if n % u.m:
                     continue
-                s = u.slave
+                c, fset, nin, vin, pin, fstep, noset, fget, nout, vout, pout, _ = raw
                 u.transfer(Y, U)
                 a = pc()
-                s.set_inputs()
+                fset(c, vin, nin, pin)
                 b = pc()
-                s.do_step(t, u.m * h)
-                c = pc()
-                s.get_outputs()
+                fstep(c, tv, hv, noset)
+                c_ = pc()
+                fget(c, vout, nout, pout)
                 d = pc()
                 r = acc.setdefault(u.name, [0.0, 0.0, 0.0, 0])
                 r[0] += b - a
-                r[1] += c - b
-                r[2] += d - c
+                r[1] += c_ - b
+                r[2] += d - c_
                 r[3] += 1
     finally:
         run.close(None)

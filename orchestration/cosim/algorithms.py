@@ -773,33 +773,40 @@ def _transfer_source(unit: Unit, k: int, env: dict, pad: str) -> list[str]:
 
 
 def _raw_unit_source(unit: Unit, k: int, raw, env: dict) -> list[str]:
-    """Lines for a Real-only FMU unit: what set_inputs/do_step/get_outputs do, inlined."""
+    """Lines for a Real-only FMU unit: what set_inputs/do_step/get_outputs do, inlined.
+
+    The calls are untyped (:meth:`FMUSlave.raw_real_calls`): the time goes in
+    the step's shared ``c_double`` ``tv``, the step size in ``hv`` (or, for a
+    unit of ``m`` base steps, ``hkv``), the other arguments as made at bind time.
+    """
     c, fset, n_in, vin, pin, fstep, noset, fget, n_out, vout, pout, fail = raw
-    env.update({f"c{k}": c, f"set{k}": fset, f"vin{k}": vin, f"pin{k}": pin,
-                f"dostep{k}": fstep, f"get{k}": fget, f"vout{k}": vout, f"pout{k}": pout,
-                f"fail{k}": fail, f"s{k}": unit.slave, f"u{k}": unit})
+    env.update({f"c{k}": c, f"set{k}": fset, f"vin{k}": vin, f"pin{k}": pin, f"nin{k}": n_in,
+                f"dostep{k}": fstep, f"noset{k}": noset, f"get{k}": fget, f"vout{k}": vout,
+                f"pout{k}": pout, f"nout{k}": n_out, f"fail{k}": fail, f"s{k}": unit.slave,
+                f"u{k}": unit})
     slow = unit.m != 1
     pad = "        " if slow else "    "
     lines = [f"    if n % {unit.m} == 0:"] if slow else []
     lines += _transfer_source(unit, k, env, pad)
-    if n_in:
-        lines += [f"{pad}st = set{k}(c{k}, vin{k}, {n_in}, pin{k})",
+    if n_in.value:
+        lines += [f"{pad}st = set{k}(c{k}, vin{k}, nin{k}, pin{k})",
                   f"{pad}if st > 1:",
                   f"{pad}    raise fail{k}('fmi2SetReal', st, s{k}.time)"]
     if slow:                                   # as MasterAlgorithm._step_unit
         lines += [f"{pad}kk = N - n",
                   f"{pad}if kk > {unit.m}:",
                   f"{pad}    kk = {unit.m}",
-                  f"{pad}hk = kk * h"]
-    hk = "hk" if slow else "h"
-    lines += [f"{pad}st = dostep{k}(c{k}, t, {hk}, {noset})",
+                  f"{pad}hk = kk * h",
+                  f"{pad}hkv.value = hk"]
+    hk, hv = ("hk", "hkv") if slow else ("h", "hv")
+    lines += [f"{pad}st = dostep{k}(c{k}, tv, {hv}, noset{k})",
               f"{pad}if st > 1:",
               f"{pad}    raise fail{k}('fmi2DoStep', st, t)",
               f"{pad}s{k}.time = t + {hk}"]
     if slow:
         lines.append(f"{pad}u{k}.end = n + kk")
-    if n_out:
-        lines += [f"{pad}st = get{k}(c{k}, vout{k}, {n_out}, pout{k})",
+    if n_out.value:
+        lines += [f"{pad}st = get{k}(c{k}, vout{k}, nout{k}, pout{k})",
                   f"{pad}if st > 1:",
                   f"{pad}    raise fail{k}('fmi2GetReal', st, s{k}.time)"]
     return lines
@@ -821,8 +828,9 @@ def compile_gauss_seidel(alg: "GaussSeidel"):
     the same order, so the bus values are the same bits.
     """
     env: dict = {"start": alg.start, "h": alg.h, "N": alg.n_steps,
-                 "Y": alg.bus.Y, "U": alg.bus.U, "feed": alg._feed_and_step}
-    lines = ["def step(n):", "    t = start + n * h"]
+                 "Y": alg.bus.Y, "U": alg.bus.U, "feed": alg._feed_and_step,
+                 "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()}
+    lines = ["def step(n):", "    t = start + n * h", "    tv.value = t"]
     for k, u in enumerate(alg.entries):
         if u.block:
             env[f"solve{k}"] = u.solve

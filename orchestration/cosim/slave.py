@@ -32,7 +32,7 @@ import ctypes
 import difflib
 import shutil
 from collections import deque
-from ctypes import byref, c_double, c_int, c_uint, c_void_p, c_char_p
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p, c_char_p
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Protocol, Sequence
@@ -166,6 +166,17 @@ class FMI2Calls:
         if status > _OK_MAX:
             raise self.fail(function, status)
         return status
+
+
+def _untyped(dll, name: str):
+    """A new ctypes function pointer to ``name`` in ``dll``, no ``argtypes``, ``c_int`` result.
+
+    ``dll[name]`` makes a fresh pointer (attribute access would return the
+    one fmpy typed), so the typed prototypes used elsewhere stay as they are.
+    """
+    f = dll[name]
+    f.restype = c_int
+    return f
 
 
 # --------------------------------------------------------------------------- adapter
@@ -507,15 +518,22 @@ class FMUSlave:
     def raw_real_calls(self):
         """The bound Real-only hot path as plain values, for a master that inlines it.
 
+        The functions are fresh ctypes pointers to the FMU's ``fmi2SetReal``,
+        ``fmi2DoStep``, ``fmi2GetReal`` *without* ``argtypes`` (restype
+        ``c_int``): ctypes then converts nothing, about 0.35 us less per call
+        than fmpy's typed prototypes (``benchmarks/bench_engine.py``), so
+        every argument is passed as a ctypes object of the exact C type.
+
         Returns
         -------
         tuple or None
             ``(c, fSetReal, n_in, vr_in, ptr_in, fDoStep, noset, fGetReal, n_out,
-            vr_out, ptr_out, fail)``: the instance, the raw ctypes functions,
-            the value-reference arrays and bus pointers :meth:`bind` made, the
-            ``noSetFMUStatePriorToCurrentPoint`` flag and :meth:`FMI2Calls.fail`.
-            A master calling ``fSetReal(c, vr_in, n_in, ptr_in)``,
-            ``fDoStep(c, t, h, noset)``, ``fGetReal(c, vr_out, n_out, ptr_out)``
+            vr_out, ptr_out, fail)``: the instance (``c_void_p``), the untyped
+            functions, the counts (``c_size_t``), the value-reference arrays and
+            bus pointers :meth:`bind` made, ``noSetFMUStatePriorToCurrentPoint``
+            (``c_int``) and :meth:`FMI2Calls.fail`. A master calling
+            ``fSetReal(c, vr_in, n_in, ptr_in)``, ``fDoStep(c, t, h, noset)``
+            (``t``, ``h`` as ``c_double``), ``fGetReal(c, vr_out, n_out, ptr_out)``
             with the same status checks does exactly what :meth:`set_inputs`,
             :meth:`do_step`, :meth:`get_outputs` do (it must also set
             :attr:`time` to ``t + h``). None when Integer or Boolean values are
@@ -525,8 +543,10 @@ class FMUSlave:
         n_out, vout, pout, ints_out = self._out
         if ints_in or ints_out:
             return None
-        return (self._c, self._fSetReal, n_in, vin, pin, self._fDoStep, self._noset,
-                self._fGetReal, n_out, vout, pout, self.api.fail)
+        dll = self.fmu.dll
+        fset, fstep, fget = (_untyped(dll, f) for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+        return (c_void_p(self._c), fset, c_size_t(n_in), vin, pin, fstep, c_int(self._noset),
+                fget, c_size_t(n_out), vout, pout, self.api.fail)
 
     def do_step(self, t: float, h: float) -> None:
         """``fmi2DoStep(t, h)``: advance from communication point ``t`` (s) by ``h`` (s)."""
