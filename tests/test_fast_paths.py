@@ -132,16 +132,29 @@ def test_joint_one_frame_output_reader_equals_the_properties():
 
 
 def test_bulk_input_writer_checks_all_values_and_names():
-    """``Block.input_writer``: one call sets every input; a non-finite value stores
-    nothing and names the inputs; an unknown input fails when the writer is made."""
-    joint = TendonJoint()
-    write = joint.input_writer(("f_e", "f_a"))
-    write([0.25, -1.5])
-    assert (joint.input("f_a"), joint.input("f_e")) == (-1.5, 0.25)
-    for bad in ([float("nan"), 1.0], [1.0, float("inf")], [1e308, 1e308]):
-        with pytest.raises(ValueError, match="f_e"):
-            write(bad)
-        assert (joint.input("f_a"), joint.input("f_e")) == (-1.5, 0.25)
+    """``Block.input_writer`` (unrolled for one and two inputs, a loop beyond): one call
+    sets every input; a non-finite value stores nothing and names the inputs; finite
+    values whose sum overflows are stored; an unknown input fails when the writer is made."""
+    from teleop_models.controller import TeleopController
+    joint, ctrl, comp = TendonJoint(), TeleopController(), FrictionCompensator()
+    cases = [(joint, ("f_e", "f_a")), (ctrl, ("v_s", "x_m", "x_s", "v_m")), (comp, ("q",))]
+    for block, names in cases:
+        write = block.input_writer(names)
+        good = [0.25 * (i + 1) * (-1) ** i for i in range(len(names))]
+        write(good)
+        assert [block.input(n) for n in names] == good
+        for k in range(len(names)):
+            for bad in (float("nan"), float("inf"), -float("inf")):
+                values = list(good)
+                values[k] = bad
+                with pytest.raises(ValueError, match=names[k]):
+                    write(values)
+                assert [block.input(n) for n in names] == good
+        big = [1e308] * len(names)
+        write(big)
+        assert [block.input(n) for n in names] == big
+    with pytest.raises(ValueError, match="3 values for the 4 inputs"):
+        ctrl.input_writer(("x_m", "v_m", "x_s", "v_s"))([0.0, 0.0, 0.0])
     with pytest.raises(KeyError, match="f_a, f_e"):
         joint.input_writer(("f_a", "f_x"))
 

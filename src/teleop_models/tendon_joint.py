@@ -708,21 +708,27 @@ class TendonJoint(Block):
                 g2 = ga2 if s2 else 0.0
                 o1, o2 = hr1 * s1, hr2 * s2
                 den = 1.0 + kh * (g1 + g2)
+            # the books, each old value used before it is overwritten (no tuple packing)
             hv1 = h * v1n
             hv2 = h * v2n
             q1n = q1 + hv1
+            E_a += f_a * (q1n - q1)
+            q1 = q1n
             q2n = q2 + hv2
-            xin = q1n - q2n
+            E_e += f_e * (q2n - q2)
+            q2 = q2n
+            xin = q1 - q2
             dv1 = v1n - v1
             dv2 = v2n - v2
+            v1 = v1n
+            v2 = v2n
             Un = half_k * xin * xin
-            E_a += f_a * (q1n - q1)
-            E_e += f_e * (q2n - q2)
-            E_damp += h * (c1 * v1n * v1n + c2 * v2n * v2n)
-            E_fric1 += hv1 * (0.0 + cf1 * v1n) + hr1 * w1
-            E_fric2 += hv2 * (0.0 + cf2 * v2n) + hr2 * w2
+            E_damp += h * (c1 * v1 * v1 + c2 * v2 * v2)
+            E_fric1 += hv1 * (0.0 + cf1 * v1) + hr1 * w1
+            E_fric2 += hv2 * (0.0 + cf2 * v2) + hr2 * w2
             E_num += 0.5 * (m1 * dv1 * dv1 + m2 * dv2 * dv2) + F * (xin - xi) - (Un - U)
-            q1, q2, v1, v2, xi, U = q1n, q2n, v1n, v2n, xin, Un
+            xi = xin
+            U = Un
         self._q1, self._q2, self._v1, self._v2 = q1, q2, v1, v2
         self._z1 = self._z2 = 0.0
         self._F, self._reg = F, (s1, s2)
