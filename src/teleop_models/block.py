@@ -82,51 +82,42 @@ class Block:
         (floats, one per name) are checked finite all at once (their sum; an
         infinite sum is checked value by value, so only a value that is not
         finite raises) and stored. A non-finite value raises ``ValueError``
-        naming the inputs and stores nothing. Unknown names raise
-        ``KeyError`` here, not per call. One and two inputs (most blocks)
-        get unrolled writers: about 0.1 us a call instead of 0.4 us.
+        naming the inputs and stores nothing; so does a wrong number of
+        values. Unknown names raise ``KeyError`` here, not per call.
+
+        The writer is generated for ``names`` (unpacking, one sum, one store
+        per input, no loop): about 0.1 us a call for two inputs, against 0.4 us
+        for ``dict.update(zip(names, values))``.
         """
         names = tuple(names)
         for name in names:
             if name not in self._u:
                 self.set_input(name, 0.0)          # raises the KeyError naming the inputs
+        if not names:
+            return lambda values: None
 
-        def refuse(values) -> None:
+        def refuse(values: Sequence[float]) -> None:
+            if len(values) != len(names):
+                raise ValueError(f"{type(self).__name__}: {len(values)} values for the "
+                                 f"{len(names)} inputs {', '.join(names)}")
             if not all(math.isfinite(v) for v in values):
-                raise ValueError(f"{type(self).__name__}: inputs {dict(zip(names, values))} "
-                                 f"are not all finite")
+                raise ValueError(f"{type(self).__name__}: inputs {', '.join(names)} = "
+                                 f"{list(values)} are not all finite")
 
-        if len(names) == 1:
-            (a,) = names
-
-            def write(values: Sequence[float]) -> None:
-                (x,) = values
-                if x - x != 0.0:                   # nan or +-inf
-                    refuse(values)
-                self._u[a] = x
-        elif len(names) == 2:
-            a, b = names
-
-            def write(values: Sequence[float]) -> None:
-                x, y = values
-                total = x + y
-                if total - total != 0.0:           # nan, +-inf, or x + y overflows
-                    refuse(values)
-                u = self._u
-                u[a] = x
-                u[b] = y
-        else:
-            def write(values: Sequence[float]) -> None:
-                total = sum(values)
-                if total - total != 0.0 or len(values) != len(names):
-                    if len(values) != len(names):
-                        raise ValueError(f"{type(self).__name__}: {len(values)} values for the "
-                                         f"{len(names)} inputs {', '.join(names)}")
-                    refuse(values)
-                u = self._u
-                for name, value in zip(names, values):
-                    u[name] = value
-        return write
+        xs = [f"x{i}" for i in range(len(names))]
+        lines = ["def write(values):",
+                 "    try:",
+                 f"        {', '.join(xs)}, = values",
+                 "    except ValueError:",
+                 "        refuse(values)",
+                 f"    total = {' + '.join(xs)}",
+                 "    if total - total != 0.0:   # nan, +-inf, or an overflowing sum",
+                 "        refuse(values)",
+                 "    u = block._u"]
+        lines += [f"    u[{name!r}] = {x}" for name, x in zip(names, xs)]
+        env = {"block": self, "refuse": refuse}
+        exec("\n".join(lines), env)  # noqa: S102 - names are this block's own input names
+        return env["write"]
 
     def output_reader(self, names: Sequence[str]) -> Callable[[], tuple]:
         """A callable returning the current values of the outputs ``names`` as a tuple.
