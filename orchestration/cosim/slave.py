@@ -168,12 +168,20 @@ class FMI2Calls:
         return status
 
 
-def _untyped(dll, name: str):
+def _untyped(dll, name: str, hold_gil: bool = False):
     """A new ctypes function pointer to ``name`` in ``dll``, no ``argtypes``, ``c_int`` result.
 
     ``dll[name]`` makes a fresh pointer (attribute access would return the
     one fmpy typed), so the typed prototypes used elsewhere stay as they are.
+    ``hold_gil``: call it through ``ctypes.PyDLL``, i.e. without releasing
+    the GIL, for an FMU that takes the GIL itself on every call (PythonFMU's
+    C++ layer does, ``PyGILState_Ensure``): releasing it only to take it back
+    costs about 0.1 us per call (``benchmarks/bench_engine.py``). Other FMUs
+    are called with the GIL released, so Python threads (a progress bar, a
+    Dask worker's heartbeat) keep running during a long ``fmi2DoStep``.
     """
+    if hold_gil:
+        dll = ctypes.PyDLL(dll._name, handle=dll._handle)
     f = dll[name]
     f.restype = c_int
     return f
@@ -283,6 +291,8 @@ class FMUSlave:
         self.model_description = md
         self.variables, self.feedthrough = read_variables(md)
         self.can_get_set_state = bool(md.coSimulation.canGetAndSetFMUstate)
+        #: The FMU is PythonFMU-made: it runs in this interpreter and takes the GIL itself.
+        self.takes_gil = str(md.generationTool or "").startswith("PythonFMU")
         self._own_dir = unzip_dir is None
         self.unzip_dir = Path(extract(str(path)) if unzip_dir is None else unzip_dir)
         self._log_key = _next_log_key[0]
@@ -543,8 +553,9 @@ class FMUSlave:
         n_out, vout, pout, ints_out = self._out
         if ints_in or ints_out:
             return None
-        dll = self.fmu.dll
-        fset, fstep, fget = (_untyped(dll, f) for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+        dll, hold = self.fmu.dll, self.takes_gil
+        fset, fstep, fget = (_untyped(dll, f, hold) for f in ("fmi2SetReal", "fmi2DoStep",
+                                                                "fmi2GetReal"))
         return (c_void_p(self._c), fset, c_size_t(n_in), vin, pin, fstep, c_int(self._noset),
                 fget, c_size_t(n_out), vout, pout, self.api.fail)
 
