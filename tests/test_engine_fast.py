@@ -159,6 +159,20 @@ def _jitter(bus, rng, n):
         bus.Y[i] = bus.Y[i] + rng.gauss(0, 0.1) if n % 7 else (-0.0 if i % 5 == 0 else rng.uniform(-3, 3))
 
 
+def _observe_both(n, t, reference, own, books, step):
+    """Step ``n`` at ``t``: the reference observers' ``observe``, then the books (the
+    observers themselves at n = 0, which starts the generated step; that step after).
+    Returns the step function."""
+    for o in reference:
+        o.observe(n, t)
+    if n == 0:
+        for o in own:
+            o.observe(0, t)
+        return books.start()
+    step(n, t)
+    return step
+
+
 def test_energy_books_give_the_observers_bits():
     """60 steps of random bus values (with -0.0 now and then): after sync, every bond's
     energy and power and every check's E, margin, min_margin, t_min equal the observers'
@@ -171,14 +185,7 @@ def test_energy_books_give_the_observers_bits():
     for n in range(60):
         _jitter(bus, rng, n)
         t = n * 1e-3
-        for o in (ref_bond, *ref_pas):
-            o.observe(n, t)
-        if n == 0:
-            for o in (bond, *pas):
-                o.observe(0, t)
-            step = books.start()
-        else:
-            step(n, t)
+        step = _observe_both(n, t, (ref_bond, *ref_pas), (bond, *pas), books, step)
         if n % 13 == 0 or n == 59:
             books.sync()
             assert [x.hex() for x in bond.energy] == [x.hex() for x in ref_bond.energy]
@@ -215,14 +222,7 @@ def test_block_recording_writes_the_reference_files(tmp_path, child, flush, ever
     for n in range(51):
         _jitter(bus, rng, n)
         t = n * 1e-3
-        for o in (ref_bond, *ref_pas, rec, log):
-            o.observe(n, t)
-        if n == 0:
-            for o in (bond, *pas):
-                o.observe(0, t)
-            step = books.start()
-        else:
-            step(n, t)
+        step = _observe_both(n, t, (ref_bond, *ref_pas, rec, log), (bond, *pas), books, step)
         block.observe(n, t)
     for r in (rec, log, block):
         r.finish(50, 50e-3)
