@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Protocol, Sequence
 
+from . import pythonfmu_runtime
 from .errors import ConfigurationError, FMUError
 
 __all__ = ["VariableInfo", "SlaveLike", "FMI2Calls", "FMUSlave", "read_variables",
@@ -426,6 +427,8 @@ class FMUSlave:
             if self._state != "loaded" and failed_status != 4:
                 self.api.f["fmi2FreeInstance"](self._c)
             self._state = "loaded"
+            if self.takes_gil:
+                pythonfmu_runtime.release(self.fmu.dll)   # before exit, see that module
             self.fmu.freeLibrary()
         finally:
             _LOGS.pop(self._log_key, None)
