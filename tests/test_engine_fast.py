@@ -1,7 +1,8 @@
 """The engine's specialised hot paths give the same bits as its reference paths.
 
-* :func:`cosim.algorithms.compile_gauss_seidel` (the generated macro step the
-  time loop uses) against :meth:`GaussSeidel.step`: the bus ``Y`` and ``U``
+* :func:`cosim.algorithms.compile_gauss_seidel` and :func:`~cosim.algorithms.compile_jacobi`
+  (the generated macro steps the time loop uses) against :meth:`GaussSeidel.step` and
+  :meth:`Jacobi.step`: the bus ``Y`` and ``U``
   compared byte for byte after every step, with the slaves' times and the
   units' ``end``, on a multi-rate system of hand-written C FMUs (units of 1, 2
   and 3 base steps, the last step cut at ``stop``, summed connections with
@@ -46,7 +47,7 @@ def cfmus(tmp_path_factory):
     return {n: build.build_fmu(n, out) for n in ("Decay", "Gain", "Force", "Mass")}
 
 
-def multirate_system(cfmus, fail_time=-1.0, record_integer=True):
+def multirate_system(cfmus, fail_time=-1.0, record_integer=True, algorithm="gauss-seidel"):
     """Mass (1 h) <- Force (1 h) + Gain (2 h); Gain.u = Mass.x; Decay (3 h) <- Gain.
 
     h = 10 ms to 0.1 s: Decay's step at n = 9 is cut to one base step.
@@ -63,7 +64,7 @@ def multirate_system(cfmus, fail_time=-1.0, record_integer=True):
              Connection((V("gain.y"),), V("decay.u"), -0.5, 0.25))
     record = ["mass.x", "mass.v", "decay.x"] + (["decay.steps"] if record_integer else [])
     bonds = (Bond("push", V("force.F"), V("mass.v"), V("force.E"), V("mass.E")),)
-    return System("fast", Experiment(0.0, 0.1, 0.01, "gauss-seidel"), comps, conns, bonds, (),
+    return System("fast", Experiment(0.0, 0.1, 0.01, algorithm), comps, conns, bonds, (),
                   OutputSpec(None, tuple(V(r) for r in record)))
 
 
@@ -91,10 +92,12 @@ def _step_all(run, alg, step):
     return shots, None
 
 
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("record_integer", [True, False])
-def test_generated_gauss_seidel_step_gives_the_general_steps_bits(cfmus, tmp_path, record_integer):
-    """Bus, slave times and unit ends equal byte for byte after each of the 10 steps."""
-    system = multirate_system(cfmus, record_integer=record_integer)
+def test_generated_step_gives_the_general_steps_bits(cfmus, tmp_path, record_integer, algorithm):
+    """compile_gauss_seidel / compile_jacobi: bus, slave times and unit ends equal byte for
+    byte to GaussSeidel.step / Jacobi.step after each of the 10 steps."""
+    system = multirate_system(cfmus, record_integer=record_integer, algorithm=algorithm)
     results = []
     for k, pick in enumerate((lambda a: a.step, lambda a: a.fast_step())):
         run, alg = _ready_run(system, tmp_path / str(k))
@@ -112,14 +115,16 @@ def test_generated_gauss_seidel_step_gives_the_general_steps_bits(cfmus, tmp_pat
     assert ref[-1][3][2:] == [10, 10]                                # gain, decay: end at N
     # the inlined FMI calls are really used (decay only when it exchanges Reals alone)
     assert src.count("dostep") == (3 if record_integer else 4)
-    assert "if feed(" in src if record_integer else "if feed(" not in src
+    assert ("feed(u" in src) == record_integer
     assert "if n % 3 == 0:" in src or record_integer
+    assert ("if u1.end == n + 1:" in src or "if u2.end == n + 1:" in src) == (algorithm == "jacobi")
 
 
-def test_generated_step_fails_like_the_general_step(cfmus, tmp_path):
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_generated_step_fails_like_the_general_step(cfmus, tmp_path, algorithm):
     """Decay returns fmi2Error from doStep at t >= 0.05 s (its step at n = 6, t = 0.06 s):
     both paths raise the same FMUError and leave the same bus behind."""
-    system = multirate_system(cfmus, fail_time=0.05, record_integer=False)
+    system = multirate_system(cfmus, fail_time=0.05, record_integer=False, algorithm=algorithm)
     results = []
     for k, pick in enumerate((lambda a: a.step, lambda a: a.fast_step())):
         run, alg = _ready_run(system, tmp_path / str(k))

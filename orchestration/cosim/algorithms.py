@@ -727,9 +727,20 @@ class GaussSeidel(MasterAlgorithm):
 
 
 class Jacobi(MasterAlgorithm):
-    """All components step from ``t_n`` values, then all publish (one-step delay)."""
+    """All components step from ``t_n`` values, then all publish (one-step delay).
+
+    :meth:`step` is the reference implementation; :meth:`fast_step` is the
+    same step generated once per system (:func:`compile_jacobi`).
+    """
     name = "jacobi"
     jacobi = True
+
+    def fast_step(self):
+        """The specialised ``step(n)`` (:func:`compile_jacobi`), built on first use."""
+        fn = getattr(self, "_fast", None)
+        if fn is None:
+            fn = self._fast = compile_jacobi(self)
+        return fn
 
     def step(self, n: int) -> None:
         t = self.start + n * self.h
@@ -772,8 +783,11 @@ def _transfer_source(unit: Unit, k: int, env: dict, pad: str) -> list[str]:
     return lines
 
 
-def _raw_unit_source(unit: Unit, k: int, raw, env: dict) -> list[str]:
-    """Lines for a Real-only FMU unit: what set_inputs/do_step/get_outputs do, inlined.
+def _raw_unit_parts(unit: Unit, k: int, raw, env: dict, pad: str) -> tuple[list[str], list[str]]:
+    """Lines for a Real-only FMU unit: ``(feed and step, publish)``, i.e. what
+    :meth:`Unit.transfer`, ``set_inputs``, ``do_step`` (with, for a unit of
+    ``m`` base steps, the cut at ``stop`` and ``Unit.end``, as
+    :meth:`MasterAlgorithm._step_unit`) and ``get_outputs`` do, inlined.
 
     The calls are untyped (:meth:`FMUSlave.raw_real_calls`): the time goes in
     the step's shared ``c_double`` ``tv``, the step size in ``hv`` (or, for a
@@ -785,31 +799,49 @@ def _raw_unit_source(unit: Unit, k: int, raw, env: dict) -> list[str]:
                 f"pout{k}": pout, f"nout{k}": n_out, f"fail{k}": fail, f"s{k}": unit.slave,
                 f"u{k}": unit})
     slow = unit.m != 1
-    pad = "        " if slow else "    "
-    lines = [f"    if n % {unit.m} == 0:"] if slow else []
-    lines += _transfer_source(unit, k, env, pad)
+    feed = _transfer_source(unit, k, env, pad)
     if n_in.value:
-        lines += [f"{pad}st = set{k}(c{k}, vin{k}, nin{k}, pin{k})",
-                  f"{pad}if st > 1:",
-                  f"{pad}    raise fail{k}('fmi2SetReal', st, s{k}.time)"]
-    if slow:                                   # as MasterAlgorithm._step_unit
-        lines += [f"{pad}kk = N - n",
-                  f"{pad}if kk > {unit.m}:",
-                  f"{pad}    kk = {unit.m}",
-                  f"{pad}hk = kk * h",
-                  f"{pad}hkv.value = hk"]
-    hk, hv = ("hk", "hkv") if slow else ("h", "hv")
-    lines += [f"{pad}st = dostep{k}(c{k}, tv, {hv}, noset{k})",
-              f"{pad}if st > 1:",
-              f"{pad}    raise fail{k}('fmi2DoStep', st, t)",
-              f"{pad}s{k}.time = t + {hk}"]
+        feed += [f"{pad}st = set{k}(c{k}, vin{k}, nin{k}, pin{k})",
+                 f"{pad}if st > 1:",
+                 f"{pad}    raise fail{k}('fmi2SetReal', st, s{k}.time)"]
     if slow:
-        lines.append(f"{pad}u{k}.end = n + kk")
+        feed += [f"{pad}kk = N - n",
+                 f"{pad}if kk > {unit.m}:",
+                 f"{pad}    kk = {unit.m}",
+                 f"{pad}hk = kk * h",
+                 f"{pad}hkv.value = hk"]
+    hk, hv = ("hk", "hkv") if slow else ("h", "hv")
+    feed += [f"{pad}st = dostep{k}(c{k}, tv, {hv}, noset{k})",
+             f"{pad}if st > 1:",
+             f"{pad}    raise fail{k}('fmi2DoStep', st, t)",
+             f"{pad}s{k}.time = t + {hk}"]
+    if slow:
+        feed.append(f"{pad}u{k}.end = n + kk")
+    publish = []
     if n_out.value:
-        lines += [f"{pad}st = get{k}(c{k}, vout{k}, nout{k}, pout{k})",
-                  f"{pad}if st > 1:",
-                  f"{pad}    raise fail{k}('fmi2GetReal', st, s{k}.time)"]
-    return lines
+        publish = [f"{pad}st = get{k}(c{k}, vout{k}, nout{k}, pout{k})",
+                   f"{pad}if st > 1:",
+                   f"{pad}    raise fail{k}('fmi2GetReal', st, s{k}.time)"]
+    return feed, publish
+
+
+def _raw_calls(unit: Unit):
+    """:meth:`FMUSlave.raw_real_calls` of the unit's slave, None for other slaves."""
+    raw = getattr(unit.slave, "raw_real_calls", None)
+    return raw() if raw is not None else None
+
+
+def _generated(alg: "MasterAlgorithm", body: list[str], env: dict):
+    """Compile ``def step(n)`` with ``body`` in ``env`` (plus the shared names)."""
+    env.update({"start": alg.start, "h": alg.h, "N": alg.n_steps, "Y": alg.bus.Y, "U": alg.bus.U,
+                "feed": alg._feed_and_step, "tv": ctypes.c_double(),
+                "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()})
+    source = "\n".join(["def step(n):", "    t = start + n * h", "    tv.value = t"] + body) + "\n"
+    code = compile(source, f"<cosim {alg.name} step of {alg.system.name}>", "exec")
+    exec(code, env)  # noqa: S102 - generated from the engine's own integer/float plans
+    step = env["step"]
+    step.source = source
+    return step
 
 
 def compile_gauss_seidel(alg: "GaussSeidel"):
@@ -827,31 +859,57 @@ def compile_gauss_seidel(alg: "GaussSeidel"):
     called through their general methods. Same floating-point operations in
     the same order, so the bus values are the same bits.
     """
-    env: dict = {"start": alg.start, "h": alg.h, "N": alg.n_steps,
-                 "Y": alg.bus.Y, "U": alg.bus.U, "feed": alg._feed_and_step,
-                 "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()}
-    lines = ["def step(n):", "    t = start + n * h", "    tv.value = t"]
+    env: dict = {}
+    lines: list[str] = []
     for k, u in enumerate(alg.entries):
         if u.block:
             env[f"solve{k}"] = u.solve
             lines.append(f"    solve{k}(Y, U, t, h)")
             continue
-        raw = getattr(u.slave, "raw_real_calls", None)
-        raw = raw() if raw is not None else None
+        raw = _raw_calls(u)
         if raw is not None:
-            lines += _raw_unit_source(u, k, raw, env)
+            slow = u.m != 1
+            feed, publish = _raw_unit_parts(u, k, raw, env, "        " if slow else "    ")
+            lines += ([f"    if n % {u.m} == 0:"] if slow else []) + feed + publish
         elif u.fused is not None:
             env[f"fused{k}"] = u.fused
             lines += _transfer_source(u, k, env, "    ") + [f"    fused{k}(t, h)"]
         else:
             env.update({f"u{k}": u, f"publish{k}": u.get_outputs})
             lines += [f"    if feed(u{k}, n, t, h, Y, U):", f"        publish{k}()"]
-    source = "\n".join(lines) + "\n"
-    code = compile(source, f"<cosim gauss-seidel step of {alg.system.name}>", "exec")
-    exec(code, env)  # noqa: S102 - generated from the engine's own integer/float plans
-    step = env["step"]
-    step.source = source
-    return step
+    return _generated(alg, lines, env)
+
+
+def compile_jacobi(alg: "Jacobi"):
+    """One generated ``step(n)`` doing exactly what :meth:`Jacobi.step` does.
+
+    The three phases of :meth:`Jacobi.step` with the units' calls inlined as
+    in :func:`compile_gauss_seidel`: every unit due at ``n`` is fed and
+    stepped from the values at ``t_n``, then the loop blocks are solved, then
+    every unit whose step ended at ``n + 1`` publishes its outputs.
+    """
+    env: dict = {}
+    step, solve, publish = [], [], []
+    for k, u in enumerate(alg.entries):
+        if u.block:
+            env[f"solve{k}"] = u.solve
+            solve.append(f"    solve{k}(Y, U, t, h)")
+            continue
+        env[f"u{k}"] = u
+        slow = u.m != 1
+        raw = _raw_calls(u)
+        if raw is None:
+            env[f"publish{k}"] = u.get_outputs
+            step.append(f"    feed(u{k}, n, t, h, Y, U)")
+            publish += ([f"    if u{k}.end == n + 1:", f"        publish{k}()"] if slow
+                        else [f"    publish{k}()"])
+            continue
+        pad = "        " if slow else "    "
+        feed, get = _raw_unit_parts(u, k, raw, env, pad)
+        step += ([f"    if n % {u.m} == 0:"] if slow else []) + feed
+        if get:
+            publish += ([f"    if u{k}.end == n + 1:"] if slow else []) + get
+    return _generated(alg, step + solve + publish, env)
 
 
 ALGORITHMS = {"jacobi": Jacobi, "gauss-seidel": GaussSeidel, "gauss_seidel": GaussSeidel,
