@@ -8,9 +8,9 @@ algorithm (:mod:`cosim.algorithms`) moves values and steps, the observers
 Hot path
 --------
 Per macro step the loop makes three Python calls: the algorithm's
-:meth:`~cosim.algorithms.MasterAlgorithm.fast_step` (for Gauss-Seidel one
-generated function with every FMI call inlined,
-:func:`~cosim.algorithms.compile_gauss_seidel`), the bond and passivity books
+:meth:`~cosim.algorithms.MasterAlgorithm.fast_step` (one generated function
+with every FMI call inlined, :func:`~cosim.algorithms.compile_gauss_seidel`
+or :func:`~cosim.algorithms.compile_jacobi`), the bond and passivity books
 (:class:`~cosim.observers.EnergyBooks`, one generated function; their state
 is written back into the observers when the loop ends, normally or not), and
 the recording (:class:`~cosim.observers.BlockRecording`: one raw row copied
