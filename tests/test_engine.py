@@ -13,7 +13,6 @@ import csv
 import importlib.util
 import json
 import math
-import os
 import shutil
 from pathlib import Path
 

@@ -147,7 +147,7 @@ def test_bulk_input_writer_checks_all_values_and_names():
             for bad in (float("nan"), float("inf"), -float("inf")):
                 values = list(good)
                 values[k] = bad
-                with pytest.raises(ValueError, match=names[k]):
+                with pytest.raises(ValueError, match=rf"input {names[k]} = -?(nan|inf) is not"):
                     write(values)
                 assert [block.input(n) for n in names] == good
         big = [1e308] * len(names)

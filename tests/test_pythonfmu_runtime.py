@@ -16,6 +16,7 @@ the process aborts after finishing its work (exit status 134). The engine calls
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -49,7 +50,7 @@ def _valgrind(tmp_path: Path, mode: str) -> str:
     script.write_text(CHILD)
     proc = subprocess.run(["valgrind", "--error-limit=no", sys.executable, str(script), mode,
                            str(tmp_path / mode)], capture_output=True, text=True, timeout=600,
-                          env={**__import__("os").environ, "PYTHONMALLOC": "malloc"})
+                          env={**os.environ, "PYTHONMALLOC": "malloc"})
     assert proc.stdout.strip().endswith("ok"), proc.stdout + proc.stderr[-2000:]
     return proc.stderr
 

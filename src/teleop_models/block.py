@@ -82,7 +82,7 @@ class Block:
         (floats, one per name) are checked finite all at once (their sum; an
         infinite sum is checked value by value, so only a value that is not
         finite raises) and stored. A non-finite value raises ``ValueError``
-        naming the inputs and stores nothing; so does a wrong number of
+        naming the non-finite inputs and stores nothing; so does a wrong number of
         values. Unknown names raise ``KeyError`` here, not per call.
 
         The writer is generated for ``names`` (unpacking, one sum, one store
@@ -100,9 +100,9 @@ class Block:
             if len(values) != len(names):
                 raise ValueError(f"{type(self).__name__}: {len(values)} values for the "
                                  f"{len(names)} inputs {', '.join(names)}")
-            if not all(math.isfinite(v) for v in values):
-                raise ValueError(f"{type(self).__name__}: inputs {', '.join(names)} = "
-                                 f"{list(values)} are not all finite")
+            bad = [f"{n} = {v}" for n, v in zip(names, values) if not math.isfinite(v)]
+            if bad:
+                raise ValueError(f"{type(self).__name__}: input {', '.join(bad)} is not finite")
 
         xs = [f"x{i}" for i in range(len(names))]
         lines = ["def write(values):",

@@ -57,6 +57,7 @@ __all__ = [
     "FrictionLaw",
     "CoulombViscous",
     "LuGre",
+    "is_plain_coulomb",
     "implicit_velocity",
     "stribeck_level",
     "substep_count",
@@ -212,6 +213,16 @@ class CoulombViscous:
     def stored_energy(self, z: float) -> float:
         """A Coulomb surface stores nothing: 0 J."""
         return 0.0
+
+
+def is_plain_coulomb(law: FrictionLaw) -> bool:
+    """True for exactly a :class:`CoulombViscous` law without Stribeck level.
+
+    The models' specialised sub-step loops inline this law's ``step_law``
+    ``(0, c, f_c)`` and its zero ``new_state``/``stored_energy``; a subclass may
+    override them, so only the exact type qualifies.
+    """
+    return type(law) is CoulombViscous and law.f_s is None
 
 
 def _phi_psi(x: float) -> tuple[float, float, float]:

@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 from typing import Callable, ClassVar, Sequence
 
 from .block import Block
-from .friction import CoulombViscous, FrictionLaw, implicit_velocity, substep_count
+from .friction import (CoulombViscous, FrictionLaw, implicit_velocity, is_plain_coulomb,
+                       substep_count)
 from .params import require_finite, require_nonnegative, require_positive
 
 __all__ = ["ManipulatorParams", "Manipulator"]
@@ -275,4 +276,4 @@ def _fast_path_applies(friction: FrictionLaw) -> bool:
     """True when the specialised :meth:`Manipulator._advance` gives the general result: a
     Coulomb/viscous surface without Stribeck level (exact type: a subclass may
     override what the specialised loop inlines)."""
-    return type(friction) is CoulombViscous and friction.f_s is None
+    return is_plain_coulomb(friction)

@@ -70,7 +70,8 @@ from dataclasses import dataclass, field
 from typing import ClassVar, Protocol, runtime_checkable
 
 from .block import Block
-from .friction import CoulombViscous, FrictionLaw, implicit_velocity, substep_count
+from .friction import (CoulombViscous, FrictionLaw, implicit_velocity, is_plain_coulomb,
+                       substep_count)
 from .params import require_finite, require_nonnegative, require_positive
 
 __all__ = [
@@ -773,7 +774,7 @@ def _fast_path_applies(tendon: Tendon, fr1: FrictionLaw, fr2: FrictionLaw) -> bo
     a linear tendon without slack and two Coulomb/viscous surfaces without Stribeck level
     (exact types: a subclass may override what the specialised loop inlines)."""
     return (type(tendon) is LinearTendon and not tendon.slack
-            and all(type(fr) is CoulombViscous and fr.f_s is None for fr in (fr1, fr2)))
+            and is_plain_coulomb(fr1) and is_plain_coulomb(fr2))
 
 
 def _check_friction(name: str, law: FrictionLaw | None, f_c: float) -> FrictionLaw:
