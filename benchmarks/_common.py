@@ -54,8 +54,8 @@ def median_table(samples: dict[str, list[float]], floor: str | None = None,
 
 
 def engine_run(system, record: bool, out_dir: Path | None = None):
-    """One :func:`cosim.execution.simulate` run; returns the ``RunResult`` (wall_time = loop only)."""
-    from cosim.execution import RunOptions, simulate
+    """One :func:`cosim.engine.execution.simulate` run; returns the ``RunResult`` (wall_time = loop only)."""
+    from cosim.engine.execution import RunOptions, simulate
     out = Path(out_dir or tempfile.mkdtemp(prefix="bench_"))
     result = simulate(system, RunOptions(out_dir=out, record=record, write_summary=False))
     if not result.ok:
@@ -73,12 +73,12 @@ def floor_run(system) -> float:
     preallocated ``c_double`` output buffer, then raw ``fmi2SetReal``,
     ``fmi2DoStep``, ``fmi2GetReal`` on preallocated ctypes arrays, through the
     same untyped function pointers and ctypes arguments the engine uses
-    (:meth:`cosim.slave.FMUSlave.raw_real_calls`). No status checks, no
+    (:meth:`cosim.engine.fmi.slave.FMUSlave.raw_real_calls`). No status checks, no
     observers, no recording. Only Real-only, loop-free systems with the
     Gauss-Seidel algorithm are supported (the shipped teleoperator topologies
     are).
     """
-    from cosim.execution import RunOptions, _Run
+    from cosim.engine.execution import RunOptions, _Run
     tmp = Path(tempfile.mkdtemp(prefix="floor_"))
     run = _Run(system, RunOptions(out_dir=tmp, record=False, write_summary=False))
     try:

@@ -13,7 +13,7 @@ teleoperator (per step and instance: ``fmi2SetReal``, ``fmi2DoStep``,
 * ``typed``: fmpy's ctypes prototypes (``argtypes`` set, arguments Python
   ints and floats), the GIL released around each call;
 * ``untyped``: fresh pointers without ``argtypes``, every argument a
-  preallocated ctypes object (``cosim.slave.FMUSlave.raw_real_calls``);
+  preallocated ctypes object (``cosim.engine.fmi.slave.FMUSlave.raw_real_calls``);
 * ``untyped, GIL held``: the same through ``ctypes.PyDLL`` (what the engine
   does for PythonFMU FMUs, which take the GIL themselves).
 

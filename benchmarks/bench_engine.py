@@ -11,7 +11,7 @@ stepping loop only (as ``RunResult.wall_time``):
 * ``floor``: the same FMI calls from a bare ctypes loop
   (:func:`_common.floor_run`);
 * ``engine, recording off`` and ``engine, recording on``:
-  :func:`cosim.execution.simulate` (bond energies and passivity observed in
+  :func:`cosim.engine.execution.simulate` (bond energies and passivity observed in
   both; ``results.csv`` and ``energy.csv`` streamed in the second);
 * ``floor, recording bus``: the floor reading the recorded-only outputs too
   (:func:`floor_recording_bus`).
@@ -40,7 +40,7 @@ from _common import alternate, engine_run, floor_run, parser  # noqa: E402
 
 def _use_cpu_clock() -> None:
     """Make the floor's and the engine's loop timers read this thread's CPU time."""
-    import cosim.execution as execution
+    import cosim.engine.execution as execution
     clock = types.SimpleNamespace(**{k: getattr(time, k) for k in dir(time) if not k.startswith("_")})
     clock.perf_counter = time.thread_time
     execution._time = clock
@@ -55,7 +55,7 @@ def floor_recording_bus(system) -> float:
     this floor reads them too, so ``engine, recording on`` minus it is the
     engine's own recording cost.
     """
-    import cosim.execution as execution
+    import cosim.engine.execution as execution
     real = execution.RunOptions
 
     def recording(*args, **kw):
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                    help="time the loops by the wall clock (default) or by this thread's CPU time")
     args = p.parse_args(argv)
-    from cosim.topology import load_topology
+    from cosim.engine.structure.topology import load_topology
     system = load_topology(args.topology, stop=args.stop)
     ex = system.experiment
     n_steps = round((ex.stop - ex.start) / ex.step)

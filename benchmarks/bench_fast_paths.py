@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--profile", action="store_true", help="also print per-call tables")
     args = p.parse_args(argv)
-    from cosim.topology import load_topology
+    from cosim.engine.structure.topology import load_topology
     system = load_topology(args.topology, stop=args.stop)
     ex = system.experiment
 

@@ -17,7 +17,7 @@ applied to the shipped topology). Variants of ``teleop_foam`` (4 s, recording
 * ``joint at 1 ms, omega_h 0.04``: 10 sub-steps per 1 ms.
 
 Per variant: the transparency error (mean and max ``|f_u - f_e|`` more than
-2 mm inside the foam, :func:`cosim.metrics.scenario_metrics`), the peak foam
+2 mm inside the foam, :func:`cosim.teleop.metrics.scenario_metrics`), the peak foam
 force, the largest |bond residual| (J) of the bonds at the joint (slave,
 compensator, environment: their flow is ``joint.v1`` or ``joint.v2``), the joint's own
 books ``max_t |E_a - E_e - E_stored - E_diss|`` (J), the passivity margin (J)
@@ -52,7 +52,7 @@ JOINT_BONDS = ("slave", "compensator", "environment")   # the bonds whose flow i
 
 def variant_topology(folder: Path, name: str, step: float, params: dict) -> Path:
     """teleop_foam with the joint's step and parameters replaced, books recorded."""
-    from cosim.topology import resolve_topology
+    from cosim.engine.structure.topology import resolve_topology
     doc = json.loads(resolve_topology("teleop_foam").read_text())
     joint = doc["components"]["joint"]
     joint["step"] = step
@@ -65,7 +65,7 @@ def variant_topology(folder: Path, name: str, step: float, params: dict) -> Path
 
 def accuracy(run_dir: Path, summary: dict) -> dict[str, float]:
     """Transparency, bond residuals, joint books and passivity of one run folder."""
-    from cosim.metrics import scenario_metrics
+    from cosim.teleop.metrics import scenario_metrics
     m = scenario_metrics(run_dir, summary)
     header = (run_dir / "results.csv").read_text().split("\n", 1)[0].split(",")
     data = np.loadtxt(run_dir / "results.csv", delimiter=",", skiprows=1,
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     p.add_argument("--profile", action="store_true",
                    help="also print profile_calls' per-call table of each variant")
     args = p.parse_args(argv)
-    from cosim.topology import load_topology
+    from cosim.engine.structure.topology import load_topology
     folder = Path(tempfile.mkdtemp(prefix="joint_options_"))
     systems = {name: load_topology(variant_topology(folder, name, step, params), stop=args.stop)
                for name, (step, params) in VARIANTS.items()}

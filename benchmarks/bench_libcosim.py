@@ -95,8 +95,8 @@ def libcosim_run(config: Path, n_steps: int) -> float:
 def main(argv=None) -> int:
     """Run the comparison and print the table."""
     args = parser(__doc__.splitlines()[0]).parse_args(argv)
-    from cosim.algorithms import time_grid
-    from cosim.topology import load_topology
+    from cosim.engine.algorithm.algorithms import time_grid
+    from cosim.engine.structure.topology import load_topology
     gs = load_topology(args.topology, stop=args.stop, algorithm="gauss-seidel")
     jac = load_topology(args.topology, stop=args.stop, algorithm="jacobi")
     n_steps = time_grid(gs.experiment)

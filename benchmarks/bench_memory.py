@@ -58,7 +58,7 @@ def _rss_kb(pid: int) -> int:
 
 def _topology(stop: float, folder: Path) -> Path:
     """teleop_foam with one recorded row per base step."""
-    from cosim.topology import resolve_topology
+    from cosim.engine.structure.topology import resolve_topology
     doc = json.loads(resolve_topology("teleop_foam").read_text())
     doc["experiment"]["stop"] = stop
     doc["outputs"].pop("interval", None)          # the default: every base step
@@ -70,8 +70,8 @@ def _topology(stop: float, folder: Path) -> Path:
 def child(topology: str, out: str, trace: bool) -> int:
     """The measured run (in the child process); prints one JSON line."""
     import tracemalloc
-    from cosim.execution import RunOptions, simulate
-    from cosim.topology import load_topology
+    from cosim.engine.execution import RunOptions, simulate
+    from cosim.engine.structure.topology import load_topology
     system = load_topology(topology)
     snaps = []
     if trace:

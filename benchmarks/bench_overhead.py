@@ -11,7 +11,7 @@ FMU loading and initialisation excluded, as ``RunResult.wall_time``):
   references, same components due at each base step) from a bare Python
   loop on preallocated ctypes buffers, no status checks, no recording
   (:func:`_common.floor_run`);
-* ``engine, recording off``: :func:`cosim.execution.simulate` with
+* ``engine, recording off``: :func:`cosim.engine.execution.simulate` with
   ``record=False`` (bond energies and passivity still observed);
 * ``engine, recording on``: as ``cosim run`` (``results.csv`` and
   ``energy.csv`` streamed, one flush per row).
@@ -33,7 +33,7 @@ from _common import alternate, engine_run, floor_run, parser, print_report  # no
 def main(argv=None) -> int:
     """Run the comparison and print the table."""
     args = parser(__doc__.splitlines()[0]).parse_args(argv)
-    from cosim.topology import load_topology
+    from cosim.engine.structure.topology import load_topology
     system = load_topology(args.topology, stop=args.stop)
     ex = system.experiment
     sim = ex.stop - ex.start

@@ -99,7 +99,7 @@ def component_steps(system) -> int:
 
 
 def _load(doc: dict, folder: Path):
-    from cosim.topology import load_topology
+    from cosim.engine.structure.topology import load_topology
     path = folder / f"{doc['name']}_{len(doc['outputs']['variables'])}.json"
     path.write_text(json.dumps(doc, indent=1))
     return load_topology(path)
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     p = parser(__doc__.splitlines()[0])
     args = p.parse_args(argv)
     stop = args.stop or 2.0
-    from cosim.topology import load_topology
+    from cosim.engine.structure.topology import load_topology
     folder = Path(tempfile.mkdtemp(prefix="scaling_"))
     cases = {}   # name -> (system, record)
     for n in (2, 6, 20):

@@ -10,7 +10,7 @@ stiffnesses ``compensator.k_c1`` = 5000..15000 N/m and ``compensator.k_c2`` =
 500..1500 N/m, recording on (each point writes results.csv and energy.csv
 and the scenario metrics are taken, as ``cosim sweep`` does by default).
 
-Contenders, alternated run after run, each a whole :func:`cosim.sweep.run_sweep`
+Contenders, alternated run after run, each a whole :func:`cosim.engine.sweep.run_sweep`
 into a fresh folder (so nothing is skipped):
 
 * ``N workers, new cluster``: what ``cosim sweep --workers N`` costs, the
@@ -36,7 +36,7 @@ from _common import alternate, parser, print_report  # noqa: E402
 
 
 def _spec(args, workers: int):
-    from cosim.sweep import SweepSpec, parse_grid
+    from cosim.engine.sweep import SweepSpec, parse_grid
     grid = parse_grid([f"compensator.k_c1=5000:15000:{args.n}",
                        f"compensator.k_c2=500:1500:{args.n}"])
     out = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
@@ -46,7 +46,7 @@ def _spec(args, workers: int):
 def _timed(args, workers: int, client=None):
     """A contender: one full sweep; returns its wall time (s), checking every point is ok."""
     def run() -> float:
-        from cosim.sweep import run_sweep
+        from cosim.engine.sweep import run_sweep
         spec = _spec(args, workers)
         try:
             result = run_sweep(spec, client=client)
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     import logging
     logging.disable(logging.INFO)   # the clusters' start/stop chatter
-    from cosim.sweep import _local_client
+    from cosim.engine.sweep import _local_client
     clients = {n: _local_client(n) for n in (1, 2)}
     try:
         contenders = {

@@ -28,8 +28,8 @@ from ctypes import c_double  # noqa: E402
 def main(argv=None) -> int:
     """Step once with timers around every call and print the table."""
     args = parser(__doc__.splitlines()[0]).parse_args(argv)
-    from cosim.execution import RunOptions, _Run
-    from cosim.topology import load_topology
+    from cosim.engine.execution import RunOptions, _Run
+    from cosim.engine.structure.topology import load_topology
     system = load_topology(args.topology, stop=args.stop)
     tmp = Path(tempfile.mkdtemp(prefix="prof_"))
     run = _Run(system, RunOptions(out_dir=tmp, record=False, write_summary=False))

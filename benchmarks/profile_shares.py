@@ -4,7 +4,7 @@ Usage::
 
     /tmp/venv/bin/python benchmarks/profile_shares.py [--topology teleop_foam] [--stop 40] [--rate 2000]
 
-Runs ``cosim.execution.simulate`` (recording on, as ``cosim run``) under
+Runs ``cosim.engine.execution.simulate`` (recording on, as ``cosim run``) under
 ``py-spy record --format raw`` (py-spy is a development tool, not a
 dependency: ``pip install py-spy``), keeps the samples taken inside the
 engine's generated Gauss-Seidel ``step`` (the stepping loop; setup, FMU
@@ -30,8 +30,8 @@ from pathlib import Path
 
 _RUN = """
 from pathlib import Path
-from cosim.topology import load_topology
-from cosim.execution import simulate, RunOptions
+from cosim.engine.structure.topology import load_topology
+from cosim.engine.execution import simulate, RunOptions
 simulate(load_topology({topology!r}, stop={stop!r}), RunOptions(out_dir=Path({out!r})))
 """
 

@@ -14,6 +14,6 @@ import pytest
 @pytest.fixture(scope="session")
 def builtin_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Build all built-in FMUs once per session; return ``{name: path}``."""
-    from cosim.builtin import build_all
+    from cosim.teleop.builtin import build_all
 
     return build_all(tmp_path_factory.mktemp("fmus"))

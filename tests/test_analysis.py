@@ -18,15 +18,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.analysis import (IDEAL_HYBRID, AnalysisConfig, FrictionLevels, Impedance, TeleopParams,
-                            add_analyze_parser, analyze, closed_loop_growth_rate, closed_loop_ss,
-                            describing_function_damping, equilibrium_depth, failure_bands,
-                            hunt_crossley_linearised, hybrid_matrix, llewellyn, load_model,
-                            pick_destabilising_terminations, run_analyze, step_response,
-                            teleoperator_ss, transmitted_impedance, with_describing_function,
-                            z_width)
-from cosim.analysis.inputs import EnvironmentSpec
-from cosim.analysis.report import CSV_COLUMNS
+from cosim.teleop.analysis.analyze import AnalysisConfig, analyze
+from cosim.teleop.analysis.inputs import equilibrium_depth, load_model
+from cosim.teleop.analysis.model import (FrictionLevels, Impedance, TeleopParams, closed_loop_growth_rate,
+                                         closed_loop_ss, describing_function_damping,
+                                         hunt_crossley_linearised, pick_destabilising_terminations,
+                                         step_response, teleoperator_ss, with_describing_function)
+from cosim.teleop.analysis.twoport import (IDEAL_HYBRID, failure_bands, hybrid_matrix, llewellyn,
+                                           transmitted_impedance, z_width)
+from cosim.teleop.analysis.inputs import EnvironmentSpec
+from cosim.teleop.analysis.report import CSV_COLUMNS
+from cosim.cli.analyze import add_parser, command
 
 TWO_PI = 2.0 * math.pi
 
@@ -72,10 +74,10 @@ def _topology(tmp_path: Path, name: str, *, step: float, stop: float, B: float,
 def _engine():
     """The co-simulation engine, or skip (it is another module's)."""
     try:
-        from cosim.execution import RunOptions, simulate
-        from cosim.topology import load_topology
+        from cosim.engine.execution import RunOptions, simulate
+        from cosim.engine.structure.topology import load_topology
     except ImportError as exc:  # pragma: no cover - only while the engine is missing
-        pytest.skip(f"cosim.execution not importable yet: {exc}")
+        pytest.skip(f"cosim.engine.execution not importable yet: {exc}")
     return load_topology, simulate, RunOptions
 
 
@@ -294,7 +296,7 @@ def test_analysis_picks_a_passive_pair_that_destabilises_the_undamped_cosimulati
 # --------------------------------------------------------------------------- CLI
 def _args(*argv: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="cosim")
-    add_analyze_parser(parser.add_subparsers(dest="command"))
+    add_parser(parser.add_subparsers(dest="command"))
     return parser.parse_args(["analyze", *argv])
 
 
@@ -304,8 +306,8 @@ def test_cli_writes_table_plots_and_summary(tmp_path, capsys):
     path = _topology(tmp_path, "cli", step=1e-3, stop=1.0, B=10.0)
     out = tmp_path / "ana"
     args = _args(str(path), "--env", "foam", "-o", str(out))
-    assert args.func is run_analyze
-    assert run_analyze(args) == 0
+    assert args.func is command
+    assert command(args) == 0
     for name in ("analysis.csv", "analysis.txt", "analysis.json", "hybrid.png", "impedance.png",
                  "llewellyn.png"):
         assert (out / name).stat().st_size > 0, name
@@ -316,7 +318,7 @@ def test_cli_writes_table_plots_and_summary(tmp_path, capsys):
     assert summary["low_frequency_stiffness_N_m"] == pytest.approx(_series(1000.0, 1e4, 1e4), rel=0.01)
     assert summary["closed_loop_growth_rate_1_s"] < 0.0
     assert "Llewellyn" in capsys.readouterr().out
-    assert run_analyze(_args(str(path), "--env", "wall", "-o", str(tmp_path / "w"))) == 0
+    assert command(_args(str(path), "--env", "wall", "-o", str(tmp_path / "w"))) == 0
     wall = json.loads((tmp_path / "w" / "analysis.json").read_text())
     assert wall["low_frequency_stiffness_N_m"] == pytest.approx(_series(1e4, 1e4), rel=0.01)
 
@@ -329,7 +331,7 @@ def test_cli_writes_table_plots_and_summary(tmp_path, capsys):
 ])
 def test_cli_bad_input_exits_2_naming_the_parameter(tmp_path, capsys, argv, needle):
     path = _topology(tmp_path, "bad", step=1e-3, stop=1.0, B=10.0)
-    assert run_analyze(_args(str(path), "-o", str(tmp_path / "o"), *argv)) == 2
+    assert command(_args(str(path), "-o", str(tmp_path / "o"), *argv)) == 2
     assert needle in capsys.readouterr().err
 
 
@@ -341,9 +343,9 @@ def test_cli_missing_component_or_file_exits_2(tmp_path, capsys):
     doc["connections"] = [c for c in doc["connections"] if "joint" not in json.dumps(c)]
     doc["outputs"]["variables"] = ["master.x"]
     path.write_text(json.dumps(doc))
-    assert run_analyze(_args(str(path), "-o", str(tmp_path / "o"))) == 2
+    assert command(_args(str(path), "-o", str(tmp_path / "o"))) == 2
     assert "TendonJoint" in capsys.readouterr().err
-    assert run_analyze(_args(str(tmp_path / "missing.json"), "-o", str(tmp_path / "o"))) == 2
+    assert command(_args(str(tmp_path / "missing.json"), "-o", str(tmp_path / "o"))) == 2
     assert "missing.json" in capsys.readouterr().err
 
 

@@ -18,14 +18,14 @@ import pytest
 
 from cosim import __version__
 from cosim.cli import main
-from cosim.topology import load_schema
+from cosim.engine.structure.topology import load_schema
 
 from test_topology import good_doc, make_fmu, MASS, SPRING, write
 
 
 @pytest.fixture()
 def builtin_dir(builtin_fmus, monkeypatch) -> Path:
-    """Point cosim.builtin's cache at the session's freshly built FMUs (no rebuild)."""
+    """Point cosim.teleop.builtin's cache at the session's freshly built FMUs (no rebuild)."""
     folder = next(iter(builtin_fmus.values())).parent
     monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
     return folder
@@ -285,7 +285,7 @@ def test_build_lists_every_builtin_fmu(capsys, builtin_dir):
 
 def test_plots_read_partial_csv(tmp_path):
     """A crash mid-write leaves a short last line: it is skipped, the rest is plotted."""
-    from cosim.plots import plot_energy, plot_results, read_csv
+    from cosim.engine.view.plots import plot_energy, plot_results, read_csv
     (tmp_path / "results.csv").write_text("time,a.x,a.v,b.f\n0,0,1,2\n0.1,0.5,1,2\n0.2,1.0,1")
     header, data = read_csv(tmp_path / "results.csv")
     assert header == ["time", "a.x", "a.v", "b.f"] and data.shape == (2, 4)

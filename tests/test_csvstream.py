@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim._csvformat import format_rows
-from cosim.csvstream import ChildCSVStream, InlineCSVStream, open_csv_stream
+from cosim.engine.observer._csvformat import format_rows
+from cosim.engine.observer.csvstream import ChildCSVStream, InlineCSVStream, open_csv_stream
 
 
 def _awkward_doubles(n: int, seed: int = 3) -> list[float]:
@@ -136,9 +136,9 @@ def test_energy_row_plan_gives_the_same_bits_as_the_python_values():
     from array import array
     from types import SimpleNamespace
 
-    from cosim._csvformat import compile_plan
-    from cosim.observers import BondEnergyObserver, PassivityObserver
-    from cosim.system import Bond, PassivitySpec, Port, VarRef
+    from cosim.engine.observer._csvformat import compile_plan
+    from cosim.engine.observer.observers import BondEnergyObserver, PassivityObserver
+    from cosim.engine.structure.system import Bond, PassivitySpec, Port, VarRef
     rng = random.Random(7)
     refs = [VarRef("c", f"y{i}") for i in range(16)]
     bus = SimpleNamespace(Y=[rng.uniform(-3, 3) for _ in refs], y_slot={r: i for i, r in enumerate(refs)})
@@ -165,7 +165,7 @@ def test_energy_row_plan_gives_the_same_bits_as_the_python_values():
 
 
 def test_bad_plan_is_refused():
-    from cosim._csvformat import compile_plan
+    from cosim.engine.observer._csvformat import compile_plan
     with pytest.raises(ValueError, match="bad column plan operation"):
         compile_plan([["v", 1], ["exec", 2]])
     with pytest.raises(ValueError, match="the column plan has 1 columns, the header 2"):

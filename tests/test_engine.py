@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.algorithms import AlgebraicLoopWarning, Bus, make_algorithm
-from cosim.errors import AlgebraicLoopError, ConfigurationError, ConvergenceError, FMUError
-from cosim.execution import RunOptions, simulate
-from cosim.slave import FMUSlave, VariableInfo
-from cosim.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
+from cosim.engine.algorithm.algorithms import AlgebraicLoopWarning, Bus, make_algorithm
+from cosim.engine.errors import AlgebraicLoopError, ConfigurationError, ConvergenceError, FMUError
+from cosim.engine.execution import RunOptions, simulate
+from cosim.engine.fmi.slave import FMUSlave, VariableInfo
+from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                           Port, System, VarRef)
 
 HERE = Path(__file__).parent
@@ -35,7 +35,7 @@ def V(text: str) -> VarRef:
 
 # =========================================================================== mock slaves
 class MockSlave:
-    """Pure-Python slave with the :class:`cosim.slave.SlaveLike` interface.
+    """Pure-Python slave with the :class:`cosim.engine.fmi.slave.SlaveLike` interface.
 
     ``step(values, t, h)`` advances the state; ``output(values, t)`` sets the
     outputs from state and inputs (direct feed-through); ``feedthrough`` as in
@@ -511,8 +511,8 @@ def test_progress_callback_and_bar(tmp_path):
 
 def test_recording_failure_mid_run_fails_the_run_and_keeps_earlier_rows(tmp_path, monkeypatch):
     """The formatter child dying mid-run is a failed run (RecordingError), not a lost file."""
-    from cosim import csvstream
-    from cosim.errors import RecordingError
+    from cosim.engine.observer import csvstream
+    from cosim.engine.errors import RecordingError
     sy = mock_system(["clk"], [], stop=2.0, step=0.001, record=["clk.y"])
     kills = {"n": 0}
     real_emit = csvstream.ChildCSVStream._emit

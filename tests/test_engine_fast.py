@@ -1,6 +1,6 @@
 """The engine's specialised hot paths give the same bits as its reference paths.
 
-* :func:`cosim.algorithms.compile_gauss_seidel` and :func:`~cosim.algorithms.compile_jacobi`
+* :func:`cosim.engine.algorithm.algorithms.compile_gauss_seidel` and :func:`~cosim.engine.algorithm.algorithms.compile_jacobi`
   (the generated macro steps the time loop uses) against :meth:`GaussSeidel.step` and
   :meth:`Jacobi.step`: the bus ``Y`` and ``U``
   compared byte for byte after every step, with the slaves' times and the
@@ -8,8 +8,8 @@
   and 3 base steps, the last step cut at ``stop``, summed connections with
   gain and offset, an Integer output that sends one unit through the general
   path), and on the same system failing mid-run (same FMUError, same bus).
-* :class:`cosim.observers.EnergyBooks` against the observers' own ``observe``.
-* :class:`cosim.observers.BlockRecording` against :class:`Recorder` +
+* :class:`cosim.engine.observer.observers.EnergyBooks` against the observers' own ``observe``.
+* :class:`cosim.engine.observer.observers.BlockRecording` against :class:`Recorder` +
   :class:`EnergyLog`: the same file bytes, inline and through the formatter.
 
 Equality here is exact (bytes of IEEE doubles): no tolerance.
@@ -26,11 +26,11 @@ from types import SimpleNamespace
 
 import pytest
 
-from cosim.errors import FMUError
-from cosim.execution import RunOptions, _Run
-from cosim.observers import (BlockRecording, BondEnergyObserver, EnergyBooks, EnergyLog,
+from cosim.engine.errors import FMUError
+from cosim.engine.execution import RunOptions, _Run
+from cosim.engine.observer.observers import (BlockRecording, BondEnergyObserver, EnergyBooks, EnergyLog,
                              PassivityObserver, Recorder)
-from cosim.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
+from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                           Port, System, VarRef)
 
 HERE = Path(__file__).parent

@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.execution import RunOptions, simulate
-from cosim.export_fmu import (FmuExportError, FmuExportWarning, _order_links, export_fmu,
+from cosim.engine.execution import RunOptions, simulate
+from cosim.engine.formats.export_fmu import (FmuExportError, FmuExportWarning, _order_links, export_fmu,
                               plan_network)
-from cosim.export_osp import add_export_parser, run_export
-from cosim.system import Connection, System, VarRef
-from cosim.topology import load_topology
+from cosim.cli.export import add_parser as add_export_parser, command as run_export
+from cosim.engine.structure.system import Connection, System, VarRef
+from cosim.engine.structure.topology import load_topology
 
 REL_TOL = 1e-9
 STOP = 1.5                       # s: the probe reaches the foam (wall 10 mm) at about 1.1 s

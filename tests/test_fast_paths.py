@@ -186,8 +186,8 @@ def test_teleop_foam_cosimulation_is_byte_identical_with_and_without_fast_paths(
         builtin_fmus, tmp_path, monkeypatch):
     """1 s of teleop_foam (six FMUs, loaded in this process): results.csv and energy.csv
     of the fast paths == those of the general joint path and an unmemoised compensator."""
-    from cosim.execution import RunOptions, simulate
-    from cosim.topology import load_topology
+    from cosim.engine.execution import RunOptions, simulate
+    from cosim.engine.structure.topology import load_topology
     monkeypatch.setenv("COSIM_FMU_DIR", str(builtin_fmus["TendonJoint"].parent))
 
     def run(out: Path) -> tuple[bytes, bytes]:

@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from cosim.identify import reversals
-from cosim.reproduction import fig8
+from cosim.teleop.identify import reversals
+from cosim.teleop.reproduction import fig8
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_compensator_loop_inside_measured(result):
 
 
 def test_shadow_compensator_equals_model(result):
-    """The shadow FMU in the run and cosim.identify's eq. 10 on the recorded q1 agree to 1e-9 N."""
+    """The shadow FMU in the run and cosim.teleop.identify's eq. 10 on the recorded q1 agree to 1e-9 N."""
     assert result["model_vs_fmu_max_abs"] <= 1e-9
 
 

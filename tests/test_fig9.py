@@ -5,8 +5,8 @@ compensation, and the displacement after the probe's reversal over which compens
 import numpy as np
 import pytest
 
-from cosim.reproduction import fig9
-from cosim.topology import load_topology
+from cosim.teleop.reproduction import fig9
+from cosim.engine.structure.topology import load_topology
 
 pytestmark = pytest.mark.fmu
 

@@ -29,8 +29,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 import fmpy
 from fmpy.validation import validate_fmu
 
-from cosim import builtin
-from cosim.inspect import describe_fmu
+from cosim.teleop import builtin
+from cosim.engine.fmi.describe import describe_fmu
 from teleop_models.compensator import FrictionCompensator, LinearCompensatorParams
 from teleop_models.controller import TeleopController
 from teleop_models.environment import Environment
@@ -231,8 +231,8 @@ def test_concurrent_builds_are_safe(tmp_path):
 
 
 def test_cosim_never_imports_the_models():
-    code = ("import sys, cosim.builtin, cosim.inspect; "
-            "cosim.builtin.source_hash('TendonJoint'); "
+    code = ("import sys, cosim.teleop.builtin, cosim.engine.fmi.describe; "
+            "cosim.teleop.builtin.source_hash('TendonJoint'); "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('teleop_models', 'teleop_fmus')]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,6 +1,6 @@
 """``cosim identify``: the eq. 10/26 model loop, the constrained fit, and the command line.
 
-The model loop of :mod:`cosim.identify` is held against the FrictionCompensator FMU on the same
+The model loop of :mod:`cosim.teleop.identify` is held against the FrictionCompensator FMU on the same
 paths (1e-9 N); the fit must recover eq. 28 from a noisy FMU loop and the tendon joint's own
 friction from a co-simulated identification run, inside the passivity constraints.
 """
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.identify import (compensator_force_fmu, fit_loop, loop_work, model_force, parameter_overrides,
+from cosim.teleop.identify import (compensator_force_fmu, fit_loop, loop_work, model_force, parameter_overrides,
                             read_loop, reversals, IdentifyError)
-from cosim.reproduction.fig8 import QUICK_STOP, multi_amplitude_path
+from cosim.teleop.reproduction.fig8 import QUICK_STOP, multi_amplitude_path
 
 EQ28 = {"k_c1": 10000.0, "delta_c1": 1e-4, "k_c2": 1000.0, "delta_c2": 8e-4}
 
@@ -103,8 +103,8 @@ def test_per_surface_friction_bounds():
 @pytest.fixture(scope="module")
 def identification_csv(tmp_path_factory):
     """results.csv of a quick run of the shipped identification topology (one closed loop)."""
-    from cosim.execution import RunOptions, simulate
-    from cosim.topology import load_topology
+    from cosim.engine.execution import RunOptions, simulate
+    from cosim.engine.structure.topology import load_topology
     out = tmp_path_factory.mktemp("ident")
     result = simulate(load_topology("identification", stop=QUICK_STOP), RunOptions(out_dir=out))
     assert result.ok
@@ -135,7 +135,7 @@ def test_cli_writes_overrides_that_run_uses(identification_csv, tmp_path, capsys
     overrides = json.loads(out.read_text())
     assert set(overrides) == {"compensator"}
     assert set(overrides["compensator"]) == {f"{p}{i}" for p in ("k_c", "delta_c") for i in range(1, 5)}
-    from cosim.topology import load_topology
+    from cosim.engine.structure.topology import load_topology
     sets = [f"compensator.{k}={v!r}" for k, v in overrides["compensator"].items()]
     system = load_topology("teleop_foam", stop=0.01, sets=sets)
     assert system.components["compensator"].parameters["k_c2"] == overrides["compensator"]["k_c2"]

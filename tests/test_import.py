@@ -26,13 +26,13 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.execution import RunOptions, simulate
-from cosim.export_osp import export_osp
-from cosim.export_ssp import expand_sums, export_ssp
-from cosim.import_osp import load_osp
-from cosim.import_ssp import load_ssp
-from cosim.system import OutputSpec, VarRef
-from cosim.topology import TopologyError
+from cosim.engine.execution import RunOptions, simulate
+from cosim.engine.formats.export_osp import export_osp
+from cosim.engine.formats.export_ssp import expand_sums, export_ssp
+from cosim.engine.formats.import_osp import load_osp
+from cosim.engine.formats.import_ssp import load_ssp
+from cosim.engine.structure.system import OutputSpec, VarRef
+from cosim.engine.structure.topology import TopologyError
 
 pytest.importorskip("libcosimpy")
 from test_interop import (REL_TOL, figure5_contact, relative_differences,  # noqa: E402

@@ -25,12 +25,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.execution import RunOptions, simulate
-from cosim.export_osp import (OSP_NAMESPACE, EccoConfiguration, OspExportError, OspExportWarning,
-                              add_export_parser, bond_mappings, export_osp, run_export)
-from cosim.export_ssp import SspExportError, export_ssp
-from cosim.system import Connection, System, VarRef
-from cosim.topology import load_topology
+from cosim.engine.execution import RunOptions, simulate
+from cosim.engine.formats.export_osp import (OSP_NAMESPACE, EccoConfiguration, OspExportError, OspExportWarning,
+                              bond_mappings, export_osp)
+from cosim.cli.export import add_parser as add_export_parser, command as run_export
+from cosim.engine.formats.export_ssp import SspExportError, export_ssp
+from cosim.engine.structure.system import Connection, System, VarRef
+from cosim.engine.structure.topology import load_topology
 
 libcosimpy = pytest.importorskip("libcosimpy")
 

@@ -1,4 +1,4 @@
-"""pythonfmu 0.7's exit-time double release of its ``PyState`` (``cosim.pythonfmu_runtime``).
+"""pythonfmu 0.7's exit-time double release of its ``PyState`` (``cosim.engine.fmi.pythonfmu_runtime``).
 
 At exit, pythonfmu's library releases its static ``shared_ptr<PyState>`` twice
 (the C++ static destructor, then ``onLibraryUnload`` -> ``finalizePythonInterpreter``);
@@ -24,22 +24,22 @@ from pathlib import Path
 
 import pytest
 
-from cosim import pythonfmu_runtime
-from cosim.execution import RunOptions, simulate
-from cosim.topology import load_topology
+from cosim.engine.fmi import pythonfmu_runtime
+from cosim.engine.execution import RunOptions, simulate
+from cosim.engine.structure.topology import load_topology
 
 pytestmark = pytest.mark.fmu
 
 CHILD = """
 import sys
 from pathlib import Path
-import cosim.pythonfmu_runtime as rt
+import cosim.engine.fmi.pythonfmu_runtime as rt
 if sys.argv[1] == "off":                    # the bug as pythonfmu ships it
     import atexit
     atexit.unregister(rt.release_all_loaded)
     rt.release = lambda dll: False
-from cosim.execution import RunOptions, simulate
-from cosim.topology import load_topology
+from cosim.engine.execution import RunOptions, simulate
+from cosim.engine.structure.topology import load_topology
 r = simulate(load_topology("teleop_foam", stop=0.003), RunOptions(out_dir=Path(sys.argv[2])))
 print(r.status)
 """

@@ -7,12 +7,12 @@ import types
 import pytest
 
 from cosim.cli import main as cosim
-from cosim.reproduction import fig9, report
+from cosim.teleop.reproduction import fig9, report
 
 
 def _fake_part(monkeypatch, module: str, reproduce) -> None:
-    """Install ``cosim.reproduction.<module>`` with the given ``reproduce`` (report imports by name)."""
-    mod = types.ModuleType(f"cosim.reproduction.{module}")
+    """Install ``cosim.teleop.reproduction.<module>`` with the given ``reproduce`` (report imports by name)."""
+    mod = types.ModuleType(f"cosim.teleop.reproduction.{module}")
     mod.reproduce = reproduce
     monkeypatch.setitem(sys.modules, mod.__name__, mod)
 

@@ -15,17 +15,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import sweep
+from cosim.engine import sweep
 from cosim.cli import main
-from cosim.execution import RunOptions, simulate
-from cosim.metrics import scenario_metrics
-from cosim.sweep import SweepSpec, grid_points, parse_grid, point_id, read_sweep, run_sweep
-from cosim.topology import TopologyError, load_topology
+from cosim.engine.execution import RunOptions, simulate
+from cosim.teleop.metrics import scenario_metrics
+from cosim.engine.sweep import SweepSpec, grid_points, parse_grid, point_id, read_sweep, run_sweep
+from cosim.engine.structure.topology import TopologyError, load_topology
 
 
 @pytest.fixture()
 def builtin_dir(builtin_fmus, monkeypatch) -> Path:
-    """Point cosim.builtin's cache at the session's FMUs (inherited by Dask worker processes)."""
+    """Point cosim.teleop.builtin's cache at the session's FMUs (inherited by Dask worker processes)."""
     folder = next(iter(builtin_fmus.values())).parent
     monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
     return folder

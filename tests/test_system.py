@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from cosim.cli import main as cosim
-from cosim.execution import RunOptions, simulate
-from cosim.plots import read_csv
-from cosim.topology import load_topology
+from cosim.engine.execution import RunOptions, simulate
+from cosim.engine.view.plots import read_csv
+from cosim.engine.structure.topology import load_topology
 from teleop_models.scenario import ScenarioConfig, simulate_reference
 
 pytestmark = pytest.mark.fmu

@@ -1,4 +1,4 @@
-"""Theorem I map (cosim.reproduction.theorem_map): the co-simulated boundary of Theorem I.
+"""Theorem I map (cosim.teleop.reproduction.theorem_map): the co-simulated boundary of Theorem I.
 
 One quick map (3 x 3 points straddling both conditions, 2 strokes each, plus the section III.D
 cases) is co-simulated once per session; the tests judge its numbers. Every run is a co-simulation
@@ -11,8 +11,8 @@ import math
 
 import pytest
 
-from cosim.reproduction import theorem_map as tm
-from cosim.topology import load_topology
+from cosim.teleop.reproduction import theorem_map as tm
+from cosim.engine.structure.topology import load_topology
 
 
 @pytest.fixture(scope="module")

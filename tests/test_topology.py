@@ -17,9 +17,9 @@ from xml.sax.saxutils import quoteattr
 import jsonschema
 import pytest
 
-from cosim import expr
-from cosim.system import Bond, Connection, PassivitySpec, Port, VarRef
-from cosim.topology import (Problem, TopologyError, load_schema, load_topology,
+from cosim.engine.structure import expr
+from cosim.engine.structure.system import Bond, Connection, PassivitySpec, Port, VarRef
+from cosim.engine.structure.topology import (Problem, TopologyError, load_schema, load_topology,
                             resolve_topology, shipped_topologies)
 
 
@@ -483,7 +483,7 @@ def test_topology_name_resolution(tmp_path):
 # --------------------------------------------------------------------------- shipped topologies
 @pytest.fixture()
 def builtin_dir(builtin_fmus, monkeypatch) -> Path:
-    """Point cosim.builtin's cache at the session's freshly built FMUs (no rebuild)."""
+    """Point cosim.teleop.builtin's cache at the session's freshly built FMUs (no rebuild)."""
     folder = next(iter(builtin_fmus.values())).parent
     monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
     return folder

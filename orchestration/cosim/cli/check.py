@@ -1,0 +1,89 @@
+"""``cosim check TOPOLOGY...``: run each topology and judge every passivity entry (JUnit report)."""
+
+from __future__ import annotations
+
+import tempfile
+from contextlib import ExitStack
+from pathlib import Path
+
+from cosim.cli.common import add_overrides, err, fmt, load_system, progress_wanted, report_problems
+from cosim.exit_codes import EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, most_severe
+from cosim.cli.run import failure_text, simulate_system
+
+__all__ = ["add_parser", "command"]
+
+
+def _check_one(args, topology: str, out_root: Path):
+    """(exit code, junit Suite) of one topology."""
+    from cosim.engine.formats.junit import Case, Suite
+    from cosim.engine.structure.topology import TopologyError
+    try:
+        system = load_system(args, topology)
+    except TopologyError as exc:
+        report_problems(exc)
+        text = "\n".join(str(p) for p in exc.problems)
+        return EXIT_BAD_INPUT, Suite(str(topology), [Case("load", f"cosim.{Path(topology).stem}",
+                                                          error=f"bad input: {len(exc.problems)} problem(s)",
+                                                          details=text)])
+    classname = f"cosim.{system.name}"
+    out_dir = out_root / system.name
+    outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
+    if outcome.bad_input is not None:
+        err(f"{system.name}: error: {outcome.bad_input}")
+        return EXIT_BAD_INPUT, Suite(system.name, [Case("load", classname, error=outcome.bad_input)])
+    result = outcome.result
+    suite = Suite(system.name, time=result.wall_time)
+    if result.status != "ok":
+        err(f"{system.name}: {failure_text(result)}")
+        names = [p.name for p in system.passivity] or ["run"]
+        suite.cases = [Case(n, classname, result.wall_time, error=str(result.error)) for n in names]
+        return EXIT_FAILED, suite
+    code = EXIT_OK
+    if not system.passivity:
+        print(f"{system.name}: no passivity entries to check")
+    for spec in system.passivity:
+        case, passed = _passivity_case(system, spec.name, result, classname)
+        suite.cases.append(case)
+        code = code if passed else EXIT_ACTIVE
+    return code, suite
+
+
+def _passivity_case(system, name: str, result, classname: str):
+    from cosim.engine.formats.junit import Case
+    p = result.passivity.get(name, {})
+    passed = bool(p.get("passed"))
+    text = (f"{'PASS' if passed else 'FAIL'}  {system.name}.{name}: min margin "
+            f"{fmt(p.get('min_margin'), '.4e')} J at t = {fmt(p.get('t_min'), '.6g')} s "
+            f"(e0 = {fmt(p.get('e0'), '.4e')} J)")
+    print(text)
+    props = {"min_margin": p.get("min_margin"), "t_min": p.get("t_min"), "e0": p.get("e0")}
+    failure = None if passed else f"active: min margin {fmt(p.get('min_margin'), '.4e')} J < 0"
+    return Case(name, classname, result.wall_time, failure=failure, details=text,
+                properties=props), passed
+
+
+def command(args) -> int:
+    """Run ``cosim check``; the most severe outcome's exit code."""
+    from cosim.engine.formats.junit import write_junit
+    suites, codes = [], []
+    with ExitStack() as stack:
+        out_root = (Path(args.output) if args.output
+                    else Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cosim_check_"))))
+        for topology in args.topologies:
+            code, suite = _check_one(args, topology, out_root)
+            suites.append(suite)
+            codes.append(code)
+    if args.junit:
+        write_junit(args.junit, suites)
+    return most_severe(codes)
+
+
+def add_parser(sub) -> None:
+    """Register ``cosim check``."""
+    p = sub.add_parser("check", help="run topologies and judge every passivity entry")
+    p.add_argument("topologies", nargs="+", metavar="TOPOLOGY")
+    p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
+    p.add_argument("-o", "--output", metavar="DIR",
+                   help="keep each run's files in DIR/NAME (default: a temporary folder)")
+    add_overrides(p)
+    p.set_defaults(func=command)

@@ -1,0 +1,66 @@
+"""``cosim export TOPOLOGY --format osp|ssp|fmu -o OUT``: the system for other FMI tools."""
+
+from __future__ import annotations
+
+import argparse
+
+from cosim.cli.common import err, report_problems
+from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
+
+__all__ = ["add_parser", "command"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``cosim export TOPOLOGY --format osp|ssp|fmu -o OUT`` to a subparsers object."""
+    p = subparsers.add_parser(
+        "export", help="export a topology for other FMI tools (OSP, SSP, one network FMU)")
+    p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
+    p.add_argument("--format", choices=["osp", "ssp", "fmu"], default="osp",
+                   help="osp: OspSystemStructure.xml + FMUs in a folder (libcosim); "
+                        "ssp: an SSP 1.0 archive; fmu: the whole network as one "
+                        "co-simulation FMU")
+    p.add_argument("-o", "--output", metavar="DIR_OR_FILE", required=True,
+                   help="osp: output folder; ssp: the .ssp file; fmu: the .fmu file")
+    p.add_argument("--no-copy", action="store_true",
+                   help="osp: reference the FMUs by absolute URI instead of copying them")
+    p.add_argument("--ecco", action="store_true",
+                   help="osp: use libcosim's ECCO algorithm (energy-based step control over the "
+                        "exported power bonds; initial step = the base step)")
+    p.add_argument("--expose", action="append", default=[], metavar="COMP.VAR",
+                   help="fmu: also expose this member variable as an output (repeatable); the "
+                        "recorded outputs, free inputs and all parameters are exposed anyway")
+    p.add_argument("--stop", type=float, metavar="T", help="stop time (s)")
+    p.add_argument("--step", type=float, metavar="H", help="base step (s)")
+    p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
+                   help="set a parameter (repeatable)")
+    p.set_defaults(func=command)
+    return p
+
+
+def command(args) -> int:
+    """Run ``cosim export``; returns the exit code (0 done, 2 bad input)."""
+    from cosim.engine.errors import ConfigurationError
+    from cosim.engine.formats.export_osp import EccoConfiguration, export_osp
+    from cosim.engine.structure.topology import TopologyError, load_topology
+    try:
+        system = load_topology(args.topology, stop=args.stop, step=args.step, sets=args.set)
+        if args.format == "ssp":
+            from cosim.engine.formats.export_ssp import export_ssp
+            path = export_ssp(system, args.output)
+        elif args.format == "fmu":
+            from cosim.engine.formats.export_fmu import export_fmu
+            path = export_fmu(system, args.output, expose=args.expose)
+        else:
+            ecco = None
+            if args.ecco:
+                h = system.experiment.step
+                ecco = EccoConfiguration(step_size=h, minimum_step_size=min(h, 1e-4),
+                                         maximum_step_size=max(h, 1e-2))
+            path = export_osp(system, args.output, copy_fmus=not args.no_copy, ecco=ecco)
+    except TopologyError as exc:
+        return report_problems(exc)
+    except (ConfigurationError, ImportError, OSError) as exc:
+        err(f"error: {exc}")
+        return EXIT_BAD_INPUT
+    print(path)
+    return EXIT_OK

@@ -1,0 +1,61 @@
+"""The ``cosim`` command: the parser and the entry point.
+
+Each command is one module of :mod:`cosim.cli` with ``add_parser(subparsers)``
+(cheap: argparse only) and ``command(args) -> int`` (imports what it needs when
+it runs), so ``cosim --help`` loads neither fmpy, python-control, scipy nor dask.
+Exit codes: :mod:`cosim.exit_codes`. Bad input prints every problem (file, JSON
+path, message, suggestion) to stderr, never a Python traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import warnings
+from typing import Sequence
+
+from cosim import __version__
+from cosim.cli.common import err
+from cosim.exit_codes import EXIT_BAD_INPUT
+
+__all__ = ["main", "build_parser", "COMMANDS"]
+
+#: The command modules of :mod:`cosim.cli`, in ``cosim --help`` order.
+COMMANDS = ("run", "check", "build", "describe", "graph", "schema", "analyze", "export",
+            "identify", "report", "sweep")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``cosim`` (one subcommand per module in :data:`COMMANDS`)."""
+    from cosim.engine.catalog import catalog
+    shipped = ", ".join(catalog().topologies())
+    parser = argparse.ArgumentParser(
+        prog="cosim", description="FMI 2.0 co-simulation with port-energy accounting.",
+        epilog=f"Shipped topologies (run them by name): {shipped}.")
+    parser.add_argument("--version", action="version", version=f"cosim {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"cosim.cli.{name}").add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``cosim`` console script; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:          # --help, --version, usage errors (2)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BAD_INPUT
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        return args.func(args)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one ``warning: ...`` line on stderr (no source line)."""
+    err(f"warning: {message}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""``cosim run [TOPOLOGY]``: run a system, write results.csv, energy.csv, summary.json and plots."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from cosim.cli.common import (add_overrides, default_topology, err, fmt, load_system, progress_wanted,
+                              report_problems, table)
+from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+
+__all__ = ["add_parser", "command", "Outcome", "simulate_system", "summary_text", "failure_text"]
+
+
+@dataclass
+class Outcome:
+    """A run's result, or why there is none."""
+
+    result: object | None = None     # cosim.engine.execution.RunResult
+    bad_input: str | None = None     # a ConfigurationError found by the engine
+
+
+def simulate_system(system, out_dir: Path, progress: bool) -> Outcome:
+    """Run ``system`` into ``out_dir``; a ConfigurationError becomes ``bad_input``."""
+    from cosim.engine.errors import ConfigurationError, CosimError
+    from cosim.engine.execution import RunOptions, RunResult, simulate
+    try:
+        return Outcome(simulate(system, RunOptions(out_dir=out_dir, progress=progress)))
+    except ConfigurationError as exc:
+        return Outcome(bad_input=str(exc))
+    except CosimError as exc:       # an engine that raises instead of returning "failed"
+        return Outcome(RunResult("failed", exc, system.experiment.start, 0.0, 0.0, 0.0))
+
+
+def _units(system) -> dict[str, str]:
+    from cosim.engine.structure.topology import model_description
+    units = {}
+    for name, comp in system.components.items():
+        try:
+            md = model_description(comp.fmu)
+        except Exception:  # units only decorate the plots
+            continue
+        for v in md.modelVariables:
+            unit = v.unit or getattr(v.declaredType, "unit", None)
+            if unit:
+                units[f"{name}.{v.name}"] = unit
+    return units
+
+
+def summary_text(system, result) -> str:
+    """The console summary: status, timing, the passivity and bond tables."""
+    ex = system.experiment
+    head = (f"{system.name}: {result.status}, {fmt(result.sim_time)} s simulated in "
+            f"{fmt(result.wall_time, '.3g')} s wall (RTF {fmt(result.rtf, '.3g')}), "
+            f"{ex.algorithm}, base step {fmt(ex.step)} s")
+    parts = [head]
+    if result.passivity:
+        rows = [[name, fmt(p.get("passed")), fmt(p.get("min_margin"), ".4e"),
+                 fmt(p.get("t_min"), ".6g"), fmt(p.get("e0"), ".4e")]
+                for name, p in result.passivity.items()]
+        parts.append(table(["passivity", "passive", "min margin (J)", "t_min (s)", "e0 (J)"], rows))
+    if result.bonds:
+        rows = [[name, fmt(b.get("energy"), ".4e"), fmt(b.get("residual"), ".4e")]
+                for name, b in result.bonds.items()]
+        parts.append(table(["bond", "energy (J)", "residual (J)"], rows))
+    return "\n\n".join(parts)
+
+
+def failure_text(result) -> str:
+    """``error: simulation failed at t = ... s: <the FMU error>``."""
+    return f"error: simulation failed at t = {fmt(result.t_end, '.9g')} s: {result.error}"
+
+
+def _plots(system, out_dir: Path) -> list[Path]:
+    from cosim.engine.view.plots import plot_run
+    try:
+        return plot_run(out_dir, name=system.name, units=_units(system))
+    except Exception as exc:  # pragma: no cover - a plotting bug must not hide the results
+        err(f"warning: plotting failed: {exc}")
+        return []
+
+
+def command(args) -> int:
+    """Run ``cosim run``; returns the exit code."""
+    from cosim.engine.structure.topology import TopologyError
+    try:
+        system = load_system(args, args.topology or default_topology())
+    except TopologyError as exc:
+        return report_problems(exc)
+    out_dir = Path(args.output) if args.output else Path("cosim-results") / system.name
+    outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
+    if outcome.bad_input is not None:
+        err(f"error: {outcome.bad_input}")
+        return EXIT_BAD_INPUT
+    result = outcome.result
+    _plots(system, out_dir)
+    print(summary_text(system, result))
+    files = [p.name for p in sorted(out_dir.glob("*")) if p.suffix in (".csv", ".json", ".png")]
+    print(f"\nwrote {out_dir}/: {', '.join(files) if files else 'nothing'}")
+    if result.status != "ok":
+        err(failure_text(result))
+        err(f"partial results kept in {out_dir}")
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def add_parser(sub) -> None:
+    """Register ``cosim run``."""
+    p = sub.add_parser("run", help="run a topology (default: the teleoperator probing foam)")
+    p.add_argument("topology", nargs="?", metavar="TOPOLOGY",
+                   help="topology.json, a shipped name, an .ssp or an OspSystemStructure.xml "
+                        "(default: the shipped teleop_foam)")
+    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME)")
+    add_overrides(p)
+    p.set_defaults(func=command)

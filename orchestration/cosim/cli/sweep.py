@@ -1,0 +1,69 @@
+"""``cosim sweep TOPOLOGY --grid comp.var=v1,v2 ...``: a parameter grid on dask.distributed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from cosim.cli.common import err, progress_wanted, report_problems
+from cosim.exit_codes import EXIT_FAILED, EXIT_OK
+
+__all__ = ["add_parser", "command"]
+
+
+def add_parser(subparsers):
+    """Add ``cosim sweep TOPOLOGY --grid comp.var=v1,v2,...`` to a subparsers object."""
+    p = subparsers.add_parser("sweep", help="run the cartesian product of parameter grids (Dask)")
+    p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
+    p.add_argument("--grid", action="append", required=True, metavar="COMP.VAR=V1,V2,...",
+                   help="a parameter axis (repeatable; first axis slowest): a comma list, or "
+                        "START:STOP:N for N evenly spaced values")
+    p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
+                   help="fixed parameter override of every point (repeatable)")
+    p.add_argument("--stop", type=float, metavar="T", help="stop time (s)")
+    p.add_argument("--step", type=float, metavar="H", help="communication step (s)")
+    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="LocalCluster worker processes (default: CPU count); 0: serial, no Dask")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:port)")
+    p.add_argument("--keep-runs", action="store_true", help="keep each point's run folder (OUT/points/ID)")
+    p.add_argument("--record", action=argparse.BooleanOptionalAction, default=True,
+                   help="write each point's results.csv/energy.csv (the metrics need them)")
+    p.add_argument("--metrics", default="cosim.teleop.metrics:scenario_metrics", metavar="MODULE:FUNC",
+                   help="metric function f(run_dir, summary) -> dict, or 'none'")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME-sweep)")
+    p.set_defaults(func=command)
+    return p
+
+
+def command(args) -> int:
+    from cosim.engine.structure.topology import TopologyError, resolve_topology
+    from cosim.engine.sweep import SweepSpec, parse_grid, run_sweep, sweep_report
+    try:
+        grid = parse_grid(args.grid)
+        name = _system_name(resolve_topology(args.topology))
+        spec = SweepSpec(args.topology, grid, Path(args.output or Path("cosim-results") / f"{name}-sweep"),
+                         stop=args.stop, step=args.step, algorithm=args.algorithm, sets=tuple(args.set),
+                         metrics=None if args.metrics.lower() == "none" else args.metrics,
+                         record=args.record, keep_runs=args.keep_runs, workers=args.workers,
+                         scheduler=args.scheduler)
+        progress = progress_wanted(args)
+        result = run_sweep(spec, progress=progress)
+    except TopologyError as exc:
+        return report_problems(exc)
+    print(sweep_report(result))
+    for r in result.rows:
+        if r.get("status") != "ok":
+            err(f"point {r['id']} {r.get('status')}: {r.get('error')}")
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _system_name(path: Path) -> str:
+    """The topology's ``name`` (default: the file name), for the default output folder."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("name") or path.stem
+    except (ValueError, AttributeError, OSError):
+        return path.stem     # the loader reports the file's problems

@@ -1,0 +1,849 @@
+"""Load and validate a ``topology.json`` into a :class:`cosim.engine.structure.system.System`.
+
+The file format is specified by ``cosim/schema/topology.schema.json`` and
+documented in ``docs/topology.md``. Loading runs the JSON Schema and then the
+semantic checks below, and reports *every* problem at once in a
+:class:`TopologyError` (a list of :class:`Problem`, each with the file, a JSON
+path such as ``$.connections[3].to``, a message and, where it fits, a
+did-you-mean suggestion):
+
+* JSON syntax (line and column), schema violations, unknown keys;
+* components: unknown built-in FMU, missing ``.fmu`` file, unreadable or
+  non-FMI-2.0-co-simulation model description;
+* parameters (in the file or from ``--set comp.var=value``): unknown
+  variable, a variable that is not a parameter, wrong value type, value
+  outside the declared ``min``/``max``;
+* experiment: ``stop <= start``, non-positive steps, a component step that is
+  not an integer multiple of the base step (the smallest component step), an
+  output interval that is not a multiple of it, unknown algorithm;
+* connections: unknown component or variable, a ``from`` that is not an
+  output, a ``to`` that is not an input, an input fed twice, type mismatch,
+  declared unit mismatch;
+* bonds, passivity ports, ``e0`` expressions and recorded outputs: unknown
+  variables, non-Real variables, expressions that do not parse.
+
+Time handling (libcosim style): ``experiment.step`` is the default
+communication step of every component; a component may set its own ``step``.
+The run's base step (``System.experiment.step``) is the smallest component
+step, and every component step must be an integer multiple of it. A
+``step=`` override (``cosim run --step H``) rescales every component step by
+``H / experiment.step``, so multi-rate ratios are kept.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from cosim.engine.catalog import catalog
+from cosim.engine.structure import expr
+from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
+                     Port, System, VarRef)
+
+__all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_schema",
+           "shipped_topologies", "resolve_topology", "model_description", "parse_set",
+           "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text"]
+
+#: Master algorithms the loader accepts (``experiment.algorithm``).
+ALGORITHMS: tuple[str, ...] = ("gauss-seidel", "jacobi")
+
+SCHEMA_VERSION_URI = "https://json-schema.org/draft/2020-12/schema"
+_REL_TOL = 1e-9   # relative tolerance of "integer multiple" tests
+
+
+# --------------------------------------------------------------------------- problems
+@dataclass(frozen=True)
+class Problem:
+    """One problem found in a topology.
+
+    Attributes
+    ----------
+    path : str
+        JSON path of the offending value (``$.connections[3].to``), or the
+        command-line option (``--set joint.k=1``, ``--step``).
+    message : str
+        What is wrong, naming the variable or parameter.
+    file : str or None
+        The topology file (``None`` for command-line problems).
+    suggestion : str or None
+        The likely fix, e.g. ``did you mean joint.q2?``.
+    """
+
+    path: str
+    message: str
+    file: str | None = None
+    suggestion: str | None = None
+
+    def __str__(self) -> str:
+        where = f"{self.file}: " if self.file else "command line: " if self.path.startswith("--") else ""
+        hint = f" ({self.suggestion})" if self.suggestion else ""
+        return f"{where}{self.path}: {self.message}{hint}"
+
+
+class TopologyError(Exception):
+    """A topology with problems; ``problems`` lists all of them."""
+
+    def __init__(self, problems: Sequence[Problem]):
+        self.problems = list(problems)
+        n = len(self.problems)
+        lines = "\n".join(f"  {p}" for p in self.problems)
+        super().__init__(f"{n} problem{'s' if n != 1 else ''} in topology:\n{lines}")
+
+
+# --------------------------------------------------------------------------- resources
+def load_schema() -> dict:
+    """The topology JSON Schema (draft 2020-12) as a dict."""
+    text = resources.files("cosim.engine.structure").joinpath("schema/topology.schema.json").read_text("utf-8")
+    return json.loads(text)
+
+
+def shipped_topologies() -> dict[str, Path]:
+    """Named topologies of the installed catalogs: name -> path (``cosim run figure5``)."""
+    return catalog().topologies()
+
+
+def resolve_topology(name_or_path: str | Path) -> Path:
+    """An existing file path, else a shipped topology name (``figure5`` or ``figure5.json``).
+
+    Raises
+    ------
+    TopologyError
+        When neither exists, with a did-you-mean among the shipped names.
+    """
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    shipped = shipped_topologies()
+    stem = path.name[:-5] if path.name.endswith(".json") else path.name
+    if str(path.parent) in ("", ".") and stem in shipped:
+        return shipped[stem]
+    hint = did_you_mean(stem, shipped)
+    raise TopologyError([Problem("$", f"no topology file {str(name_or_path)!r} and no shipped "
+                                 f"topology of that name (shipped: {', '.join(shipped)})",
+                                 str(name_or_path), hint)])
+
+
+@lru_cache(maxsize=64)
+def _read_md(path: str, mtime_ns: int, size: int):
+    import fmpy
+    return fmpy.read_model_description(path, validate=False)
+
+
+def model_description(path: str | Path):
+    """fmpy's ``ModelDescription`` of an .fmu, cached by path, mtime and size."""
+    p = Path(path).resolve()
+    st = p.stat()
+    return _read_md(str(p), st.st_mtime_ns, st.st_size)
+
+
+# --------------------------------------------------------------------------- helpers
+def did_you_mean(word: str, candidates: Iterable[str], prefix: str = "") -> str | None:
+    """``"did you mean <prefix><match>?"`` for the candidates closest to ``word``
+    (a case-only difference first, then spelling); None when none is close."""
+    cands = list(candidates)
+    lower = {c.lower(): c for c in cands}
+    if word.lower() in lower and lower[word.lower()] != word:
+        return f"did you mean {prefix}{lower[word.lower()]}?"
+    close = difflib.get_close_matches(word, cands, n=3, cutoff=0.5)
+    if not close:
+        return None
+    return "did you mean " + " or ".join(f"{prefix}{c}" for c in close) + "?"
+
+
+def _is_multiple(value: float, base: float) -> bool:
+    ratio = value / base
+    n = round(ratio)
+    return n >= 1 and abs(ratio - n) <= _REL_TOL * max(1.0, n)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.10g}"
+
+
+def _unit(var) -> str | None:
+    if getattr(var, "unit", None):
+        return var.unit
+    dt = getattr(var, "declaredType", None)
+    return getattr(dt, "unit", None) or None
+
+
+def _jsonpath(parts: Iterable[Any]) -> str:
+    out = "$"
+    for part in parts:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif isinstance(part, str) and part.isidentifier():
+            out += f".{part}"
+        else:
+            out += f"[{json.dumps(part)}]"
+    return out
+
+
+@dataclass
+class _FmuInfo:
+    path: Path
+    variables: dict  # name -> fmpy ScalarVariable
+
+
+@dataclass
+class _Context:
+    doc: dict
+    file: str
+    base_dir: Path
+    problems: list[Problem] = field(default_factory=list)
+    schema_paths: set[str] = field(default_factory=set)   # reported by the schema already
+    fmus: dict[str, _FmuInfo | None] = field(default_factory=dict)  # None: failed to load
+
+    def add(self, path: str, message: str, suggestion: str | None = None,
+            command_line: bool = False) -> None:
+        if path in self.schema_paths:
+            return
+        self.problems.append(Problem(path, message, None if command_line else self.file, suggestion))
+
+    def items(self, key: str) -> list:
+        value = self.doc.get(key, [])
+        return value if isinstance(value, list) else []
+
+    def components(self) -> dict:
+        value = self.doc.get("components", {})
+        return value if isinstance(value, dict) else {}
+
+    # -- variables --------------------------------------------------------------------
+    def variable(self, text: Any, path: str, prefer: Sequence[str] = ()):
+        """(VarRef, ScalarVariable) for ``comp.var``; None (and a problem) when unknown.
+
+        ``prefer`` lists causalities whose names come first in suggestions.
+        Returns None silently when the component's FMU failed to load (already reported).
+        """
+        if not isinstance(text, str):
+            return None
+        try:
+            ref = VarRef.parse(text)
+        except ValueError:
+            self.add(path, f"{text!r} is not of the form component.variable")
+            return None
+        if ref.component not in self.components():
+            self.add(path, f"unknown component {ref.component!r} in {text!r}",
+                     did_you_mean(ref.component, self.components()))
+            return None
+        info = self.fmus.get(ref.component)
+        if info is None:
+            return None
+        var = info.variables.get(ref.variable)
+        if var is None:
+            self.add(path, f"unknown variable {text!r}: the FMU {info.path.name} has no "
+                     f"variable {ref.variable!r}", self._suggest_var(ref, info, prefer))
+            return None
+        return ref, var
+
+    @staticmethod
+    def _suggest_var(ref: VarRef, info: _FmuInfo, prefer: Sequence[str]) -> str | None:
+        preferred = [n for n, v in info.variables.items() if v.causality in prefer]
+        prefix = f"{ref.component}."
+        return (did_you_mean(ref.variable, preferred, prefix) if preferred else None) \
+            or did_you_mean(ref.variable, info.variables, prefix)
+
+    def real_variable(self, text: Any, path: str, role: str):
+        found = self.variable(text, path, prefer=("output",))
+        if found and found[1].type != "Real":
+            self.add(path, f"{role} {text} is of type {found[1].type}; it must be Real")
+            return None
+        return found
+
+
+# --------------------------------------------------------------------------- parsing
+def _read_json(path: Path) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise TopologyError([Problem("$", f"cannot read topology file: {exc.strerror}", str(path))])
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        line = text.splitlines()[exc.lineno - 1] if 0 < exc.lineno <= len(text.splitlines()) else ""
+        raise TopologyError([Problem(
+            "$", f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}", str(path),
+            f"near {line.strip()[:60]!r}" if line.strip() else None)]) from None
+    if not isinstance(doc, dict):
+        raise TopologyError([Problem("$", f"a topology is a JSON object, got {type(doc).__name__}",
+                                     str(path))])
+    return doc
+
+
+def _schema_problems(ctx: _Context) -> None:
+    import jsonschema
+    schema = load_schema()
+    validator = jsonschema.Draft202012Validator(schema)
+    for err in sorted(validator.iter_errors(ctx.doc), key=lambda e: list(map(str, e.absolute_path))):
+        _schema_problem(ctx, err, schema)
+    ctx.schema_paths = {p.path for p in ctx.problems}
+
+
+def _schema_problem(ctx: _Context, err, schema: dict) -> None:
+    path = _jsonpath(err.absolute_path)
+    if err.validator == "additionalProperties" and isinstance(err.instance, dict):
+        allowed = list(err.schema.get("properties", {}))
+        for key in err.instance:
+            if key not in allowed:
+                ctx.add(_jsonpath([*err.absolute_path, key]), f"unknown key {key!r}",
+                        did_you_mean(key, allowed) or f"allowed keys: {', '.join(allowed)}")
+        return
+    if err.validator == "oneOf" and err.context:
+        best = min(err.context, key=lambda e: len(list(e.absolute_path)))
+        ctx.add(path, f"{best.message}")
+        return
+    if err.validator == "exclusiveMinimum":
+        ctx.add(path, f"{err.instance!r} must be > {err.validator_value}")
+        return
+    if err.validator == "minimum":
+        ctx.add(path, f"{err.instance!r} must be >= {err.validator_value}")
+        return
+    if err.validator == "enum":
+        ctx.add(path, f"{err.instance!r} must be one of {', '.join(map(json.dumps, err.validator_value))}")
+        return
+    if err.validator == "pattern":
+        if "\\." in err.validator_value:
+            ctx.add(path, f"{err.instance!r} is not of the form component.variable")
+        else:
+            ctx.add(path, f"{err.instance!r} is not a valid name (letters, digits and _, "
+                    "not starting with a digit; no dots)")
+        return
+    ctx.add(path, err.message)
+
+
+# --------------------------------------------------------------------------- components
+def _resolve_fmu(ctx: _Context, name: str, spec: str, path: str) -> Path | None:
+    names = list(catalog().fmu_names)
+    if spec in names:
+        try:
+            return catalog().fmu_path(spec)
+        except Exception as exc:  # a build failure is a user-visible problem, not a crash
+            ctx.add(path, f"could not build the built-in FMU {spec!r}: {exc}",
+                    "run 'cosim build' to see the full build log")
+            return None
+    candidate = Path(spec)
+    if not candidate.is_absolute():
+        candidate = ctx.base_dir / candidate
+    if candidate.is_file():
+        return candidate
+    looks_like_name = candidate.suffix.lower() != ".fmu" and "/" not in spec and "\\" not in spec
+    if looks_like_name:
+        ctx.add(path, f"component {name!r}: {spec!r} is neither a built-in FMU nor an .fmu file",
+                did_you_mean(spec, names) or (f"built-in FMUs: {', '.join(names)}" if names else None))
+    else:
+        ctx.add(path, f"component {name!r}: FMU file not found: {candidate}",
+                "paths are relative to the topology file")
+    return None
+
+
+def _load_fmu(ctx: _Context, name: str, fmu_path: Path, path: str) -> _FmuInfo | None:
+    try:
+        md = model_description(fmu_path)
+    except Exception as exc:
+        ctx.add(path, f"component {name!r}: cannot read the model description of {fmu_path}: {exc}")
+        return None
+    if md.fmiVersion != "2.0":
+        ctx.add(path, f"component {name!r}: {fmu_path.name} is FMI {md.fmiVersion}; "
+                "cosim runs FMI 2.0 co-simulation FMUs")
+        return None
+    if md.coSimulation is None:
+        ctx.add(path, f"component {name!r}: {fmu_path.name} does not support co-simulation "
+                "(model exchange only)")
+        return None
+    return _FmuInfo(fmu_path, {v.name: v for v in md.modelVariables})
+
+
+def _components(ctx: _Context) -> None:
+    for name, spec in ctx.components().items():
+        if not isinstance(spec, dict) or not isinstance(spec.get("fmu"), str):
+            ctx.fmus[name] = None
+            continue
+        path = _jsonpath(["components", name, "fmu"])
+        fmu = _resolve_fmu(ctx, name, spec["fmu"], path)
+        ctx.fmus[name] = _load_fmu(ctx, name, fmu, path) if fmu else None
+
+
+# --------------------------------------------------------------------------- parameters
+def _convert(var, value: Any, from_text: bool) -> tuple[Any, str | None]:
+    """(converted value, error message or None) for a start value of ``var``."""
+    kind = var.type
+    if from_text:
+        value = _from_text(kind, value)
+    if kind == "Real":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return None, f"must be a finite number (Real), got {value!r}"
+        return _bounded(var, float(value))
+    if kind == "Integer":
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            return None, f"must be an integer (Integer), got {value!r}"
+        return _bounded(var, value)
+    if kind == "Boolean":
+        if not isinstance(value, bool):
+            return None, f"must be true or false (Boolean), got {value!r}"
+        return value, None
+    if kind == "Enumeration":
+        return _enumeration(var, value)
+    if kind == "String":
+        if not isinstance(value, str):
+            return None, f"must be a string (String), got {value!r}"
+        return value, None
+    return None, f"has type {kind}, which cosim cannot set"
+
+
+def number_or_text(text: str) -> int | float | str:
+    """``text`` as an int, else a float, else unchanged (an enumeration or string value)."""
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _from_text(kind: str, text: str) -> Any:
+    if kind in ("Real", "Integer", "Enumeration"):
+        return number_or_text(text)
+    if kind == "Boolean":
+        return {"true": True, "1": True, "false": False, "0": False}.get(text.strip().lower(), text)
+    return text
+
+
+def _bounded(var, value):
+    lo = _number(getattr(var, "min", None))
+    hi = _number(getattr(var, "max", None))
+    dt = getattr(var, "declaredType", None)
+    lo = lo if lo is not None else _number(getattr(dt, "min", None))
+    hi = hi if hi is not None else _number(getattr(dt, "max", None))
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        return None, (f"= {value!r} is outside the declared range "
+                      f"[{'-inf' if lo is None else _fmt(lo)}, {'inf' if hi is None else _fmt(hi)}]")
+    return value, None
+
+
+def _number(x) -> float | None:
+    try:
+        return None if x is None else float(x)
+    except (TypeError, ValueError):
+        return None
+
+
+def _enumeration(var, value):
+    items = list(getattr(getattr(var, "declaredType", None), "items", []) or [])
+    by_name = {it.name: int(it.value) for it in items}
+    if isinstance(value, str) and value in by_name:
+        return by_name[value], None
+    if isinstance(value, int) and not isinstance(value, bool) and (not items or value in by_name.values()):
+        return value, None
+    names = ", ".join(by_name) or "integers"
+    return None, f"must be one of {names} (Enumeration), got {value!r}"
+
+
+def _parameter(ctx: _Context, comp: str, name: str, value: Any, path: str,
+               from_text: bool = False) -> tuple[bool, Any]:
+    """Validate one parameter; (ok, converted value)."""
+    info = ctx.fmus.get(comp)
+    if info is None:
+        return False, None
+    var = info.variables.get(name)
+    cmd = path.startswith("--")
+    if var is None:
+        params = [n for n, v in info.variables.items() if v.causality == "parameter"]
+        ctx.add(path, f"unknown parameter {comp}.{name}: the FMU {info.path.name} has no variable "
+                f"{name!r}", did_you_mean(name, params, f"{comp}.")
+                or (f"parameters: {', '.join(params)}" if params else None), cmd)
+        return False, None
+    if var.causality != "parameter" or var.variability not in ("fixed", "tunable"):
+        ctx.add(path, f"{comp}.{name} is not a settable parameter (causality {var.causality}, "
+                f"variability {var.variability}); only fixed or tunable parameters can be set",
+                "connect inputs instead" if var.causality == "input" else None, cmd)
+        return False, None
+    converted, error = _convert(var, value, from_text)
+    if error:
+        ctx.add(path, f"parameter {comp}.{name} {error}", None, cmd)
+        return False, None
+    return True, converted
+
+
+def _parameters(ctx: _Context) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for comp, spec in ctx.components().items():
+        out[comp] = {}
+        params = spec.get("parameters", {}) if isinstance(spec, dict) else {}
+        if not isinstance(params, dict):
+            continue
+        for name, value in params.items():
+            ok, conv = _parameter(ctx, comp, name, value,
+                                  _jsonpath(["components", comp, "parameters", name]))
+            if ok:
+                out[comp][name] = conv
+    return out
+
+
+def parse_set(text: str) -> tuple[VarRef, str]:
+    """Split ``comp.var=value`` into (VarRef, value text).
+
+    Raises
+    ------
+    ValueError
+        When ``text`` is not of that form.
+    """
+    lhs, sep, value = text.partition("=")
+    if not sep or not value.strip():
+        raise ValueError(f"{text!r} is not of the form component.variable=value")
+    return VarRef.parse(lhs.strip()), value.strip()
+
+
+def _apply_sets(ctx: _Context, params: dict[str, dict], sets: Sequence[str]) -> None:
+    for text in sets:
+        path = f"--set {text}"
+        try:
+            ref, value = parse_set(text)
+        except ValueError as exc:
+            ctx.add(path, str(exc), "e.g. --set joint.k_t=20000", command_line=True)
+            continue
+        if ref.component not in ctx.components():
+            ctx.add(path, f"unknown component {ref.component!r}",
+                    did_you_mean(ref.component, ctx.components()), command_line=True)
+            continue
+        ok, conv = _parameter(ctx, ref.component, ref.variable, value, path, from_text=True)
+        if ok:
+            params[ref.component][ref.variable] = conv
+
+
+# --------------------------------------------------------------------------- experiment
+@dataclass
+class _Times:
+    start: float
+    stop: float
+    default_step: float
+    scale: float            # override step / file step (1 without override)
+
+
+def _times(ctx: _Context, stop: float | None, step: float | None) -> _Times | None:
+    exp = ctx.doc.get("experiment")
+    if not isinstance(exp, dict):
+        return None
+    start = exp.get("start", 0.0)
+    file_stop, file_step = exp.get("stop"), exp.get("step")
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+               for x in (start, file_stop, file_step)):
+        return None  # the schema reported it
+    ok = True
+    if stop is not None:
+        file_stop, stop_path = stop, "--stop"
+    else:
+        stop_path = "$.experiment.stop"
+    if step is not None and not (step > 0 and math.isfinite(step)):
+        ctx.add("--step", f"the step must be > 0 s, got {step!r}", command_line=True)
+        ok = False
+    if file_step <= 0:
+        ok = False  # schema reported it
+    if not file_stop > start:
+        ctx.add(stop_path, f"stop = {_fmt(file_stop)} s must be greater than start = {_fmt(start)} s",
+                command_line=stop_path.startswith("--"))
+        ok = False
+    if not ok:
+        return None
+    scale = step / file_step if step is not None else 1.0
+    return _Times(float(start), float(file_stop), float(step or file_step), scale)
+
+
+def _algorithm(ctx: _Context, algorithm: str | None) -> str:
+    exp = ctx.doc.get("experiment") if isinstance(ctx.doc.get("experiment"), dict) else {}
+    value = algorithm if algorithm is not None else exp.get("algorithm", "gauss-seidel")
+    path = "--algorithm" if algorithm is not None else "$.experiment.algorithm"
+    if isinstance(value, str) and value not in ALGORITHMS:
+        ctx.add(path, f"unknown algorithm {value!r}; cosim knows {', '.join(ALGORITHMS)}",
+                did_you_mean(value, ALGORITHMS), command_line=algorithm is not None)
+    return value
+
+
+def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], float] | None:
+    steps: dict[str, float] = {}
+    paths: dict[str, str] = {}
+    for comp, spec in ctx.components().items():
+        own = spec.get("step") if isinstance(spec, dict) else None
+        if isinstance(own, (int, float)) and not isinstance(own, bool):
+            if own <= 0:
+                return None  # the schema reported it
+            steps[comp] = own * times.scale
+            paths[comp] = _jsonpath(["components", comp, "step"])
+        else:
+            steps[comp] = times.default_step
+            paths[comp] = "$.experiment.step"
+    if not steps:
+        return None
+    base = min(steps.values())
+    bad = False
+    for comp, h in steps.items():
+        if not _is_multiple(h, base):
+            n = max(1, math.floor(h / base))
+            ctx.add(paths[comp], f"component {comp!r}: step {_fmt(h)} s is not an integer multiple "
+                    f"of the base step {_fmt(base)} s (the smallest component step)",
+                    f"use {_fmt(n * base)} or {_fmt((n + 1) * base)}")
+            bad = True
+    return (None if bad else (steps, base))
+
+
+def _output_interval(ctx: _Context, times: _Times, base: float) -> float:
+    out = ctx.doc.get("outputs") if isinstance(ctx.doc.get("outputs"), dict) else {}
+    interval = out.get("interval")
+    if not isinstance(interval, (int, float)) or isinstance(interval, bool) or interval <= 0:
+        return times.default_step if _is_multiple(times.default_step, base) else base
+    if not _is_multiple(interval, base):
+        n = max(1, math.floor(interval / base))
+        ctx.add("$.outputs.interval", f"output interval {_fmt(interval)} s is not an integer "
+                f"multiple of the base step {_fmt(base)} s",
+                f"use {_fmt(n * base)} or {_fmt((n + 1) * base)}")
+    return float(interval)
+
+
+# --------------------------------------------------------------------------- connections
+def _sources(value: Any) -> list[str]:
+    if isinstance(value, str):
+        return [value]
+    if isinstance(value, list):
+        return [v for v in value if isinstance(v, str)]
+    return []
+
+
+def _connections(ctx: _Context) -> tuple[Connection, ...]:
+    out: list[Connection] = []
+    fed: dict[VarRef, int] = {}
+    for i, conn in enumerate(ctx.items("connections")):
+        if not isinstance(conn, dict):
+            continue
+        made = _connection(ctx, i, conn, fed)
+        if made is not None:
+            out.append(made)
+    return tuple(out)
+
+
+def _connection(ctx: _Context, i: int, conn: dict, fed: dict[VarRef, int]) -> Connection | None:
+    base = f"$.connections[{i}]"
+    target = _target(ctx, conn.get("to"), f"{base}.to", i, fed)
+    srcs = conn.get("from")
+    multi = isinstance(srcs, list)
+    sources = []
+    for k, text in enumerate(_sources(srcs)):
+        src = _source(ctx, text, f"{base}.from[{k}]" if multi else f"{base}.from")
+        sources.append(src)
+    if target is None or not sources or any(s is None for s in sources):
+        return None
+    gain, offset = conn.get("gain", 1.0), conn.get("offset", 0.0)
+    if not _compatible(ctx, base, sources, target, conn, gain, offset):
+        return None
+    return Connection(tuple(s[0] for s in sources), target[0], float(gain), float(offset))
+
+
+def _target(ctx: _Context, text: Any, path: str, i: int, fed: dict[VarRef, int]):
+    found = ctx.variable(text, path, prefer=("input",))
+    if found is None:
+        return None
+    ref, var = found
+    if var.causality != "input":
+        hint = ("did you mean to swap 'from' and 'to'?" if var.causality == "output" else
+                f"set it under $.components.{ref.component}.parameters" if var.causality == "parameter"
+                else None)
+        ctx.add(path, f"{ref} has causality {var.causality}; a connection's 'to' must be an input", hint)
+        return None
+    if ref in fed:
+        ctx.add(path, f"input {ref} is fed twice: already by $.connections[{fed[ref]}]",
+                "list several sources in one connection's 'from' to sum them")
+        return None
+    fed[ref] = i
+    return found
+
+
+def _source(ctx: _Context, text: str, path: str):
+    found = ctx.variable(text, path, prefer=("output",))
+    if found is None:
+        return None
+    ref, var = found
+    if var.causality != "output":
+        hint = "did you mean to swap 'from' and 'to'?" if var.causality == "input" else None
+        ctx.add(path, f"{ref} has causality {var.causality}; a connection's 'from' must be an output",
+                hint)
+        return None
+    return found
+
+
+def _compatible(ctx: _Context, base: str, sources, target, conn: dict, gain, offset) -> bool:
+    tref, tvar = target
+    ok = True
+    for k, (sref, svar) in enumerate(sources):
+        where = f"{base}.from[{k}]" if isinstance(conn.get("from"), list) else f"{base}.from"
+        if svar.type != tvar.type:
+            ctx.add(where, f"type mismatch: {sref} is {svar.type} but {tref} is {tvar.type}")
+            ok = False
+            continue
+        su, tu = _unit(svar), _unit(tvar)
+        if conn.get("check_units", True) and su and tu and su != tu:
+            ctx.add(where, f"unit mismatch: {sref} is in {su} but {tref} is in {tu}",
+                    "connect variables of the same unit, or set \"check_units\": false "
+                    "if 'gain' converts them")
+            ok = False
+    if ok and tvar.type != "Real" and (len(sources) > 1 or gain != 1 or offset != 0):
+        ctx.add(base, f"{tref} is {tvar.type}: sums, gain and offset are only allowed between Real "
+                "variables")
+        ok = False
+    return ok
+
+
+# --------------------------------------------------------------------------- bonds, passivity, outputs
+def _unique_name(ctx: _Context, seen: set, name: Any, path: str, what: str) -> None:
+    if isinstance(name, str):
+        if name in seen:
+            ctx.add(path, f"duplicate {what} name {name!r}")
+        seen.add(name)
+
+
+def _energy_ref(ctx: _Context, bond: dict, key: str, side: VarRef | None, path: str):
+    """The side's energy variable: explicit, explicit null, or the default <comp>.E."""
+    if key in bond:
+        if bond[key] is None:
+            return True, None
+        found = ctx.real_variable(bond[key], path, "energy variable")
+        return (found is not None), (found[0] if found else None)
+    if side is None:
+        return True, None
+    info = ctx.fmus.get(side.component)
+    var = info.variables.get("E") if info else None
+    return True, (VarRef(side.component, "E") if var is not None and var.type == "Real" else None)
+
+
+def _bonds(ctx: _Context) -> tuple[Bond, ...]:
+    out, seen = [], set()
+    for i, bond in enumerate(ctx.items("bonds")):
+        if not isinstance(bond, dict):
+            continue
+        base = f"$.bonds[{i}]"
+        _unique_name(ctx, seen, bond.get("name"), f"{base}.name", "bond")
+        effort = ctx.real_variable(bond.get("effort"), f"{base}.effort", "bond effort")
+        flow = ctx.real_variable(bond.get("flow"), f"{base}.flow", "bond flow")
+        ok_e, e_energy = _energy_ref(ctx, bond, "effort_energy", effort[0] if effort else None,
+                                     f"{base}.effort_energy")
+        ok_f, f_energy = _energy_ref(ctx, bond, "flow_energy", flow[0] if flow else None,
+                                     f"{base}.flow_energy")
+        if effort and flow and ok_e and ok_f and isinstance(bond.get("name"), str):
+            out.append(Bond(bond["name"], effort[0], flow[0], e_energy, f_energy))
+    return tuple(out)
+
+
+def _e0(ctx: _Context, value: Any, path: str):
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):
+        return None
+    try:
+        parsed = expr.parse(value)
+    except expr.ExpressionError as exc:
+        ctx.add(path, f"e0 expression does not parse: {exc}",
+                "write numbers, + - * / ** and component.variable names")
+        return None
+    ok = all(ctx.variable(str(ref), path) is not None for ref in sorted(parsed.variables, key=str))
+    if not ok:
+        return None
+    return parsed.text if parsed.variables else parsed.evaluate(lambda ref: 0.0)
+
+
+def _passivity(ctx: _Context) -> tuple[PassivitySpec, ...]:
+    out, seen = [], set()
+    for i, spec in enumerate(ctx.items("passivity")):
+        if not isinstance(spec, dict):
+            continue
+        base = f"$.passivity[{i}]"
+        _unique_name(ctx, seen, spec.get("name"), f"{base}.name", "passivity")
+        ports = []
+        raw_ports = spec.get("ports") if isinstance(spec.get("ports"), list) else []
+        for k, port in enumerate(raw_ports):
+            if not isinstance(port, dict):
+                continue
+            effort = ctx.real_variable(port.get("effort"), f"{base}.ports[{k}].effort", "port effort")
+            flow = ctx.real_variable(port.get("flow"), f"{base}.ports[{k}].flow", "port flow")
+            sign = port.get("sign", 1.0)
+            if effort and flow and sign in (1, -1):
+                ports.append(Port(effort[0], flow[0], float(sign)))
+        e0 = _e0(ctx, spec.get("e0", 0.0), f"{base}.e0")
+        if e0 is not None and raw_ports and len(ports) == len(raw_ports) \
+                and isinstance(spec.get("name"), str):
+            out.append(PassivitySpec(spec["name"], tuple(ports), e0))
+    return tuple(out)
+
+
+def _outputs(ctx: _Context, interval: float) -> OutputSpec:
+    out = ctx.doc.get("outputs") if isinstance(ctx.doc.get("outputs"), dict) else {}
+    refs = []
+    variables = out.get("variables") if isinstance(out.get("variables"), list) else []
+    for k, text in enumerate(variables):
+        found = ctx.variable(text, f"$.outputs.variables[{k}]", prefer=("output",))
+        if found:
+            refs.append(found[0])
+    return OutputSpec(interval, tuple(refs))
+
+
+# --------------------------------------------------------------------------- entry point
+def load_topology(path: str | Path, *, stop: float | None = None, step: float | None = None,
+                  algorithm: str | None = None, sets: Sequence[str] = ()) -> System:
+    """Read, validate and resolve a topology file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``topology.json``, or the name of a shipped topology (``"figure5"``).
+    stop : float, optional
+        Override ``experiment.stop`` (s).
+    step : float, optional
+        Override ``experiment.step`` (s); component steps keep their ratio to it.
+    algorithm : str, optional
+        Override ``experiment.algorithm`` (``"jacobi"`` or ``"gauss-seidel"``).
+    sets : sequence of str
+        Parameter overrides ``"component.variable=value"``; the value is read as
+        the variable's declared type (Real, Integer, Boolean, String, Enumeration).
+
+    Returns
+    -------
+    System
+        Every component with an explicit ``step`` (s); ``experiment.step`` is the
+        base step (the smallest component step); ``outputs.interval`` explicit;
+        bonds with their energy variables resolved (default ``<comp>.E``).
+
+    Raises
+    ------
+    TopologyError
+        With every problem found (file, JSON path, message, suggestion).
+    """
+    file = resolve_topology(path)
+    doc = _read_json(file)
+    ctx = _Context(doc, str(file), file.resolve().parent)
+    _schema_problems(ctx)
+    _components(ctx)
+    params = _parameters(ctx)
+    _apply_sets(ctx, params, sets)
+    times = _times(ctx, stop, step)
+    algo = _algorithm(ctx, algorithm)
+    steps = _component_steps(ctx, times) if times else None
+    interval = _output_interval(ctx, times, steps[1]) if steps else None
+    connections = _connections(ctx)
+    bonds = _bonds(ctx)
+    passivity = _passivity(ctx)
+    outputs = _outputs(ctx, interval)
+    if ctx.problems:
+        raise TopologyError(ctx.problems)
+    exp = doc["experiment"]
+    experiment = Experiment(times.start, times.stop, steps[1], algo, exp.get("tolerance"),
+                            int(exp.get("max_iterations", 0)))
+    components = {name: Component(name, ctx.fmus[name].path, params[name], steps[0][name])
+                  for name in ctx.components()}
+    return System(doc.get("name") or file.stem, experiment, components, connections, bonds,
+                  passivity, outputs, file)

@@ -1,0 +1,733 @@
+"""Parameter sweeps: the cartesian product of parameter grids, one full co-simulation per point.
+
+``cosim sweep TOPOLOGY --grid comp.var=v1,v2,... [--grid ...]`` runs every
+point through Dask (:mod:`dask.distributed`): a ``LocalCluster`` of worker
+*processes* on this machine by default (FMUs are not thread-safe and
+pythonfmu holds the GIL, so one thread per worker), or an existing cluster
+given by its scheduler address, so a sweep that outgrows one machine needs
+no code change. ``workers=0`` runs the points serially in this process (no
+Dask; for tests and debugging).
+
+Results
+-------
+``OUT/sweep.csv`` gets one row per point, written (and flushed) as soon as the
+point finishes: ``id`` (:func:`point_id`), each grid parameter under its own
+name, ``status`` (``ok`` / ``failed`` / ``bad_input``), ``error`` and, for FMU
+failures, ``error_component``, ``error_function``, ``error_time`` (s);
+``t_end``, ``wall_time`` (stepping loop, s), ``setup_time`` (s), ``rtf``,
+``point_time`` (the whole point: loading, run, metrics; s), then per passivity
+entry ``passivity.NAME.min_margin`` (J) and ``passivity.NAME.passed``, per
+bond ``bond.NAME.residual`` (J, end of run: the energy the coupling made,
+see docs/topology.md) and every metric as ``metric.KEY``. The columns are the
+union over the rows; a row that brings a new column rewrites the file once.
+``OUT/sweep.json`` records the settings every point shares (topology, stop,
+step, algorithm, fixed ``--set`` overrides, metrics, recording).
+
+Resume
+------
+Rerunning into the same ``OUT`` skips every point whose id already has a row
+with status ``ok``. Points recorded as ``failed`` or ``bad_input`` are run
+again and their old row is replaced (a failure may be transient: a killed
+worker, a busy machine); so the file holds at most one row per id. A sweep
+of other shared settings (``sweep.json`` differs) into the same folder is
+refused as bad input.
+
+Failures never abort a sweep: a bad parameter value (rejected by the
+loader: ``bad_input``), an FMU error (``failed``, naming the component, FMI
+function and time), an exception in a worker or a dead worker process
+(``failed``) each become that point's row.
+"""
+
+from __future__ import annotations
+
+import atexit
+import csv
+import hashlib
+import importlib
+import itertools
+import json
+import math
+import numbers
+import os
+import shutil
+import tempfile
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Sequence
+
+from cosim.engine.errors import ConfigurationError
+from cosim.engine.structure.system import System, VarRef
+from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_topology, model_description,
+                       number_or_text, resolve_topology)
+
+__all__ = ["SweepSpec", "SweepResult", "parse_grid", "grid_points", "point_id", "run_point",
+           "run_sweep", "run_points", "read_sweep", "sweep_report", "SWEEP_CSV", "STATUSES"]
+
+SWEEP_CSV = "sweep.csv"
+_MANIFEST = "sweep.json"
+#: Row statuses.
+STATUSES = ("ok", "failed", "bad_input")
+_GRID_HINT = "e.g. --grid compensator.k_c1=5000,10000,20000 or --grid compensator.k_c1=5000:20000:4"
+_TEXT_COLUMNS = frozenset({"id", "status", "error", "error_component", "error_function"})
+_BASE = ("status", "error", "error_component", "error_function", "error_time",
+         "t_end", "wall_time", "setup_time", "rtf", "point_time")
+
+Grid = tuple[tuple[str, tuple], ...]
+
+
+# --------------------------------------------------------------------------- spec / result
+@dataclass(frozen=True)
+class SweepSpec:
+    """What to sweep and how (all shared by every point).
+
+    Attributes
+    ----------
+    topology : str
+        A topology.json path or a shipped name (``"teleop_foam"``).
+    grid : tuple of (str, tuple)
+        ``(("compensator.k_c1", (1000.0, 2000.0)), ...)``: the cartesian
+        product of the axes is swept, the first axis varying slowest.
+    out_dir : Path
+        ``sweep.csv`` goes here; per-point run folders under ``out_dir/"points"/ID``.
+    stop, step : float, optional
+        Override ``experiment.stop`` / ``experiment.step`` (s).
+    algorithm : str, optional
+        Override the master algorithm.
+    sets : tuple of str
+        Fixed ``"comp.var=value"`` overrides of every point, applied before
+        the point's grid values (a grid value wins).
+    metrics : str or None
+        ``"module:function"``, ``f(run_dir, summary) -> dict[str, float]``
+        (default :func:`cosim.teleop.metrics.scenario_metrics`); ``None``: none.
+    record : bool
+        Write each point's ``results.csv``/``energy.csv`` (metrics need them).
+    keep_runs : bool
+        Keep the per-point folders (else removed once the metrics are taken).
+    workers : int or None
+        ``LocalCluster`` worker processes (default ``os.cpu_count()``);
+        ``0``: serial in this process, without Dask.
+    scheduler : str or None
+        Address of an existing Dask scheduler (``workers`` is then ignored).
+        Its workers need cosim installed and the FMUs and ``out_dir`` at the
+        same paths (a shared file system).
+    """
+
+    topology: str
+    grid: Grid
+    out_dir: Path
+    stop: float | None = None
+    step: float | None = None
+    algorithm: str | None = None
+    sets: tuple[str, ...] = ()
+    metrics: str | None = "cosim.teleop.metrics:scenario_metrics"
+    record: bool = True
+    keep_runs: bool = False
+    workers: int | None = None
+    scheduler: str | None = None
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One row per point of the grid, in grid order (skipped points: their
+        stored row, as :func:`read_sweep` reads it).
+    path : Path
+        ``sweep.csv``.
+    n_run, n_skipped, n_failed : int
+        Points simulated now, points skipped (already ok), points whose row
+        is not ok.
+    wall_time : float
+        Wall time of the whole sweep (s).
+    """
+
+    rows: list[dict]
+    path: Path
+    n_run: int
+    n_skipped: int
+    n_failed: int
+    wall_time: float
+
+    @property
+    def ok(self) -> bool:
+        """Every point ok."""
+        return self.n_failed == 0
+
+
+# --------------------------------------------------------------------------- grid
+def _value(text: str):
+    """A grid value from text: int, else float, else the stripped text (enumerations)."""
+    return number_or_text(text.strip())
+
+
+def _linspace(text: str, rhs: str) -> tuple[float, ...]:
+    parts = rhs.split(":")
+    try:
+        a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+    except (IndexError, ValueError):
+        n = None
+    if len(parts) != 3 or n is None or n < 1 or not (math.isfinite(a) and math.isfinite(b)):
+        raise TopologyError([Problem(f"--grid {text}", f"{rhs!r} is not a range START:STOP:N "
+                                     "(two numbers and a point count N >= 1)", None, _GRID_HINT)])
+    import numpy as np
+    return tuple(float(x) for x in np.linspace(a, b, n))
+
+
+def parse_grid(texts: Sequence[str]) -> Grid:
+    """Grid axes from ``--grid`` texts.
+
+    Parameters
+    ----------
+    texts : sequence of str
+        Each ``"comp.var=v1,v2,..."`` (values read as int, else float, else
+        text such as an enumeration item) or ``"comp.var=START:STOP:N"``:
+        ``N`` evenly spaced floats from ``START`` to ``STOP`` inclusive
+        (``numpy.linspace``).
+
+    Returns
+    -------
+    tuple of (str, tuple)
+        ``((name, values), ...)`` in the order given.
+
+    Raises
+    ------
+    TopologyError
+        Every malformed text (no ``=``, no values, an empty or repeated
+        value, a bad range, a parameter given twice), path ``--grid TEXT``.
+    """
+    axes, wheres, problems = [], [], []
+    for text in texts:
+        name, sep, rhs = text.partition("=")
+        name, rhs = name.strip(), rhs.strip()
+        where = f"--grid {text}"
+        try:
+            VarRef.parse(name)
+        except ValueError as exc:
+            problems.append(Problem(where, str(exc), None, _GRID_HINT))
+            continue
+        if not sep or not rhs:
+            problems.append(Problem(where, "no values: expected comp.var=v1,v2,...", None, _GRID_HINT))
+            continue
+        try:
+            values = (_linspace(text, rhs) if ":" in rhs and "," not in rhs
+                      else tuple(_value(v) for v in rhs.split(",")))
+        except TopologyError as exc:
+            problems += exc.problems
+            continue
+        axes.append((name, values))
+        wheres.append(where)
+    problems += _axis_problems(axes, wheres)
+    if problems:
+        raise TopologyError(problems)
+    return tuple(axes)
+
+
+def _canon(value) -> str:
+    """Text of a value for hashing: numbers by their float repr (1000 == 1000.0 == 1e3)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"s:{value}"
+    return f"f:{float(value)!r}"
+
+
+def _axis_problems(axes: Sequence[tuple[str, tuple]], wheres: Sequence[str]) -> list[Problem]:
+    """Repeated parameters, empty or repeated values; ``wheres[i]`` names axis i in messages."""
+    problems, seen = [], set()
+    for (name, values), where in zip(axes, wheres):
+        if name in seen:
+            problems.append(Problem(where, f"parameter {name} has two grid axes",
+                                    None, "give all its values in one --grid"))
+        seen.add(name)
+        texts = [_canon(v) for v in values]
+        if not values or any(t == "s:" for t in texts):
+            problems.append(Problem(where, f"empty value in the grid of {name}", None, _GRID_HINT))
+        elif len(set(texts)) != len(texts):
+            dup = next(v for v, t in zip(values, texts) if texts.count(t) > 1)
+            problems.append(Problem(where, f"value {dup!r} listed twice for {name}"))
+    return problems
+
+
+def grid_points(grid: Grid) -> list[dict[str, object]]:
+    """The cartesian product of the axes, first axis slowest: ``[{name: value}, ...]``."""
+    names = [name for name, _ in grid]
+    return [dict(zip(names, combo)) for combo in itertools.product(*(v for _, v in grid))]
+
+
+def point_id(point: dict) -> str:
+    """Stable 12-hex-digit id of a point's parameter values (the resume key).
+
+    Independent of the order of the axes; numbers are hashed as floats, so
+    ``1000``, ``1000.0`` and ``1e3`` are the same point.
+    """
+    text = json.dumps(sorted((str(k), _canon(v)) for k, v in point.items()))
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def _value_text(value) -> str:
+    """``--set`` text of a grid value: exact for floats (numpy scalars too)."""
+    if isinstance(value, (bool, str)):
+        return str(value)
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    return str(value)
+
+
+def _set_texts(point: dict) -> list[str]:
+    return [f"{name}={_value_text(value)}" for name, value in point.items()]
+
+
+# --------------------------------------------------------------------------- checks
+def _check_names(system: System, grid: Grid) -> list[Problem]:
+    """Each grid name must be a settable parameter of a component (with did-you-mean)."""
+    problems = []
+    for name, _ in grid:
+        where = f"--grid {name}"
+        ref = VarRef.parse(name)
+        comp = system.components.get(ref.component)
+        if comp is None:
+            problems.append(Problem(where, f"unknown component {ref.component!r}", None,
+                                    did_you_mean(ref.component, system.components)))
+            continue
+        variables = {v.name: v for v in model_description(comp.fmu).modelVariables}
+        params = [n for n, v in variables.items() if v.causality == "parameter"]
+        var = variables.get(ref.variable)
+        if var is None:
+            problems.append(Problem(where, f"unknown parameter {name}: the FMU {Path(comp.fmu).name} "
+                                    f"has no variable {ref.variable!r}",
+                                    None, did_you_mean(ref.variable, params, f"{ref.component}.")
+                                    or (f"parameters: {', '.join(params)}" if params else None)))
+        elif var.causality != "parameter" or var.variability not in ("fixed", "tunable"):
+            problems.append(Problem(where, f"{name} is not a settable parameter (causality "
+                                    f"{var.causality}, variability {var.variability})", None,
+                                    did_you_mean(ref.variable, params, f"{ref.component}.")))
+    return problems
+
+
+def _preflight(spec: SweepSpec) -> System:
+    """Load the topology with the fixed overrides and check the grid; raises TopologyError."""
+    problems = _axis_problems(spec.grid, [f"grid {name}" for name, _ in spec.grid])
+    for name, _ in spec.grid:
+        try:
+            VarRef.parse(name)
+        except ValueError as exc:
+            problems.append(Problem(f"--grid {name}", str(exc), None, _GRID_HINT))
+    if spec.workers is not None and spec.workers < 0:
+        problems.append(Problem("--workers", f"{spec.workers} workers: give N >= 1, or 0 to run "
+                                "the points serially in this process"))
+    if problems:
+        raise TopologyError(problems)
+    system = load_topology(spec.topology, stop=spec.stop, step=spec.step,
+                           algorithm=spec.algorithm, sets=list(spec.sets))
+    problems = _check_names(system, spec.grid)
+    if problems:
+        raise TopologyError(problems)
+    return system
+
+
+def _manifest(spec: SweepSpec) -> dict:
+    return {"topology": spec.topology, "stop": spec.stop, "step": spec.step,
+            "algorithm": spec.algorithm, "sets": list(spec.sets), "metrics": spec.metrics,
+            "record": spec.record}
+
+
+def _check_manifest(spec: SweepSpec) -> None:
+    path = Path(spec.out_dir) / _MANIFEST
+    mine = _manifest(spec)
+    if path.is_file():
+        theirs = json.loads(path.read_text())
+        diff = [f"{k} {theirs.get(k)!r} (now {v!r})" for k, v in mine.items() if theirs.get(k) != v]
+        if diff:
+            raise TopologyError([Problem(f"-o {spec.out_dir}", "the folder holds a sweep with other "
+                                         "shared settings: " + ", ".join(diff), None,
+                                         "use another output folder, or delete its sweep.csv and "
+                                         "sweep.json")])
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(mine, indent=2) + "\n")
+
+
+# --------------------------------------------------------------------------- one point
+_EXTRACTED: dict[tuple[str, int, int], Path] = {}
+_EXTRACT_ROOT: list[Path] = []
+
+
+def _extracted_dir(fmu: Path) -> Path:
+    """This process's extracted copy of ``fmu``, keyed by path, mtime and size.
+
+    fmpy unzips an FMU on every load; a sweep worker loads the same FMUs for
+    every point, so each process extracts each FMU file once (the copy is
+    removed when the process exits).
+    """
+    p = Path(fmu).resolve()
+    st = p.stat()
+    key = (str(p), st.st_mtime_ns, st.st_size)
+    if key not in _EXTRACTED:
+        from fmpy import extract
+        if not _EXTRACT_ROOT:
+            _EXTRACT_ROOT.append(Path(tempfile.mkdtemp(prefix="cosim_sweep_fmus_")))
+            atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
+        target = _EXTRACT_ROOT[0] / f"{len(_EXTRACTED)}_{p.stem}"
+        _EXTRACTED[key] = Path(extract(str(p), unzipdir=str(target)))
+    return _EXTRACTED[key]
+
+
+def _cached_slave(name: str, component):
+    """``simulate``'s slave factory: an :class:`~cosim.engine.fmi.slave.FMUSlave` on the cached copy."""
+    from cosim.engine.fmi.slave import FMUSlave
+    return FMUSlave(name, component.fmu, unzip_dir=_extracted_dir(component.fmu))
+
+
+def _load_metric(text: str) -> Callable[[Path, dict], dict]:
+    module, sep, func = text.partition(":")
+    if not sep:
+        raise ValueError(f"metrics {text!r} is not of the form module:function")
+    return getattr(importlib.import_module(module), func)
+
+
+def _parameter_values(system: System) -> dict[str, float]:
+    """Every Real parameter of the run (``"comp.var"`` -> value): the FMU start, then overrides."""
+    values = {}
+    for name, comp in system.components.items():
+        for v in model_description(comp.fmu).modelVariables:
+            if v.causality != "parameter" or v.type != "Real":
+                continue
+            value = comp.parameters.get(v.name, v.start)
+            try:
+                values[f"{name}.{v.name}"] = float(value)
+            except (TypeError, ValueError):
+                pass
+    return values
+
+
+def _summary_columns(summary: dict) -> dict:
+    row = {k: summary.get(k) for k in ("t_end", "wall_time", "setup_time", "rtf")}
+    for name, p in (summary.get("passivity") or {}).items():
+        row[f"passivity.{name}.min_margin"] = p.get("min_margin")
+        row[f"passivity.{name}.passed"] = p.get("passed")
+    for name, b in (summary.get("bonds") or {}).items():
+        row[f"bond.{name}.residual"] = b.get("residual")
+    return row
+
+
+def _error_columns(error) -> dict:
+    if error is None:
+        return {}
+    if hasattr(error, "to_dict"):
+        d = error.to_dict()
+        return {"error": d.get("message") or str(error), "error_component": d.get("component"),
+                "error_function": d.get("function"), "error_time": d.get("time")}
+    return {"error": f"{type(error).__name__}: {error}"}
+
+
+def run_point(spec: SweepSpec, point: dict) -> dict:
+    """One full co-simulation of ``point`` in this process; its sweep row.
+
+    Never raises for a failure of the point: a value the loader rejects
+    gives status ``bad_input``; an FMU failure, a failing metric or any other
+    exception gives ``failed``, with the error (and, for FMU failures, the
+    component, FMI function and time) in the row.
+    """
+    t0 = time.perf_counter()
+    pid = point_id(point)
+    row = {"id": pid, **point}
+    run_dir = Path(spec.out_dir) / "points" / pid
+    try:
+        row.update(_simulate_point(spec, point, run_dir))
+    except (TopologyError, ConfigurationError) as exc:
+        text = ("; ".join(str(p) for p in exc.problems) if isinstance(exc, TopologyError)
+                else str(exc))
+        row.update(status="bad_input", error=text)
+    except Exception as exc:  # noqa: BLE001 - a sweep records every failure of a point
+        row.update(status="failed", **_error_columns(exc))
+    finally:
+        if not spec.keep_runs:
+            shutil.rmtree(run_dir, ignore_errors=True)
+    row["point_time"] = time.perf_counter() - t0
+    return row
+
+
+def _simulate_point(spec: SweepSpec, point: dict, run_dir: Path) -> dict:
+    from cosim.engine.execution import RunOptions, simulate
+    system = load_topology(spec.topology, stop=spec.stop, step=spec.step, algorithm=spec.algorithm,
+                           sets=[*spec.sets, *_set_texts(point)])
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    # format_child=False: every core already runs a worker; a formatter process per file
+    # would only add its start-up (about 20 ms of CPU) to each point
+    result = simulate(system, RunOptions(out_dir=run_dir, record=spec.record, format_child=False),
+                      slave_factory=_cached_slave)
+    summary = result.summary(system)
+    row = {"status": result.status, **_error_columns(result.error), **_summary_columns(summary)}
+    if result.ok and spec.metrics:
+        summary["parameters"] = _parameter_values(system)
+        try:
+            metrics = _load_metric(spec.metrics)(run_dir, summary)
+        except Exception as exc:  # noqa: BLE001
+            return {**row, "status": "failed", "error": f"metrics {spec.metrics}: "
+                    f"{type(exc).__name__}: {exc}"}
+        row.update({f"metric.{k}": v for k, v in metrics.items()})
+    return row
+
+
+# --------------------------------------------------------------------------- sweep.csv
+def _rank(column: str) -> int:
+    if column == "id":
+        return 0
+    if column in _BASE:
+        return 2
+    for k, prefix in enumerate(("passivity.", "bond.", "metric."), start=3):
+        if column.startswith(prefix):
+            return k
+    return 1   # a parameter (of this grid or of an earlier one in the same folder)
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def _parse_cell(column: str, text: str):
+    if text == "":
+        return None
+    if column in _TEXT_COLUMNS:
+        return text
+    if text in ("True", "False"):
+        return text == "True"
+    return _value(text)
+
+
+def read_sweep(path: Path) -> list[dict]:
+    """The rows of a ``sweep.csv`` (numbers as int/float, ``True``/``False`` as bool, empty as None)."""
+    with open(path, newline="") as f:
+        return [{k: _parse_cell(k, v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+class _SweepFile:
+    """``sweep.csv``: append rows as they come; extend the header by rewriting when needed."""
+
+    def __init__(self, path: Path, grid_names: Sequence[str]):
+        self.path = Path(path)
+        self.first = ["id", *grid_names, *_BASE]
+        self.rows: list[dict] = []
+        self.columns: list[str] = []          # the header on disk
+        if self.path.is_file():
+            self.rows = read_sweep(self.path)
+            with open(self.path, newline="") as f:
+                self.columns = next(csv.reader(f), [])
+
+    def _order(self, rows: Iterable[dict], first: Sequence[str]) -> list[str]:
+        seen = dict.fromkeys(first)
+        for r in rows:
+            seen.update(dict.fromkeys(r))
+        names = list(seen)
+        return sorted(names, key=lambda c: (_rank(c), names.index(c)))
+
+    def drop(self, ids: set[str]) -> None:
+        """Remove the rows of ``ids`` (points about to be run again); rewrite only if any."""
+        kept = [r for r in self.rows if r.get("id") not in ids]
+        if len(kept) != len(self.rows):
+            self.rows = kept
+            self._rewrite()
+
+    def _rewrite(self) -> None:
+        tmp = self.path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(self.columns)
+            for r in self.rows:
+                w.writerow([_cell(r.get(c)) for c in self.columns])
+        os.replace(tmp, self.path)
+
+    def append(self, row: dict) -> None:
+        self.rows.append(row)
+        columns = self._order([row], self.columns or self.first)
+        if columns != self.columns or not self.path.is_file():
+            self.columns = columns
+            self._rewrite()
+            return
+        with open(self.path, "a", newline="") as f:
+            csv.writer(f).writerow([_cell(row.get(c)) for c in self.columns])
+            f.flush()
+
+
+# --------------------------------------------------------------------------- execution
+def _serial(spec: SweepSpec, points: list[dict]) -> Iterator[dict]:
+    for p in points:
+        yield run_point(spec, p)
+
+
+def _distributed(client, spec: SweepSpec, points: list[dict]) -> Iterator[dict]:
+    """Submit every point, yield rows as they complete (a lost task becomes a failed row)."""
+    from dask.distributed import as_completed
+    futures = {client.submit(run_point, spec, p, pure=False): p for p in points}
+    for fut in as_completed(futures):
+        try:
+            row = fut.result()
+        except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the FMU crashed the process
+            p = futures[fut]
+            row = {"id": point_id(p), **p, "status": "failed",
+                   "error": f"worker: {type(exc).__name__}: {exc}"}
+        fut.release()
+        yield row
+
+
+def _local_client(workers: int | None):
+    """A ``LocalCluster`` of ``workers`` single-threaded processes (no dashboard) and its client."""
+    import logging
+    import warnings
+    from dask.distributed import Client, LocalCluster
+    with warnings.catch_warnings():   # the scheduler's health endpoint moves off a busy port 8787
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address=None, host="127.0.0.1",
+                               silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _connect(address: str):
+    """A client of the scheduler at ``address``; bad input when it cannot be reached."""
+    from dask.distributed import Client
+    try:
+        return Client(address, timeout=10)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise TopologyError([Problem(f"--scheduler {address}", f"cannot connect to the Dask "
+                                     f"scheduler: {exc}", None, "start one with `dask scheduler` "
+                                     "(and `dask worker ADDRESS`), or drop --scheduler")]) from exc
+
+
+@contextmanager
+def _client_for(spec: SweepSpec, client) -> Iterator:
+    """The Dask client to use (``None``: serial in-process), closing what it opened."""
+    if client is not None or (not spec.scheduler and spec.workers == 0):
+        yield client
+        return
+    if spec.scheduler:
+        c, cluster = _connect(spec.scheduler), None
+    else:
+        c, cluster = _local_client(spec.workers)
+    try:
+        yield c
+    finally:
+        c.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_points(spec: SweepSpec, points: Sequence[dict], progress: bool = False,
+               client=None) -> list[dict]:
+    """Run a list of points (any set, not only a grid) the way :func:`run_sweep` does; no sweep.csv.
+
+    ``spec.grid`` is ignored (only its shared settings are used); the Dask
+    choice is :func:`run_sweep`'s (``client``, ``spec.scheduler``, a new
+    ``LocalCluster`` of ``spec.workers``, or serial when ``workers == 0``).
+
+    Returns
+    -------
+    list of dict
+        The rows (:func:`run_point`), in the order of ``points``.
+    """
+    points = list(points)
+    rows = {row["id"]: row for row in _iter_rows(_absolute(spec), points, progress, client)}
+    return [rows[point_id(p)] for p in points]
+
+
+def _iter_rows(spec: SweepSpec, points: list[dict], progress: bool, client) -> Iterator[dict]:
+    """Rows of ``points`` as they complete, with a progress bar; no client started for no points."""
+    if not points:
+        return
+    from tqdm import tqdm
+    with _client_for(spec, client) as c, \
+            tqdm(total=len(points), unit="point", desc="sweep", disable=not progress) as bar:
+        for row in (_serial(spec, points) if c is None else _distributed(c, spec, points)):
+            yield row
+            bar.update(1)
+
+
+def _absolute(spec: SweepSpec) -> SweepSpec:
+    """Paths workers can resolve wherever they run (shipped names stay names)."""
+    topo = spec.topology
+    path = Path(topo)
+    if path.is_file():
+        topo = str(path.resolve())
+    else:
+        resolve_topology(topo)   # raises TopologyError with the did-you-mean
+    return replace(spec, topology=topo, out_dir=Path(spec.out_dir).resolve())
+
+
+def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResult:
+    """Run every point of ``spec.grid`` not already done; write ``sweep.csv`` as they finish.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    progress : bool
+        A tqdm progress bar over the points (stderr).
+    client : dask.distributed.Client, optional
+        Run on this client's cluster; otherwise ``spec.scheduler``, or a new
+        ``LocalCluster`` of ``spec.workers`` processes (closed at the end),
+        or serially in this process when ``spec.workers == 0``.
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    TopologyError
+        Bad input, nothing run: unknown topology, a bad ``--set``, a grid
+        name that is not a settable parameter (with a did-you-mean), a
+        malformed grid, ``workers < 0``, an unreachable scheduler (10 s
+        timeout), an output folder holding a sweep of other settings.
+
+    Notes
+    -----
+    When every point is already done nothing is started (no cluster) and
+    ``sweep.csv`` is not touched.
+    """
+    t0 = time.perf_counter()
+    spec = _absolute(spec)
+    _preflight(spec)
+    _check_manifest(spec)
+    points = grid_points(spec.grid)
+    ids = [point_id(p) for p in points]
+    sheet = _SweepFile(Path(spec.out_dir) / SWEEP_CSV, [n for n, _ in spec.grid])
+    done = {r["id"]: r for r in sheet.rows if r.get("status") == "ok"}
+    todo = [p for p, i in zip(points, ids) if i not in done]
+    sheet.drop({point_id(p) for p in todo})
+    new: dict[str, dict] = {}
+    for row in _iter_rows(spec, todo, progress, client):
+        sheet.append(row)
+        new[row["id"]] = row
+    if not spec.keep_runs:
+        try:
+            (Path(spec.out_dir) / "points").rmdir()   # only when empty
+        except OSError:
+            pass
+    rows = [new.get(i) or done[i] for i in ids]
+    return SweepResult(rows=rows, path=sheet.path, n_run=len(todo), n_skipped=len(points) - len(todo),
+                       n_failed=sum(r.get("status") != "ok" for r in rows),
+                       wall_time=time.perf_counter() - t0)
+
+
+def sweep_report(result: SweepResult) -> str:
+    """The short text ``cosim sweep`` prints: counts, file, passes per passivity entry."""
+    n = len(result.rows)
+    lines = [f"{n} points: {result.n_run} run, {result.n_skipped} skipped, {result.n_failed} failed "
+             f"({result.wall_time:.3g} s wall)", f"wrote {result.path}"]
+    names = dict.fromkeys(k[len("passivity."):-len(".passed")] for r in result.rows for k in r
+                          if k.startswith("passivity.") and k.endswith(".passed"))
+    if names:
+        lines.append("")
+        lines.append(f"{'passivity':<20} {'passive':>8} {'active':>8} {'no result':>10}")
+        for name in names:
+            vals = [r.get(f"passivity.{name}.passed") for r in result.rows]
+            lines.append(f"{name:<20} {sum(v is True for v in vals):>8} "
+                         f"{sum(v is False for v in vals):>8} {sum(v is None for v in vals):>10}")
+    return "\n".join(lines)

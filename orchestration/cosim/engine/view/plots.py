@@ -1,0 +1,181 @@
+"""PNG plots of a run: the recorded variables (results.csv) and the energies (energy.csv).
+
+Drawn with matplotlib's object API on the Agg canvas (no pyplot, no global
+backend switch, no display needed). The readers tolerate a truncated last
+line, so the partial results of a failed run plot too.
+
+File formats (written by :mod:`cosim.engine.observer.observers`):
+
+* ``results.csv``: header ``time,comp.var,...``; time in s, SI values.
+* ``energy.csv``: header ``time`` then, per bond ``B``: ``B.energy`` (int
+  effort*flow dt, J), ``B.effort_energy`` and ``B.flow_energy`` (change of
+  each side's own energy output, J; nan when the side has none), ``B.residual``
+  (the energy the coupling made, J); per passivity entry ``P``: ``P.E``
+  (int sum sign*effort*flow dt, J) and ``P.margin`` (E + e0, J).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import OrderedDict
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["read_csv", "plot_results", "plot_energy", "plot_run"]
+
+_MAX_PANELS = 12
+
+
+def read_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
+    """(header, data) of a cosim CSV; rows that are short or not numeric are skipped.
+
+    Returns
+    -------
+    header : list of str
+    data : ndarray, shape (n_rows, len(header))
+    """
+    rows: list[list[float]] = []
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader, [])
+        for row in reader:
+            if len(row) != len(header):
+                continue
+            try:
+                rows.append([float(x) for x in row])
+            except ValueError:
+                continue
+    return header, np.asarray(rows, dtype=float).reshape(len(rows), len(header))
+
+
+def _figure(n_panels: int, title: str):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(9, max(2.2 * n_panels, 3.0)), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0]
+    fig.suptitle(title)
+    return fig, axes
+
+
+def _groups(names: Sequence[str]) -> "OrderedDict[str, list[str]]":
+    groups: OrderedDict[str, list[str]] = OrderedDict()
+    for name in names:
+        groups.setdefault(name.split(".", 1)[0], []).append(name)
+    return groups
+
+
+def _unit_groups(groups: Mapping[str, list[str]], units: Mapping[str, str]) -> dict[tuple[str, str], list[str]]:
+    """Split each component's variables by unit, so one axis never mixes m and N."""
+    out: dict[tuple[str, str], list[str]] = {}
+    for comp, names in groups.items():
+        for name in names:
+            out.setdefault((comp, units.get(name, "")), []).append(name)
+    return out
+
+
+def plot_results(csv_path: str | Path, png_path: str | Path, *, title: str = "recorded variables",
+                 units: Mapping[str, str] | None = None) -> Path | None:
+    """One panel per component and unit, its recorded variables against time (s).
+
+    Parameters
+    ----------
+    units : mapping, optional
+        ``"comp.var" -> unit`` for the legends.
+
+    Returns
+    -------
+    Path or None
+        ``png_path``; None when the CSV has no data rows.
+    """
+    header, data = read_csv(csv_path)
+    if data.shape[0] == 0 or len(header) < 2:
+        return None
+    index = {name: k for k, name in enumerate(header)}
+    groups = list(_unit_groups(_groups(header[1:]), units or {}).items())[:_MAX_PANELS]
+    fig, axes = _figure(len(groups), title)
+    t = data[:, 0]
+    for ax, ((comp, unit), names) in zip(axes, groups):
+        for name in names:
+            ax.plot(t, data[:, index[name]], label=name)
+        ax.set_title(f"{comp} [{unit}]" if unit else comp, loc="left", fontsize="medium")
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.savefig(png_path, dpi=110)
+    return Path(png_path)
+
+
+def _energy_panels(header: Sequence[str]) -> list[tuple[str, str, list[str]]]:
+    """(title, kind, columns) per bond and passivity entry, in file order."""
+    panels: OrderedDict[str, list[str]] = OrderedDict()
+    for name in header[1:]:
+        panels.setdefault(name.rsplit(".", 1)[0], []).append(name)
+    out = []
+    for owner, cols in panels.items():
+        kind = "passivity" if any(c.endswith(".margin") for c in cols) else "bond"
+        out.append((owner, kind, cols))
+    return out
+
+
+def plot_energy(csv_path: str | Path, png_path: str | Path, *,
+                title: str = "port energies") -> Path | None:
+    """One panel per bond (energy, both sides' own books, residual) and per passivity entry.
+
+    Energies in J against time in s; passivity panels mark the zero line that
+    the margin ``E(t) + e0`` must stay above (eq. 11).
+
+    Returns
+    -------
+    Path or None
+        ``png_path``; None when there is nothing to plot.
+    """
+    header, data = read_csv(csv_path)
+    panels = _energy_panels(header)[:_MAX_PANELS]
+    if data.shape[0] == 0 or not panels:
+        return None
+    index = {name: k for k, name in enumerate(header)}
+    fig, axes = _figure(len(panels), title)
+    t = data[:, 0]
+    for ax, (owner, kind, cols) in zip(axes, panels):
+        for col in cols:
+            y = data[:, index[col]]
+            if np.all(np.isnan(y)):
+                continue
+            style = "--" if col.endswith(".residual") else "-"
+            ax.plot(t, y, style, label=col.rsplit(".", 1)[1])
+        if kind == "passivity":
+            ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_title(f"{kind} {owner}", loc="left", fontsize="medium")
+        ax.set_ylabel("J")
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.savefig(png_path, dpi=110)
+    return Path(png_path)
+
+
+def plot_run(out_dir: str | Path, *, name: str = "",
+             units: Mapping[str, str] | None = None) -> list[Path]:
+    """Write ``results.png`` and ``energy.png`` next to the CSVs in ``out_dir``.
+
+    Returns
+    -------
+    list of Path
+        The PNGs written (a CSV that is missing or empty gives none).
+    """
+    out = Path(out_dir)
+    written = []
+    jobs = [("results.csv", "results.png", plot_results, f"{name} recorded variables".strip()),
+            ("energy.csv", "energy.png", plot_energy, f"{name} port energies".strip())]
+    for src, dst, func, title in jobs:
+        if not (out / src).is_file():
+            continue
+        kwargs = {"units": units} if func is plot_results else {}
+        png = func(out / src, out / dst, title=title, **kwargs)
+        if png is not None:
+            written.append(png)
+    return written
+

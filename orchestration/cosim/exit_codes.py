@@ -1,0 +1,25 @@
+"""The exit codes of every ``cosim`` command: the one table (the README documents it).
+
+====  ==========================================================================
+code  meaning
+====  ==========================================================================
+0     done; for ``check``: every passivity entry passive
+1     ``check``: a passivity entry is active; ``report``: a paper claim fails
+2     bad input (file, JSON path or argument named on stderr)
+3     a simulation or an FMU build failed (partial results kept)
+====  ==========================================================================
+"""
+
+EXIT_OK = 0
+EXIT_ACTIVE = 1
+EXIT_CLAIM_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_FAILED = 3
+
+#: With several outcomes (``cosim check A B``) the most severe code wins, in this order.
+SEVERITY = {EXIT_BAD_INPUT: 3, EXIT_FAILED: 2, EXIT_ACTIVE: 1, EXIT_OK: 0}
+
+
+def most_severe(codes) -> int:
+    """The most severe of several exit codes (:data:`SEVERITY`); 0 for none."""
+    return max(codes, key=SEVERITY.__getitem__, default=EXIT_OK)
