@@ -3,7 +3,8 @@
 :func:`simulate` is the one entry point. It keeps the pieces apart
 (libcosim style): the slaves (:mod:`cosim.engine.fmi.slave`) talk FMI, the master
 algorithm (:mod:`cosim.engine.algorithm.algorithms`) moves values and steps, the observers
-(:mod:`cosim.engine.observer.observers`) watch the signal bus and write files.
+(:mod:`cosim.engine.observer.observers`) watch the signal bus and write files
+(or keep the rows in memory, :mod:`cosim.engine.observer.memory`).
 
 Hot path
 --------
@@ -43,6 +44,7 @@ from typing import Callable, Mapping
 
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm, step_multiples, time_grid, _multiple
 from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
+from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, BondEnergyObserver, EnergyBooks, PassivityObserver
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
@@ -57,12 +59,17 @@ class RunOptions:
 
     Parameters
     ----------
-    out_dir : Path
-        Folder for ``results.csv``, ``energy.csv``, ``summary.json`` (created).
+    out_dir : Path or None
+        Folder for ``results.csv``, ``energy.csv``, ``summary.json`` (created);
+        None: no file is written.
     progress : bool
         Show a tqdm progress bar.
     record : bool
-        Write ``results.csv`` and ``energy.csv``.
+        Record the outputs and energies: ``results.csv`` and ``energy.csv``
+        (with an ``out_dir``), the rows in memory (with ``memory``).
+    memory : bool
+        Keep the recorded rows in memory: ``RunResult.recording``
+        (:class:`~cosim.engine.observer.memory.MemoryRecording`), the same numbers as the files.
     flush_interval : float
         Longest wall time (s) a recorded row stays in memory before it goes to
         disk (an FMU failure flushes everything; only a hard crash of this
@@ -80,9 +87,10 @@ class RunOptions:
     write_summary : bool
         Write ``summary.json``.
     """
-    out_dir: Path
+    out_dir: Path | None
     progress: bool = False
     record: bool = True
+    memory: bool = False
     flush_interval: float = 0.1
     format_child: bool | None = None
     passivity_atol: float = 1e-9
@@ -127,6 +135,7 @@ class RunResult:
     energy_csv: Path | None = None
     summary_json: Path | None = None
     algorithm: str = ""
+    recording: MemoryRecording | None = None
 
     @property
     def ok(self) -> bool:
@@ -245,10 +254,12 @@ class _Run:
 
     def __init__(self, system: System, options: RunOptions, factory=None):
         self.system, self.options, self.factory = system, options, factory
-        self.out = Path(options.out_dir)
+        self.out = Path(options.out_dir) if options.out_dir is not None else None
         self.slaves: dict = {}
         self.observers: list = []
         self.recorders: list = []
+        self.files = False         # a BlockRecording writes results.csv / energy.csv
+        self.memory: MemoryRecording | None = None
         self.failed: dict[str, int] = {}
         self.n_done = 0
 
@@ -289,11 +300,15 @@ class _Run:
         self.bond_obs, self.passivity_obs = bond_obs, pas
         self.observers = [bond_obs] + pas
         self.books = EnergyBooks(bond_obs, pas)
-        if opt.record:
+        if opt.record and self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             self.recorders = [BlockRecording(self.out, self.bus, self.recorded, self.books,
                                              self.every, flush_interval=opt.flush_interval,
                                              child=opt.format_child)]
+            self.files = True
+        if opt.record and opt.memory:
+            self.memory = MemoryRecording(self.bus, self.recorded, self.books, self.every)
+            self.recorders.append(self.memory)
 
     # -- stepping
     def loop(self, alg: MasterAlgorithm) -> None:
@@ -370,7 +385,7 @@ def _progress_bar(total: int, on: bool):
 
 
 def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunResult:
-    """Run ``system`` and write ``results.csv``, ``energy.csv``, ``summary.json``.
+    """Run ``system``; write ``results.csv``, ``energy.csv``, ``summary.json`` (or keep the rows in memory).
 
     Parameters
     ----------
@@ -433,10 +448,10 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
         passivity={p.spec.name: p.summary() for p in getattr(run, "passivity_obs", [])},
         algebraic_loops=[{"cycle": lp.cycle, "certain": lp.certain, "iterated": lp.iterated}
                          for lp in (alg.loops if alg else [])],
-        results_csv=run.out / "results.csv" if run.recorders else None,
-        energy_csv=run.out / "energy.csv" if run.recorders else None,
-        algorithm=alg.name if alg else "")
-    if options.write_summary:
+        results_csv=run.out / "results.csv" if run.files else None,
+        energy_csv=run.out / "energy.csv" if run.files else None,
+        algorithm=alg.name if alg else "", recording=run.memory)
+    if options.write_summary and run.out is not None:
         run.out.mkdir(parents=True, exist_ok=True)
         result.summary_json = run.out / "summary.json"
         with open(result.summary_json, "w") as f:

@@ -46,7 +46,7 @@ from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
 
-__all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_schema",
+__all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "read_topology", "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
            "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text"]
 
@@ -194,7 +194,7 @@ class _FmuInfo:
 @dataclass
 class _Context:
     doc: dict
-    file: str
+    file: str | None         # None: a dict given in Python
     base_dir: Path
     problems: list[Problem] = field(default_factory=list)
     schema_paths: set[str] = field(default_factory=set)   # reported by the schema already
@@ -258,6 +258,18 @@ class _Context:
 
 
 # --------------------------------------------------------------------------- parsing
+def read_topology(name_or_path: str | Path) -> tuple[Path, dict]:
+    """The file of a topology path or shipped name and its JSON content (not validated).
+
+    Raises
+    ------
+    TopologyError
+        No such file or name (with a did-you-mean), unreadable, not JSON, not an object.
+    """
+    file = resolve_topology(name_or_path)
+    return file, _read_json(file)
+
+
 def _read_json(path: Path) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
@@ -338,7 +350,8 @@ def _resolve_fmu(ctx: _Context, name: str, spec: str, path: str) -> Path | None:
                 did_you_mean(spec, names) or (f"built-in FMUs: {', '.join(names)}" if names else None))
     else:
         ctx.add(path, f"component {name!r}: FMU file not found: {candidate}",
-                "paths are relative to the topology file")
+                "paths are relative to the topology file" if ctx.file else
+                "a dict's relative paths resolve against base_dir (default: the current directory)")
     return None
 
 
@@ -453,7 +466,7 @@ def _parameter(ctx: _Context, comp: str, name: str, value: Any, path: str,
     if info is None:
         return False, None
     var = info.variables.get(name)
-    cmd = path.startswith("--")
+    cmd = _is_override(path)
     if var is None:
         params = [n for n, v in info.variables.items() if v.causality == "parameter"]
         ctx.add(path, f"unknown parameter {comp}.{name}: the FMU {info.path.name} has no variable "
@@ -487,6 +500,11 @@ def _parameters(ctx: _Context) -> dict[str, dict]:
     return out
 
 
+def _is_override(path: str) -> bool:
+    """A problem path of an override (``--set ...``, ``set['comp.var']``), not of the file."""
+    return path.startswith(("--", "set["))
+
+
 def parse_set(text: str) -> tuple[VarRef, str]:
     """Split ``comp.var=value`` into (VarRef, value text).
 
@@ -501,19 +519,38 @@ def parse_set(text: str) -> tuple[VarRef, str]:
     return VarRef.parse(lhs.strip()), value.strip()
 
 
-def _apply_sets(ctx: _Context, params: dict[str, dict], sets: Sequence[str]) -> None:
-    for text in sets:
-        path = f"--set {text}"
+def _override(ctx: _Context, item) -> tuple[str, VarRef, Any, bool] | None:
+    """(problem path, VarRef, value, value is text) of one ``sets`` item: a
+    ``"comp.var=value"`` text (``--set``) or a ``("comp.var", value)`` pair (the
+    Python API's ``set``); None (and a problem) when it names no variable."""
+    if isinstance(item, str):
+        path = f"--set {item}"
         try:
-            ref, value = parse_set(text)
+            ref, value = parse_set(item)
         except ValueError as exc:
             ctx.add(path, str(exc), "e.g. --set joint.k_t=20000", command_line=True)
+            return None
+        return path, ref, value, True
+    name, value = item
+    path = f"set[{name!r}]"
+    try:
+        return path, VarRef.parse(str(name)), value, False
+    except ValueError as exc:
+        ctx.add(path, str(exc), "e.g. set={'joint.k_t': 20000.0}", command_line=True)
+        return None
+
+
+def _apply_sets(ctx: _Context, params: dict[str, dict], sets: Sequence) -> None:
+    for item in sets:
+        found = _override(ctx, item)
+        if found is None:
             continue
+        path, ref, value, text = found
         if ref.component not in ctx.components():
             ctx.add(path, f"unknown component {ref.component!r}",
                     did_you_mean(ref.component, ctx.components()), command_line=True)
             continue
-        ok, conv = _parameter(ctx, ref.component, ref.variable, value, path, from_text=True)
+        ok, conv = _parameter(ctx, ref.component, ref.variable, value, path, from_text=text)
         if ok:
             params[ref.component][ref.variable] = conv
 
@@ -785,31 +822,45 @@ def _outputs(ctx: _Context, interval: float) -> OutputSpec:
     out = ctx.doc.get("outputs") if isinstance(ctx.doc.get("outputs"), dict) else {}
     refs = []
     variables = out.get("variables") if isinstance(out.get("variables"), list) else []
+    first: dict[VarRef, int] = {}
     for k, text in enumerate(variables):
-        found = ctx.variable(text, f"$.outputs.variables[{k}]", prefer=("output",))
-        if found:
+        path = f"$.outputs.variables[{k}]"
+        found = ctx.variable(text, path, prefer=("output",))
+        if found and found[0] in first:
+            ctx.add(path, f"{text} is recorded twice (also $.outputs.variables[{first[found[0]]}])",
+                    "list each variable once")
+        elif found:
+            first[found[0]] = k
             refs.append(found[0])
     return OutputSpec(interval, tuple(refs))
 
 
 # --------------------------------------------------------------------------- entry point
-def load_topology(path: str | Path, *, stop: float | None = None, step: float | None = None,
-                  algorithm: str | None = None, sets: Sequence[str] = ()) -> System:
-    """Read, validate and resolve a topology file.
+def load_topology(path: str | Path | dict, *, stop: float | None = None, step: float | None = None,
+                  algorithm: str | None = None, sets: Sequence = (),
+                  base_dir: str | Path | None = None) -> System:
+    """Read, validate and resolve a topology file (or the same content as a dict).
 
     Parameters
     ----------
-    path : str or Path
-        A ``topology.json``, or the name of a shipped topology (``"figure5"``).
+    path : str, Path or dict
+        A ``topology.json``, the name of a shipped topology (``"figure5"``), or
+        a dict in the topology.json schema (its relative FMU paths resolve
+        against ``base_dir``; its name defaults to ``"topology"``).
     stop : float, optional
         Override ``experiment.stop`` (s).
     step : float, optional
         Override ``experiment.step`` (s); component steps keep their ratio to it.
     algorithm : str, optional
         Override ``experiment.algorithm`` (``"jacobi"`` or ``"gauss-seidel"``).
-    sets : sequence of str
-        Parameter overrides ``"component.variable=value"``; the value is read as
-        the variable's declared type (Real, Integer, Boolean, String, Enumeration).
+    sets : sequence
+        Parameter overrides, each a text ``"component.variable=value"`` (``--set``;
+        the value is read as the variable's declared type: Real, Integer,
+        Boolean, String, Enumeration) or a pair ``("component.variable", value)``
+        of a Python value (problem path ``set['component.variable']``).
+    base_dir : path-like, optional
+        For a dict: the folder relative FMU paths resolve against (default:
+        the current directory). Ignored for a file (its own folder).
 
     Returns
     -------
@@ -823,9 +874,12 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     TopologyError
         With every problem found (file, JSON path, message, suggestion).
     """
-    file = resolve_topology(path)
-    doc = _read_json(file)
-    ctx = _Context(doc, str(file), file.resolve().parent)
+    if isinstance(path, dict):
+        file, doc = None, path
+        ctx = _Context(doc, None, Path(base_dir) if base_dir is not None else Path.cwd())
+    else:
+        file, doc = read_topology(path)
+        ctx = _Context(doc, str(file), file.resolve().parent)
     _schema_problems(ctx)
     _components(ctx)
     params = _parameters(ctx)
@@ -845,5 +899,5 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
                             int(exp.get("max_iterations", 0)))
     components = {name: Component(name, ctx.fmus[name].path, params[name], steps[0][name])
                   for name in ctx.components()}
-    return System(doc.get("name") or file.stem, experiment, components, connections, bonds,
-                  passivity, outputs, file)
+    return System(doc.get("name") or (file.stem if file else "topology"), experiment, components,
+                  connections, bonds, passivity, outputs, file)
