@@ -1,7 +1,7 @@
 """Named FMUs and named topologies that applications lend the engine.
 
 The engine knows no model by name. An application (this distribution's
-teleoperator, :mod:`cosim.teleop`, or a third party's) registers a *catalog*
+:mod:`cosim.teleop`, or a third party's) registers a *catalog*
 under the entry-point group ``cosim.catalog``; its object has
 
 ``fmu_names``

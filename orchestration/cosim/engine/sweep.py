@@ -85,7 +85,7 @@ class SweepSpec:
     Attributes
     ----------
     topology : str
-        A topology.json path or a shipped name (``"teleop_foam"``).
+        A topology.json path or a shipped topology name.
     grid : tuple of (str, tuple)
         ``(("compensator.k_c1", (1000.0, 2000.0)), ...)``: the cartesian
         product of the axes is swept, the first axis varying slowest.

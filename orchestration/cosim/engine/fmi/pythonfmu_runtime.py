@@ -21,7 +21,7 @@ does it for one library (the engine calls it when it frees a PythonFMU
 instance); :func:`release_all_loaded`, registered with :mod:`atexit` when
 this module is imported, does it for every loaded FMU binary that exports
 the function, including FMUs that other importers in this process (fmpy's
-``simulate_fmu``, libcosim) loaded. Valgrind on ``teleop_foam``: the
+``simulate_fmu``, libcosim) loaded. Valgrind on a six-FMU system: the
 invalid read in ``finalizePythonInterpreter`` is gone with the fix.
 """
 

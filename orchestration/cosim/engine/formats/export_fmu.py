@@ -26,7 +26,7 @@ Mapping (topology.json -> container)
 * plain connection -> container connection.
 * summed connection, gain or offset (``u = g * sum(y_i) + o``) -> a
   ``SignalSum`` member (``y = sum k_i u_i + offset``, direct feed-through,
-  :mod:`teleop_fmus.SignalSum`) with ``k_i = g``: the connections into the
+  the catalog's ``SignalSum`` FMU) with ``k_i = g``: the connections into the
   sums come first in ``container.json`` and a sum's ``y`` follows its inputs
   on the next get, so the target sees ``g * sum(y_i(t_{n+1})) + o`` at the
   same transfer as a direct connection: no extra delay (unlike a SignalSum
@@ -50,7 +50,7 @@ Mapping (topology.json -> container)
   ``H``: the inner members step ``k`` times with their outside inputs held,
   which is what our Jacobi master does with a faster component whose sources
   are slower (libcosim's rule: a slow output is published at the end of its
-  step). teleop_foam's 0.5 ms joint among 1 ms components exports exactly.
+  step). A 0.5 ms component among 1 ms components exports exactly.
 * parameters -> start values in ``container.json``; every parameter of every
   component is a container parameter ``comp.var`` (the topology's value or
   the FMU's default as start), so an importer can change it.

@@ -10,7 +10,7 @@ variables, causalities, types, units, did-you-mean suggestions) and maps
 every problem back to the foreign file and element, e.g.::
 
     sys.ssd: /ssd:SystemStructureDescription/ssd:System/ssd:Connections/ssd:Connection[3]/@endConnector:
-        unknown variable 'joint.q3': the FMU TendonJoint.fmu has no variable 'q3' (did you mean joint.q2?)
+        unknown variable 'plant.x3': the FMU Plant.fmu has no variable 'x3' (did you mean plant.x2?)
 
 Energy side file
 ----------------

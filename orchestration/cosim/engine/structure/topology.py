@@ -72,7 +72,7 @@ class Problem:
     file : str or None
         The topology file (``None`` for command-line problems).
     suggestion : str or None
-        The likely fix, e.g. ``did you mean joint.q2?``.
+        The likely fix, e.g. ``did you mean plant.x?``.
     """
 
     path: str
