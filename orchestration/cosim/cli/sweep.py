@@ -30,7 +30,7 @@ def add_parser(subparsers):
     p.add_argument("--keep-runs", action="store_true", help="keep each point's run folder (OUT/points/ID)")
     p.add_argument("--record", action=argparse.BooleanOptionalAction, default=True,
                    help="write each point's results.csv/energy.csv (the metrics need them)")
-    p.add_argument("--metrics", default="cosim.teleop.metrics:scenario_metrics", metavar="MODULE:FUNC",
+    p.add_argument("--metrics", default="cosim.metrics:scenario_metrics", metavar="MODULE:FUNC",
                    help="metric function f(run_dir, summary) -> dict, or 'none'")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")

@@ -109,8 +109,18 @@ class RunResult:
         Wall-clock time of the time-stepping loop (s); setup excluded.
     rtf : float
         Real-time factor ``sim_time / wall_time``.
+    steps : int
+        Base-step communication points stepped.
+    setup_time : float
+        Wall-clock time of loading, instantiating and initialising the FMUs (s).
     bonds, passivity : dict
         Per name, as in ``summary.json``.
+    algebraic_loops : list
+        The algebraic loops the algorithm found and iterates (component names per loop).
+    results_csv, energy_csv, summary_json : Path or None
+        The files written (``None`` when not recorded).
+    algorithm : str
+        The master algorithm that ran (``"gauss-seidel"`` or ``"jacobi"``).
     """
     status: str
     error: CosimError | None

@@ -121,7 +121,7 @@ class SweepSpec:
     step: float | None = None
     algorithm: str | None = None
     sets: tuple[str, ...] = ()
-    metrics: str | None = "cosim.teleop.metrics:scenario_metrics"
+    metrics: str | None = "cosim.metrics:scenario_metrics"
     record: bool = True
     keep_runs: bool = False
     workers: int | None = None
