@@ -1,7 +1,7 @@
-"""cosim: an fmpy-based FMI 2.0 co-simulation orchestrator with port-energy accounting.
+"""cosim: an fmpy-based FMI co-simulation orchestrator with port-energy accounting.
 
-Generic FMI: it knows FMUs, connections and energy, never friction physics
-(it never imports :mod:`teleop_models`).
+:mod:`cosim.engine` is generic FMI: FMUs, connections and energy, never friction physics.
+:mod:`cosim.teleop` is the teleoperator application on it; :mod:`cosim.cli` the command line.
 """
 
 __version__ = "0.1.0"

@@ -1,1 +1,1 @@
-"""engine/algorithm"""
+"""Master algorithms (Jacobi, Gauss-Seidel) and the bus between slaves."""

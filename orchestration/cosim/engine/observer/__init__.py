@@ -1,1 +1,1 @@
-"""engine/observer"""
+"""Observers: recording of variables, bond-energy and passivity books, CSV streams."""

@@ -1,1 +1,1 @@
-"""engine/view"""
+"""Views of a system and a run: the network drawing and result plots (matplotlib)."""
