@@ -191,3 +191,13 @@ def test_cosim_run_and_check_import_neither_control_scipy_nor_dask(builtin_fmus,
             f"    assert main(['check', 'teleop_foam', '--stop', '0.01']) in (0, 4)\n")
     loaded = {m.split(".")[0] for m in _modules_after(code)}
     assert not loaded & {"control", "scipy", "dask", "distributed"}
+
+
+def test_a_closed_pipe_is_no_error():
+    """``cosim schema | head -1``: the reader left before cosim wrote; exit 0, no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "schema"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()                      # the reader is gone before the first write
+    stderr = proc.stderr.read()
+    assert proc.wait(timeout=120) == 0, stderr
+    assert "Traceback" not in stderr and "BrokenPipe" not in stderr

@@ -17,7 +17,7 @@ from typing import Sequence
 
 from cosim import __version__
 from cosim.cli.common import err
-from cosim.exit_codes import EXIT_BAD_INPUT
+from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -49,7 +49,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BAD_INPUT
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        return args.func(args)
+        try:
+            return args.func(args)
+        except BrokenPipeError:        # `cosim inspect X | head`: the reader left; not an error of ours
+            _silence_stdout()
+            return EXIT_OK
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not fail again."""
+    import os
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except OSError:  # pragma: no cover - no stdout file descriptor at all
+        pass
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
