@@ -1,4 +1,4 @@
-"""The fixed cost of a pythonfmu FMI call, by calling convention (issue 8).
+"""The fixed cost of a pythonfmu FMI call, by calling convention.
 
 Usage::
 

@@ -1,4 +1,4 @@
-"""What fewer tendon-joint sub-steps would cost in accuracy, and save in time (issue 8).
+"""What fewer tendon-joint sub-steps would cost in accuracy, and save in time.
 
 Usage::
 

@@ -1,4 +1,4 @@
-"""Peak memory of a long recorded run (issue 8 target: 600 s, recording every step, peak RSS < 300 MB).
+"""Peak memory of a long recorded run (target: 600 s, recording every step, peak RSS < 300 MB).
 
 Usage::
 

@@ -1,4 +1,4 @@
-"""Engine overhead against the floor (issue 8, target: engine <= 1.25 x floor) and the RTF (target >= 20).
+"""Engine overhead against the floor (target: engine <= 1.25 x floor) and the RTF (target >= 20).
 
 Usage::
 

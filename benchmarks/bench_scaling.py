@@ -1,4 +1,4 @@
-"""Scaling of the engine's step cost with the number of FMUs and of recorded variables (issue 8).
+"""Scaling of the engine's step cost with the number of FMUs and of recorded variables.
 
 Usage::
 

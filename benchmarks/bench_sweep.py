@@ -1,4 +1,4 @@
-"""Sweep wall time on 1 vs 2 Dask workers (issue 5 target: 2 workers <= 0.65 x 1 worker).
+"""Sweep wall time on 1 vs 2 Dask workers (target: 2 workers <= 0.65 x 1 worker).
 
 Usage::
 

@@ -1,4 +1,4 @@
-"""The whole network as one co-simulation FMU (``cosim export --format fmu``, issue 7).
+"""The whole network as one co-simulation FMU (``cosim export --format fmu``).
 
 Reference: ``cosim run`` with the Jacobi algorithm, which is how fmpy's
 container FMU couples its members (every member steps, then every connection

@@ -72,7 +72,7 @@ def test_slow_enough_for_coulomb_to_dominate(result):
 
 
 def test_identify_claims(result):
-    """Issue 5's claim key for cosim report, and the tendon-joint fit under its constraints."""
+    """The claim key for cosim report, and the tendon-joint fit under its constraints."""
     assert result["identify"]["max_relative_error"] <= 0.10
     fit = result["measured_fit"]
     assert fit["f_cc_total"] <= result["friction"]["joint_total"]

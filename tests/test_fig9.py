@@ -1,4 +1,4 @@
-"""Fig. 9 reproduced by co-simulation (issue 5): the transparency error with and without eq. 28's
+"""Fig. 9 reproduced by co-simulation (the reproduction's claim): the transparency error with and without eq. 28's
 compensation, and the displacement after the probe's reversal over which compensation is incomplete."""
 
 
@@ -22,7 +22,7 @@ def full(tmp_path_factory):
 
 
 def test_compensation_cuts_the_contact_error_by_more_than_75_percent(full):
-    """Issue 5: mean |f_u - f_e| in contact drops >= 75 %; the co-simulation tracks the monolithic
+    """The claim: mean |f_u - f_e| in contact drops >= 75 %; the co-simulation tracks the monolithic
     reference (1.0052 N and 0.1720 N, -82.9 %; tests/test_system.py holds it to 10 %) to 2 %."""
     err = full[0]["force_error"]
     assert err["reduction"] <= -0.75

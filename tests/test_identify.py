@@ -66,7 +66,7 @@ def test_reversals_of_a_multi_amplitude_path():
 
 
 def test_recovers_eq28_from_noisy_fmu_loop(builtin_fmus):
-    """Issue 5: eq. 28 loop from the FMU + N(0, 0.02^2) N noise, seed fixed; --elements 2 gives each
+    """The reproduction's claim: eq. 28 loop from the FMU + N(0, 0.02^2) N noise, seed fixed; --elements 2 gives each
     k_ci, Delta_ci, f_CCi within 10 % (measured: within 0.3 %) under both constraints."""
     q = multi_amplitude_path()
     f = compensator_force_fmu(q, EQ28, fmu=builtin_fmus["FrictionCompensator"])

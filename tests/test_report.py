@@ -1,4 +1,4 @@
-"""`cosim report` (issue 5): every part run in isolation, claims judged, exit codes 0 / 1 / 2 / 3."""
+"""`cosim report`: every part run in isolation, claims judged, exit codes 0 / 1 / 2 / 3."""
 
 import json
 import sys

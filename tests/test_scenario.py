@@ -26,7 +26,7 @@ def test_compensation_cuts_transparency_error_by_75_percent(runs):
 
 def test_reference_probe_reaches_the_designed_foam_force(runs):
     comp, _ = runs
-    assert 3.4 < comp.peak_foam_force < 4.0          # DESIGN.md: about 3.7 N
+    assert 3.4 < comp.peak_foam_force < 4.0          # the reference plant: about 3.7 N
     assert comp.in_contact.sum() > 1000              # > 1 s of the 4 s probe in contact
 
 

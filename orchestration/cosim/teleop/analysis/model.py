@@ -56,7 +56,7 @@ def _check(owner: str, name: str, value: float, *, positive: bool = False,
 
 @dataclass(frozen=True)
 class TeleopParams:
-    """Parameters of the linear teleoperator (SI units; defaults: DESIGN.md's FMUs).
+    """Parameters of the linear teleoperator (SI units; defaults: the built-in FMUs', docs/fmu-reference.md).
 
     Attributes
     ----------

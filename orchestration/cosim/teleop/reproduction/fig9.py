@@ -17,7 +17,7 @@ Both runs are co-simulations of the shipped topologies ``teleop_foam`` and ``tel
 through :func:`cosim.engine.structure.topology.load_topology` and :func:`cosim.engine.execution.simulate`; every number is
 read from the recorded signals (``outputs`` of the topologies) and the FMUs' parameters.
 
-Sign conventions (DESIGN.md): positive displacement points from the operator toward the foam.
+Sign conventions (README): positive displacement points from the operator toward the foam.
 ``operator.f_u`` is the force the hand applies to the master, positive in +x, i.e. into the foam;
 ``foam.f_e >= 0`` is the force the foam resists penetration with, i.e. the force the probe presses
 into the foam with. Both are therefore plotted as they are: positive into the foam, as in the paper.

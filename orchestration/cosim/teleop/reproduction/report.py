@@ -10,10 +10,10 @@ documentation's figures):
 
 * the parts' PNGs (``fig8*.png``, ``fig9.png``, ``theorem1*.png``, ...);
 * ``report.json``: per part its status, run time, result dict or error; every claim; the exit code;
-* ``report.md``: a table of each claim of the paper beside our measured number and the issue's
+* ``report.md``: a table of each claim of the paper beside our measured number and its acceptance
   criterion, pass or fail, then the figures.
 
-Claims (issue 5's "Must show"), evaluated from the keys each part returns:
+Claims (what the reproduction must show), evaluated from the keys each part returns:
 
 ========  ===================================================================  ==========================
 part      claim                                                                key read
@@ -52,7 +52,7 @@ from cosim.exit_codes import EXIT_FAILED as EXIT_CRASHED
 #: Default output folder of ``cosim report``.
 DEFAULT_OUT = Path("cosim-results") / "report"
 
-#: The issue's acceptance bounds.
+#: The acceptance bounds of the claims.
 MIN_ERROR_REDUCTION = 0.75          # -, relative drop of the mean in-contact |f_u - f_e|
 ZONE_RANGE = (0.5e-3, 1.2e-3)       # m, incomplete-compensation zone after a reversal
 MAX_IDENTIFY_ERROR = 0.10           # -, relative error of each identified parameter
@@ -259,7 +259,7 @@ def _figures(outcome: PartOutcome) -> list[str]:
 def _markdown(outcomes: Sequence[PartOutcome], claims: Sequence[Claim], quick: bool, code: int) -> str:
     lines = ["# Reproduction report: Mahvash & Okamura 2007", "",
              f"Made by `cosim report{' --quick' if quick else ''}`; exit code {code}.", "",
-             "| part | claim | paper | measured | criterion (issue 5) | result |",
+             "| part | claim | paper | measured | criterion | result |",
              "| --- | --- | --- | --- | --- | --- |"]
     lines += [f"| {c.part} | {_cell(c.claim)} | {_cell(c.paper)} | {_cell(c.measured)} | "
               f"{_cell(c.criterion)} | {_verdict(c.passed)} |" for c in claims]
