@@ -23,9 +23,42 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["read_csv", "plot_results", "plot_energy", "plot_run"]
+__all__ = ["read_csv", "plot_results", "plot_energy", "plot_run", "envelope"]
 
 _MAX_PANELS = 12
+_WIDTH_IN, _DPI = 9.0, 110
+#: Columns of the drawing: a line is drawn through at most two points per pixel column.
+_COLUMNS = int(_WIDTH_IN * _DPI)
+
+#: What each energy.csv column of a bond means, for the legend (J).
+_BOND_LABELS = {
+    "energy": "bond energy: integral of effort x flow dt",
+    "effort_energy": "effort side's own E output (change)",
+    "flow_energy": "flow side's own E output (change)",
+    "residual": "residual: energy the coupling made",
+}
+_PASSIVITY_LABELS = {"E": "E: integral of sum sign x effort x flow dt", "margin": "margin E + e0 (passive: >= 0)"}
+
+
+def envelope(t: np.ndarray, y: np.ndarray, columns: int = _COLUMNS) -> tuple[np.ndarray, np.ndarray]:
+    """The samples a plot ``columns`` pixels wide can show: per column, its first minimum and maximum.
+
+    Every extreme of ``y`` survives (the drawn line covers exactly the pixels of the full line's
+    vertical extent in each column), so peaks and spikes are never lost; at most ``2 * columns``
+    points are drawn. ``t`` must be increasing. NaN samples are kept as gaps.
+    """
+    n = len(t)
+    if n <= 2 * columns or not np.all(np.isfinite(y)):
+        return t, y
+    edges = np.linspace(0, n, columns + 1).astype(int)
+    keep = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        if b > a:
+            seg = y[a:b]
+            lo, hi = a + int(np.argmin(seg)), a + int(np.argmax(seg))
+            keep += [lo, hi] if lo <= hi else [hi, lo]
+    keep = np.unique(np.asarray([0, *keep, n - 1]))
+    return t[keep], y[keep]
 
 
 def read_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
@@ -53,8 +86,12 @@ def read_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
 def _figure(n_panels: int, title: str):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    fig = Figure(figsize=(9, max(2.2 * n_panels, 3.0)), layout="constrained")
+    height = max(2.2 * n_panels, 3.0)
+    fig = Figure(figsize=(_WIDTH_IN, height))
     FigureCanvasAgg(fig)
+    # fixed margins (in inches, whatever the panel count): a layout engine costs seconds per figure
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.55 / height, top=1 - 0.55 / height,
+                        hspace=0.45)
     axes = fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0]
     fig.suptitle(title)
     return fig, axes
@@ -99,12 +136,12 @@ def plot_results(csv_path: str | Path, png_path: str | Path, *, title: str = "re
     t = data[:, 0]
     for ax, ((comp, unit), names) in zip(axes, groups):
         for name in names:
-            ax.plot(t, data[:, index[name]], label=name)
+            ax.plot(*envelope(t, data[:, index[name]]), label=name)
         ax.set_title(f"{comp} [{unit}]" if unit else comp, loc="left", fontsize="medium")
-        ax.legend(loc="best", fontsize="small")
+        ax.legend(loc="upper right", fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    fig.savefig(png_path, dpi=110)
+    fig.savefig(png_path, dpi=_DPI)
     return Path(png_path)
 
 
@@ -145,15 +182,17 @@ def plot_energy(csv_path: str | Path, png_path: str | Path, *,
             if np.all(np.isnan(y)):
                 continue
             style = "--" if col.endswith(".residual") else "-"
-            ax.plot(t, y, style, label=col.rsplit(".", 1)[1])
+            key = col.rsplit(".", 1)[1]
+            labels = _PASSIVITY_LABELS if kind == "passivity" else _BOND_LABELS
+            ax.plot(*envelope(t, y), style, label=labels.get(key, key))
         if kind == "passivity":
             ax.axhline(0.0, color="k", lw=0.8)
         ax.set_title(f"{kind} {owner}", loc="left", fontsize="medium")
         ax.set_ylabel("J")
-        ax.legend(loc="best", fontsize="small")
+        ax.legend(loc="upper left", fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    fig.savefig(png_path, dpi=110)
+    fig.savefig(png_path, dpi=_DPI)
     return Path(png_path)
 
 
