@@ -1,9 +1,8 @@
-"""cosim: an fmpy-based FMI 2.0 co-simulation orchestrator with port-energy accounting.
+"""cosim: an fmpy-based FMI co-simulation orchestrator with port-energy accounting.
 
-Generic FMI: it knows FMUs, connections and energy, never friction physics
-(it never imports :mod:`teleop_models`).
-
-As a library (docs/api.md)::
+:mod:`cosim.engine` is generic FMI: FMUs, connections and energy, never friction physics.
+:mod:`cosim.teleop` is the teleoperator application on it; :mod:`cosim.cli` the command line;
+:mod:`cosim.api` the same as Python functions (docs/api.md)::
 
     import cosim
     result = cosim.run("teleop_foam", stop=1.0)

@@ -85,7 +85,7 @@ class SweepSpec:
     Attributes
     ----------
     topology : str
-        A topology.json path or a shipped name (``"teleop_foam"``).
+        A topology.json path or a shipped topology name.
     grid : tuple of (str, tuple)
         ``(("compensator.k_c1", (1000.0, 2000.0)), ...)``: the cartesian
         product of the axes is swept, the first axis varying slowest.
@@ -121,7 +121,7 @@ class SweepSpec:
     step: float | None = None
     algorithm: str | None = None
     sets: tuple[str, ...] = ()
-    metrics: str | None = "cosim.teleop.metrics:scenario_metrics"
+    metrics: str | None = "cosim.metrics:scenario_metrics"
     record: bool = True
     keep_runs: bool = False
     workers: int | None = None
