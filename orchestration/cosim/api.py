@@ -455,6 +455,8 @@ class Check:
     error : CosimError or None
     wall_time : float
         Stepping time (s).
+    t_end : float
+        Last communication point reached (s).
     summary : dict
         The ``summary.json`` content.
     """
@@ -465,6 +467,7 @@ class Check:
     passivity: dict = field(repr=False)
     error: Any = None
     wall_time: float = 0.0
+    t_end: float = 0.0
     summary: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -488,7 +491,8 @@ def check(topology, *, stop: float | None = None, step: float | None = None,
     """Run a topology and judge every passivity entry (``cosim check``, one topology).
 
     Parameters are those of :func:`run`; without ``out`` nothing is recorded
-    (only the energy books run), with it the run's files are kept there.
+    (only the energy books run), with it the run's ``results.csv``,
+    ``energy.csv`` and ``summary.json`` are kept there (no plots).
 
     Raises
     ------
@@ -497,12 +501,13 @@ def check(topology, *, stop: float | None = None, step: float | None = None,
     """
     system = _system(topology, dict(stop=stop, step=step, algorithm=algorithm, set=set,
                                     energy=energy, base_dir=base_dir))
-    result = simulate(system, out=out, progress=progress, memory=False, record=out is not None)
+    result = simulate(system, out=out, progress=progress, memory=False, record=out is not None,
+                      plots=False)
     engine = result.run_result
     passivity = dict(engine.passivity)
     verdicts = {name: verdict_of(p) if engine.ok else "failed" for name, p in passivity.items()}
     return Check(system.name, engine.status, verdicts, passivity, engine.error, engine.wall_time,
-                 result.summary)
+                 engine.t_end, result.summary)
 
 
 # --------------------------------------------------------------------------- sweep

@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-import tempfile
-from contextlib import ExitStack
 from pathlib import Path
 
 from cosim.cli.common import add_overrides, err, fmt, load_system, progress_wanted, report_problems
 from cosim.exit_codes import EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, most_severe
-from cosim.cli.run import failure_text, simulate_system
+from cosim.cli.run import failure_text
 
 __all__ = ["add_parser", "command"]
 
 
-def _check_one(args, topology: str, out_root: Path):
-    """(exit code, junit Suite) of one topology."""
+def _check_one(args, topology: str, out_root: Path | None):
+    """(exit code, junit Suite) of one topology (:func:`cosim.api.check`)."""
+    from cosim.api import check
+    from cosim.engine.errors import ConfigurationError
     from cosim.engine.formats.junit import Case, Suite
     from cosim.engine.structure.topology import TopologyError
     try:
@@ -26,12 +26,12 @@ def _check_one(args, topology: str, out_root: Path):
                                                           error=f"bad input: {len(exc.problems)} problem(s)",
                                                           details=text)])
     classname = f"cosim.{system.name}"
-    out_dir = out_root / system.name
-    outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
-    if outcome.bad_input is not None:
-        err(f"{system.name}: error: {outcome.bad_input}")
-        return EXIT_BAD_INPUT, Suite(system.name, [Case("load", classname, error=outcome.bad_input)])
-    result = outcome.result
+    out_dir = out_root / system.name if out_root is not None else None
+    try:
+        result = check(system, out=out_dir, progress=progress_wanted(args))
+    except ConfigurationError as exc:
+        err(f"{system.name}: error: {exc}")
+        return EXIT_BAD_INPUT, Suite(system.name, [Case("load", classname, error=str(exc))])
     suite = Suite(system.name, time=result.wall_time)
     if result.status != "ok":
         err(f"{system.name}: {failure_text(result)}")
@@ -51,7 +51,7 @@ def _check_one(args, topology: str, out_root: Path):
 def _passivity_case(system, name: str, result, classname: str):
     from cosim.engine.formats.junit import Case
     p = result.passivity.get(name, {})
-    passed = bool(p.get("passed"))
+    passed = result.verdicts.get(name) == "passive"
     text = (f"{'PASS' if passed else 'FAIL'}  {system.name}.{name}: min margin "
             f"{fmt(p.get('min_margin'), '.4e')} J at t = {fmt(p.get('t_min'), '.6g')} s "
             f"(e0 = {fmt(p.get('e0'), '.4e')} J)")
@@ -66,13 +66,11 @@ def command(args) -> int:
     """Run ``cosim check``; the most severe outcome's exit code."""
     from cosim.engine.formats.junit import write_junit
     suites, codes = [], []
-    with ExitStack() as stack:
-        out_root = (Path(args.output) if args.output
-                    else Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cosim_check_"))))
-        for topology in args.topologies:
-            code, suite = _check_one(args, topology, out_root)
-            suites.append(suite)
-            codes.append(code)
+    out_root = Path(args.output) if args.output else None     # None: no file is written
+    for topology in args.topologies:
+        code, suite = _check_one(args, topology, out_root)
+        suites.append(suite)
+        codes.append(code)
     if args.junit:
         write_junit(args.junit, suites)
     return most_severe(codes)
@@ -84,6 +82,6 @@ def add_parser(sub) -> None:
     p.add_argument("topologies", nargs="+", metavar="TOPOLOGY")
     p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
     p.add_argument("-o", "--output", metavar="DIR",
-                   help="keep each run's files in DIR/NAME (default: a temporary folder)")
+                   help="keep each run's files in DIR/NAME (default: none are written)")
     add_overrides(p)
     p.set_defaults(func=command)

@@ -54,24 +54,12 @@ def default_topology() -> str:
 def load_system(args, topology: str):
     """The System of a topology.json / shipped name, an SSP (``.ssp``, ``.ssd`` or
     unzipped folder) or an ``OspSystemStructure.xml`` (file or folder), with the
-    command-line overrides; ``--energy`` is the SSP/OSP energy side file."""
-    from cosim.engine.formats.import_osp import is_osp, load_osp
-    from cosim.engine.formats.import_ssp import is_ssp, load_ssp
-    from cosim.engine.structure.topology import Problem, TopologyError, load_topology
-    kw = dict(stop=getattr(args, "stop", None), step=getattr(args, "step", None),
-              algorithm=getattr(args, "algorithm", None),
-              sets=getattr(args, "set", None) or ())
-    energy = getattr(args, "energy", None)
-    if is_ssp(topology):
-        return load_ssp(topology, energy=energy, **kw)
-    if is_osp(topology):
-        return load_osp(topology, energy=energy, **kw)
-    if energy is not None:
-        raise TopologyError([Problem("--energy", "--energy is for .ssp and "
-                                     "OspSystemStructure.xml inputs; a topology.json holds its "
-                                     "own bonds, passivity and outputs", None,
-                                     "put the sections into the topology file")])
-    return load_topology(topology, **kw)
+    command-line overrides; ``--energy`` is the SSP/OSP energy side file
+    (:func:`cosim.api.load_system`)."""
+    from cosim.api import load_system as load
+    return load(topology, stop=getattr(args, "stop", None), step=getattr(args, "step", None),
+                algorithm=getattr(args, "algorithm", None), set=getattr(args, "set", None) or (),
+                energy=getattr(args, "energy", None))
 
 
 def add_overrides(p: argparse.ArgumentParser) -> None:

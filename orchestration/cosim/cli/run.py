@@ -21,30 +21,14 @@ class Outcome:
 
 
 def simulate_system(system, out_dir: Path, progress: bool) -> Outcome:
-    """Run ``system`` into ``out_dir``; a ConfigurationError becomes ``bad_input``."""
-    from cosim.engine.errors import ConfigurationError, CosimError
-    from cosim.engine.execution import RunOptions, RunResult, simulate
+    """Run ``system`` into ``out_dir`` with its plots (:func:`cosim.api.simulate`); a
+    ConfigurationError becomes ``bad_input``."""
+    from cosim.api import simulate
+    from cosim.engine.errors import ConfigurationError
     try:
-        return Outcome(simulate(system, RunOptions(out_dir=out_dir, progress=progress)))
+        return Outcome(simulate(system, out=out_dir, progress=progress, memory=False).run_result)
     except ConfigurationError as exc:
         return Outcome(bad_input=str(exc))
-    except CosimError as exc:       # an engine that raises instead of returning "failed"
-        return Outcome(RunResult("failed", exc, system.experiment.start, 0.0, 0.0, 0.0))
-
-
-def _units(system) -> dict[str, str]:
-    from cosim.engine.structure.topology import model_description
-    units = {}
-    for name, comp in system.components.items():
-        try:
-            md = model_description(comp.fmu)
-        except Exception:  # units only decorate the plots
-            continue
-        for v in md.modelVariables:
-            unit = v.unit or getattr(v.declaredType, "unit", None)
-            if unit:
-                units[f"{name}.{v.name}"] = unit
-    return units
 
 
 def summary_text(system, result) -> str:
@@ -71,15 +55,6 @@ def failure_text(result) -> str:
     return f"error: simulation failed at t = {fmt(result.t_end, '.9g')} s: {result.error}"
 
 
-def _plots(system, out_dir: Path) -> list[Path]:
-    from cosim.engine.view.plots import plot_run
-    try:
-        return plot_run(out_dir, name=system.name, units=_units(system))
-    except Exception as exc:  # pragma: no cover - a plotting bug must not hide the results
-        err(f"warning: plotting failed: {exc}")
-        return []
-
-
 def command(args) -> int:
     """Run ``cosim run``; returns the exit code."""
     from cosim.engine.structure.topology import TopologyError
@@ -93,7 +68,6 @@ def command(args) -> int:
         err(f"error: {outcome.bad_input}")
         return EXIT_BAD_INPUT
     result = outcome.result
-    _plots(system, out_dir)
     print(summary_text(system, result))
     files = [p.name for p in sorted(out_dir.glob("*")) if p.suffix in (".csv", ".json", ".png")]
     print(f"\nwrote {out_dir}/: {', '.join(files) if files else 'nothing'}")
