@@ -283,3 +283,37 @@ def test_the_worked_study_in_docs_api_md_runs(builtin_dir, tmp_path, monkeypatch
     assert margins[0] > 0 and margins[-1] < 0
     # the sweep's rows are the same runs: the same margins, to the bit
     assert env["rows"]["passivity.figure5.min_margin"].tolist() == margins.tolist()
+
+
+# --------------------------------------------------------------------------- the in-memory recording
+def test_memory_recording_with_an_output_interval_equals_the_files(builtin_dir, tmp_path):
+    """Every 3rd base step and the last point (200 steps: not a multiple of 3), both sinks at once."""
+    from cosim.engine.execution import RunOptions, simulate
+    doc = cosim.load("figure5")
+    doc["outputs"]["interval"] = 0.0015
+    system = cosim.load_system(doc, stop=0.1)
+    r = simulate(system, RunOptions(out_dir=tmp_path, memory=True))
+    results, energy = r.recording.results(), r.recording.energy()
+    assert len(results) == 200 // 3 + 2 and results["time"][-1] == 0.1
+    assert csv_text(results) == (tmp_path / "results.csv").read_text()
+    assert csv_text(energy) == (tmp_path / "energy.csv").read_text()
+
+
+def test_memory_recording_grows_without_a_step_count():
+    """Without ``steps`` the tables grow past their first 1024 rows, keeping every row."""
+    from array import array
+    from types import SimpleNamespace
+    from cosim.engine.observer.memory import MemoryRecording
+    from cosim.engine.observer.observers import BondEnergyObserver, EnergyBooks
+    from cosim.engine.structure.system import VarRef
+    a, b = VarRef("c", "a"), VarRef("c", "b")
+    bus = SimpleNamespace(Y=array("d", [0.0, 0.0]), y_slot={a: 0, b: 1})
+    rec = MemoryRecording(bus, [b], EnergyBooks(BondEnergyObserver(bus, [], 0.1), []))
+    for n in range(3000):
+        bus.Y[0], bus.Y[1] = n * 0.5, n * 0.1
+        rec.observe(n, n * 0.1)
+    rec.close()
+    table = rec.results()
+    assert table.dtype.names == ("time", "c.b") and len(table) == rec.rows == 3000
+    assert table["c.b"].tolist() == [n * 0.1 for n in range(3000)]
+    assert table["time"].tolist() == [float("%.15g" % (n * 0.1)) for n in range(3000)]

@@ -277,7 +277,7 @@ class _Run:
     def setup(self, tmp: Path) -> MasterAlgorithm:
         sy = self.system
         ex = sy.experiment
-        time_grid(ex)
+        self.n_steps = time_grid(ex)
         step_multiples(sy)
         self.every = (1 if sy.outputs.interval is None
                       else _multiple(sy.outputs.interval, ex.step, "outputs.interval"))
@@ -317,7 +317,8 @@ class _Run:
                                              child=opt.format_child)]
             self.files = True
         if opt.record and opt.memory:
-            self.memory = MemoryRecording(self.bus, self.recorded, self.books, self.every)
+            self.memory = MemoryRecording(self.bus, self.recorded, self.books, self.every,
+                                          steps=self.n_steps)
             self.recorders.append(self.memory)
 
     # -- stepping

@@ -4,12 +4,12 @@
 :class:`~cosim.engine.observer.observers.BlockRecording` does: the same raw
 row ``(t, *Y, *W[:n_recorded])`` per recorded step, copied as bytes by the
 same :class:`~cosim.engine.observer.csvstream.RowBlock`, the same ``every``
-and last-point rule. Instead of text it keeps the bytes; :meth:`results`
-and :meth:`energy` turn them into arrays with the column plans the CSV
-files use (:mod:`cosim.engine.observer._csvformat`), evaluated column-wise
-by numpy with the same IEEE operations (a difference of doubles is the same
-bits in numpy as in Python), so ``repr`` of every value is the text in
-``results.csv`` / ``energy.csv``.
+and last-point rule. Instead of text, each block of raw rows becomes rows of
+two structured arrays at once, by the column plans the CSV files use
+(:mod:`cosim.engine.observer._csvformat`) evaluated column-wise by numpy with
+the same IEEE operations (a difference of doubles is the same bits in numpy
+as in Python), so ``repr`` of every value is the text in ``results.csv`` /
+``energy.csv``.
 
 The time column is ``float("%.15g" % t)``: the communication point
 ``t_n = start + n h`` as the files print it (``0.3``, not
@@ -26,29 +26,30 @@ from cosim.engine.observer.csvstream import RowBlock
 from cosim.engine.observer.observers import EnergyBooks, Observer
 from cosim.engine.structure.system import VarRef
 
-__all__ = ["MemoryRecording", "plan_columns", "structured"]
+__all__ = ["MemoryRecording", "plan_columns"]
 
 #: Wall seconds between hand-offs: the block is handed on when full (32 KiB), so
 #: this only has to be longer than any run (a finite number: it is source text).
 _NEVER = 1e9
 
 
-class _Bytes:
-    """A :class:`RowBlock` stream that appends the raw rows to a bytearray."""
+class _Sink:
+    """A :class:`RowBlock` stream that gives each block of raw rows to a function."""
 
     path = None
 
-    def __init__(self, width: int):
-        self.width = width
-        self.data = bytearray()
-        self.closed = False
-
-    def write_raw(self, chunk) -> None:
-        self.data += chunk
+    def __init__(self, width: int, take):
+        self.width, self.write_raw = width, take
 
 
 class MemoryRecording(Observer):
     """Keep the rows of ``results.csv`` and ``energy.csv`` in memory (module docstring).
+
+    Each block of raw rows the :class:`RowBlock` hands on (32 KiB, about 4096
+    values) is turned into its columns at once and stored into two structured
+    arrays made for ``rows`` rows, so the memory held is the two tables, never
+    the raw rows (the unused tail of an array is never touched, so it costs
+    address space only).
 
     Parameters
     ----------
@@ -58,32 +59,55 @@ class MemoryRecording(Observer):
     books : EnergyBooks
     every : int
         Record every ``every``-th base step (output interval / base step).
+    steps : int, optional
+        Base steps of the run (the arrays are made for the rows that gives);
+        default: the arrays grow as needed.
     """
 
     path = None
 
-    def __init__(self, bus, variables: Sequence[VarRef], books: EnergyBooks, every: int = 1):
+    def __init__(self, bus, variables: Sequence[VarRef], books: EnergyBooks, every: int = 1,
+                 steps: int | None = None):
+        import numpy as np
         if every < 1:
             raise ValueError(f"recording interval must be >= 1 base steps, got {every}")
         self.every = int(every)
         ny = len(bus.y_slot)
         w_rec = memoryview(books.W)[:books.n_recorded]
         sources = ([bus.Y] if ny else []) + ([w_rec] if books.n_recorded else [])
-        self._sink = _Bytes(1 + ny + books.n_recorded)
-        self._block = RowBlock([self._sink], sources, _NEVER)
+        self._width = 1 + ny + books.n_recorded
+        self._block = RowBlock([_Sink(self._width, self._take)], sources, _NEVER)
         self.observe = self._block.observer(self.every)   # the per-step call, generated
         self.results_header = ["time"] + [str(v) for v in variables]
         self.energy_header = ["time"] + [c for o in (books.bonds, *books.passivity)
                                          for c in o.columns()]
-        self._results_plan = [["v", 1 + bus.y_slot[v]] for v in variables]
-        self._energy_plan = books.energy_plan(1, 1 + ny)
+        self._plans = ([["v", 1 + bus.y_slot[v]] for v in variables],
+                       books.energy_plan(1, 1 + ny))
+        rows = 1024 if steps is None else steps // self.every + 2
+        self._tables = [np.empty(rows, dtype=[(name, "f8") for name in header])
+                        for header in (self.results_header, self.energy_header)]
+        self._n = 0
         self._finished = False
-        self._raw = None
+
+    def _take(self, chunk) -> None:
+        """Store a block of raw rows (bytes of ``k * width`` doubles) as table rows."""
+        import numpy as np
+        raw = np.frombuffer(chunk, dtype=np.float64).reshape(-1, self._width)
+        i, j = self._n, self._n + len(raw)
+        if j > len(self._tables[0]):
+            self._tables = [_grown(t, i, j) for t in self._tables]
+        time = [float("%.15g" % t) for t in raw[:, 0].tolist()]
+        for table, plan in zip(self._tables, self._plans):
+            names = table.dtype.names
+            table[names[0]][i:j] = time
+            for name, col in zip(names[1:], plan_columns(raw, plan)):
+                table[name][i:j] = col
+        self._n = j
 
     @property
     def rows(self) -> int:
         """Rows recorded so far."""
-        return self._block.rows + self._block._state["k"] // self._block.width
+        return self._n + self._block._state["k"] // self._block.width
 
     def observe(self, n: int, t: float) -> None:
         """Record step ``n`` at every ``every``-th step (replaced per instance by the
@@ -102,30 +126,26 @@ class MemoryRecording(Observer):
         self._block.flush()
 
     def close(self) -> None:
-        """Keep what is left in the block; no row comes after; idempotent."""
+        """Store what is left in the block; idempotent."""
         self._block.flush()
-        self._sink.closed = True
-
-    def raw(self):
-        """The rows as a ``(rows, width)`` float64 array (the block's raw layout); after
-        :meth:`close` a view of the kept bytes, before it a copy."""
-        import numpy as np
-        if self._raw is not None:
-            return self._raw
-        self._block.flush()
-        data = self._sink.data if self._sink.closed else bytes(self._sink.data)
-        raw = np.frombuffer(data, dtype=np.float64).reshape(-1, self._sink.width)
-        if self._sink.closed:
-            self._raw = raw
-        return raw
 
     def results(self):
         """The ``results.csv`` rows: a structured array with its header's fields."""
-        return structured(self.results_header, self.raw(), self._results_plan)
+        self._block.flush()
+        return self._tables[0][:self._n]
 
     def energy(self):
         """The ``energy.csv`` rows: a structured array with its header's fields."""
-        return structured(self.energy_header, self.raw(), self._energy_plan)
+        self._block.flush()
+        return self._tables[1][:self._n]
+
+
+def _grown(table, used: int, need: int):
+    """``table`` with room for ``need`` rows (twice as many, at least), ``used`` rows kept."""
+    import numpy as np
+    out = np.empty(max(need, 2 * len(table)), dtype=table.dtype)
+    out[:used] = table[:used]
+    return out
 
 
 def plan_columns(raw, plan: Sequence) -> list:
@@ -138,7 +158,7 @@ def plan_columns(raw, plan: Sequence) -> list:
     plan : sequence of list
         Operations ``["v", i]``, ``["d", i, j]``, ``["dd", i, j, k, l]``,
         ``["dv", i, j, k]``, ``["vd", k, i, j]``, ``["nan"]`` over raw indices,
-        evaluated in the order the formatter evaluates them.
+        each the same IEEE operations in the same order as the formatter's.
     """
     import numpy as np
     c = lambda i: raw[:, i]           # noqa: E731 - one column
@@ -148,15 +168,3 @@ def plan_columns(raw, plan: Sequence) -> list:
            "vd": lambda k, i, j: c(k) - (c(i) - c(j)),
            "nan": lambda: np.full(len(raw), np.nan)}
     return [ops[op[0]](*op[1:]) for op in plan]
-
-
-def structured(header: Sequence[str], raw, plan: Sequence):
-    """A structured array of float64 fields ``header``: the time as the files print it
-    (module docstring), then :func:`plan_columns`."""
-    import numpy as np
-    names = list(header)
-    out = np.empty(len(raw), dtype=[(name, "f8") for name in names])
-    out[names[0]] = [float("%.15g" % t) for t in raw[:, 0].tolist()]
-    for name, col in zip(names[1:], plan_columns(raw, plan)):
-        out[name] = col
-    return out
