@@ -317,3 +317,15 @@ def test_memory_recording_grows_without_a_step_count():
     assert table.dtype.names == ("time", "c.b") and len(table) == rec.rows == 3000
     assert table["c.b"].tolist() == [n * 0.1 for n in range(3000)]
     assert table["time"].tolist() == [float("%.15g" % (n * 0.1)) for n in range(3000)]
+
+
+def test_the_readme_library_use_runs(builtin_dir, clean_dirs, capsys):
+    """The README's Python lines, as written: they print the verdicts and write nothing."""
+    readme = (DOCS.parents[1] / "README.md").read_text()
+    (code,) = re.findall(r"```python\n(.*?)```", readme.split("## The `cosim` command")[0], re.S)
+    assert len(code.strip().splitlines()) == 3
+    exec(compile(code, "README.md", "exec"), {})  # noqa: S102 - the README's own code
+    out = capsys.readouterr().out
+    assert out.startswith("{'figure5': 'passive'} ")
+    cwd, tmp = clean_dirs
+    assert list(cwd.iterdir()) == [] and list(tmp.iterdir()) == []

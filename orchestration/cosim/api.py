@@ -570,7 +570,7 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
         The address of an existing Dask scheduler.
     metrics : str or None
         ``"module:function"``; ``"default"``: ``cosim sweep``'s default
-        (:func:`cosim.teleop.metrics.scenario_metrics`); None: no metrics.
+        (``cosim.metrics:scenario_metrics``); None: no metrics.
     record : bool
         Record each point's rows (the metrics read them).
     out : path-like, optional
