@@ -329,3 +329,13 @@ def test_the_readme_library_use_runs(builtin_dir, clean_dirs, capsys):
     assert out.startswith("{'figure5': 'passive'} ")
     cwd, tmp = clean_dirs
     assert list(cwd.iterdir()) == [] and list(tmp.iterdir()) == []
+
+
+def test_files_only_run_reads_its_results_back(builtin_dir, tmp_path):
+    """``simulate(..., memory=False)`` streams the files only (as ``cosim run``); ``results`` reads them."""
+    r = cosim.simulate(cosim.load_system("figure5", stop=0.1), out=tmp_path, memory=False, plots=False)
+    assert r.run_result.recording is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["energy.csv", "results.csv", "summary.json"]
+    assert csv_text(r.results) == (tmp_path / "results.csv").read_text()
+    assert csv_text(r.energy) == (tmp_path / "energy.csv").read_text()
+    assert csv_text(r.results) == csv_text(cosim.run("figure5", stop=0.1).results)
