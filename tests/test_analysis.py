@@ -361,3 +361,15 @@ def test_analyze_growth_rate_agrees_with_llewellyn_regimes(tmp_path):
     assert undamped.bands[0][0] / TWO_PI == pytest.approx(0.1, rel=1e-6)
     assert closed_loop_growth_rate(model.params, model.hand.impedance,
                                    Impedance(1000.0, 50.0)) == pytest.approx(damped.growth_rate)
+
+
+def test_llewellyn_symlog_ticks_never_crowd_the_zero_line():
+    from cosim.teleop.analysis.report import _symlog_ticks
+    y = np.concatenate([np.logspace(-7, 3, 50), -np.logspace(-6, -5, 5)])
+    ticks = _symlog_ticks(y, linthresh=1e-7)
+    assert 0.0 in ticks
+    decades = sorted(np.log10(np.abs([t for t in ticks if t])))
+    assert min(decades) >= -6                                  # none inside 10 linthresh of 0
+    for sign in (1, -1):
+        side = sorted(np.log10([abs(t) for t in ticks if t * sign > 0]))
+        assert 1 <= len(side) <= 3 and np.all(np.diff(side) >= 2)

@@ -30,7 +30,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "analyze", help="frequency-domain transparency and stability analysis (linear model)",
         description="Linearise the teleoperator of a topology (friction removed or as its "
                     "describing-function damping) and write its hybrid matrix, transmitted "
-                    "impedance, Z-width and Llewellyn's absolute-stability test.")
+                    "impedance, Z-width and Llewellyn's absolute-stability test. The topology "
+                    "needs one Manipulator (master), one TeleopController and one TendonJoint "
+                    "component; an Operator, an Environment and a FrictionCompensator are used "
+                    "when present (docs/analysis.md).")
     p.add_argument("topology", help="topology.json, or the name of a shipped topology")
     p.add_argument("--env", default="foam", metavar="ENV",
                    help="environment: foam (the topology's own, default), free (free space) or "

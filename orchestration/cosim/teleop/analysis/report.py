@@ -169,15 +169,34 @@ def plot_impedance(result: AnalysisResult, path: Path) -> Path:
     return _finish(fig, (mag, ph), path)
 
 
+def _symlog_ticks(y: np.ndarray, linthresh: float, per_side: int = 3) -> list[float]:
+    """0 and at most ``per_side`` decades on each side, none inside 10 linthresh of 0 (their labels
+    would overlap the 0 label: the linear band is drawn one decade high)."""
+    ticks = [0.0]
+    lowest = math.floor(math.log10(linthresh)) + 1
+    for sign, values in ((1.0, y[y > 0]), (-1.0, -y[y < 0])):
+        if values.size == 0:
+            continue
+        top = math.ceil(math.log10(float(values.max())))
+        decades = list(range(lowest, top + 1))
+        step = max(2, math.ceil(len(decades) / per_side))   # labels two decades apart at least
+        ticks += [sign * 10.0 ** k for k in decades[::-1][::step]]
+    return sorted(ticks)
+
+
 def plot_llewellyn(result: AnalysisResult, path: Path) -> Path:
     """Llewellyn's three conditions over frequency (symlog), failing bands shaded red."""
+    from matplotlib.ticker import FixedLocator, NullLocator
     fig, axes = _axes(3, "Llewellyn's absolute stability criterion (each must be >= 0)")
     f, c = result.frequency, result.criterion
     for ax, y, label in zip(axes, (c.re_h11, c.re_h22, c.eta),
                             ("Re h11 (N s/m)", "Re h22 (m/(N s))", "eta (1)")):
         ax.plot(f, y)
         ax.axhline(0.0, color="k", lw=0.8)
-        ax.set_yscale("symlog", linthresh=max(1e-12, float(np.percentile(np.abs(y), 10)) or 1e-12))
+        linthresh = max(1e-12, float(np.percentile(np.abs(y), 10)) or 1e-12)
+        ax.set_yscale("symlog", linthresh=linthresh)
+        ax.yaxis.set_major_locator(FixedLocator(_symlog_ticks(y, linthresh)))
+        ax.yaxis.set_minor_locator(NullLocator())
         ax.set_ylabel(label)
     _shade(axes, result)
     return _finish(fig, axes, path)
