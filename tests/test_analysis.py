@@ -363,10 +363,10 @@ def test_analyze_growth_rate_agrees_with_llewellyn_regimes(tmp_path):
                                    Impedance(1000.0, 50.0)) == pytest.approx(damped.growth_rate)
 
 
-def test_llewellyn_symlog_ticks_never_crowd_the_zero_line():
-    from cosim.teleop.analysis.report import _symlog_ticks
+def test_llewellynsymlog_ticks_never_crowd_the_zero_line():
+    from cosim.teleop.analysis.report import symlog_ticks
     y = np.concatenate([np.logspace(-7, 3, 50), -np.logspace(-6, -5, 5)])
-    ticks = _symlog_ticks(y, linthresh=1e-7)
+    ticks = symlog_ticks(y, linthresh=1e-7)
     assert 0.0 in ticks
     decades = sorted(np.log10(np.abs([t for t in ticks if t])))
     assert min(decades) >= -6                                  # none inside 10 linthresh of 0

@@ -169,7 +169,7 @@ def plot_impedance(result: AnalysisResult, path: Path) -> Path:
     return _finish(fig, (mag, ph), path)
 
 
-def _symlog_ticks(y: np.ndarray, linthresh: float, per_side: int = 3) -> list[float]:
+def symlog_ticks(y: np.ndarray, linthresh: float, per_side: int = 3) -> list[float]:
     """0 and at most ``per_side`` decades on each side, none inside 10 linthresh of 0 (their labels
     would overlap the 0 label: the linear band is drawn one decade high)."""
     ticks = [0.0]
@@ -195,7 +195,7 @@ def plot_llewellyn(result: AnalysisResult, path: Path) -> Path:
         ax.axhline(0.0, color="k", lw=0.8)
         linthresh = max(1e-12, float(np.percentile(np.abs(y), 10)) or 1e-12)
         ax.set_yscale("symlog", linthresh=linthresh)
-        ax.yaxis.set_major_locator(FixedLocator(_symlog_ticks(y, linthresh)))
+        ax.yaxis.set_major_locator(FixedLocator(symlog_ticks(y, linthresh)))
         ax.yaxis.set_minor_locator(NullLocator())
         ax.set_ylabel(label)
     _shade(axes, result)
