@@ -206,6 +206,13 @@ def test_check_gives_the_verdicts_of_cosim_check(builtin_dir, clean_dirs, capsys
     assert f"{broken.passivity['figure5']['min_margin']:.4e}" in capsys.readouterr().out
 
 
+def test_check_without_recording_gives_the_numbers_of_a_recorded_run(builtin_dir):
+    c = cosim.check("figure5_nocomp", stop=0.5)
+    r = cosim.run("figure5_nocomp", stop=0.5)
+    assert c.passivity == r.run_result.passivity and c.summary["bonds"] == r.summary["bonds"]
+    assert c.summary["files"] == {"results": None, "energy": None}
+
+
 def test_check_of_a_failed_run(failing_fmu):
     doc = {"experiment": {"stop": 0.2, "step": 0.01},
            "components": {"ramp": {"fmu": str(failing_fmu)}},
