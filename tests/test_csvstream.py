@@ -130,43 +130,55 @@ def test_one_formatter_serves_interleaved_files_and_survives_runs(tmp_path):
         assert len(lines) == 301 and lines[-1] == f"0.299,{float(k * 1000 + 299)!r}"
 
 
-def test_energy_row_plan_gives_the_same_bits_as_the_python_values():
-    """The raw row + column plan that EnergyLog streams == BondEnergyObserver.values() bit for bit,
-    for every kind of bond (both side energies, flow side only, effort side only, none)."""
-    from array import array
-    from types import SimpleNamespace
+def _plan_value(op, row):
+    """A column-plan expression evaluated as its definition says (module docstring of _csvformat)."""
+    if op[0] == "v":
+        return row[op[1]]
+    if op[0] == "nan":
+        return math.nan
+    return _plan_value(op[1], row) - _plan_value(op[2], row)
 
+
+@pytest.mark.parametrize("child", [False, True], ids=["inline", "formatter-child"])
+def test_column_plan_computes_nested_differences_exactly(tmp_path, child):
+    """Random plan expressions (nested differences of raw values, nan) over awkward doubles:
+    compile_plan's values and the text a stream writes with the plan are Python's a - b,
+    bit for bit, as the energy books' residual columns need."""
     from cosim.engine.observer._csvformat import compile_plan
-    from cosim.engine.observer.observers import BondEnergyObserver, PassivityObserver
-    from cosim.engine.structure.system import Bond, PassivitySpec, Port, VarRef
     rng = random.Random(7)
-    refs = [VarRef("c", f"y{i}") for i in range(16)]
-    bus = SimpleNamespace(Y=[rng.uniform(-3, 3) for _ in refs], y_slot={r: i for i, r in enumerate(refs)})
-    sides = [(refs[2], refs[3]), (None, refs[6]), (refs[9], None), (None, None)]
-    bonds = [Bond(f"b{k}", refs[4 * k], refs[4 * k + 1], a, b) for k, (a, b) in enumerate(sides)]
-    bond = BondEnergyObserver(bus, bonds, 1e-3)
-    spec = PassivitySpec("p", (Port(refs[0], refs[1], 1.0), Port(refs[4], refs[5], -1.0)), 0.25)
-    pas = PassivityObserver(spec, bus, 0.25, 1e-3)
-    for n in range(40):
-        bus.Y[:] = [y + rng.gauss(0, 0.1) for y in bus.Y]
-        bond.observe(n, n * 1e-3)
-        pas.observe(n, n * 1e-3)
-        w1, plan1 = bond.raw_columns(1)
-        w2, plan2 = pas.raw_columns(1 + w1)
-        raw = array("d", [n * 1e-3])
-        for part in bond.raw_values() + pas.raw_values():
-            raw.extend(part)
-        assert len(raw) == 1 + w1 + w2
-        got = compile_plan(plan1 + plan2)(raw.tolist())
-        want = bond.values() + pas.values()
-        assert len(got) == len(want) == len(bond.columns()) + len(pas.columns())
-        assert all(_same_bits(g, w) for g, w in zip(got, want)), (n, got, want)
-    assert sum(math.isnan(v) for v in want) == 1 + 1 + 3   # flow-only, effort-only, none
+    width = 9
+
+    def tree(depth):
+        r = rng.random()
+        if depth == 0 or r < 0.3:
+            return ["v", rng.randrange(1, width)]
+        return ["nan"] if r < 0.35 else ["-", tree(depth - 1), tree(depth - 1)]
+
+    plan = [tree(4) for _ in range(12)] + [["-", ["-", ["v", 1], ["v", 2]], ["-", ["v", 3], ["v", 4]]]]
+    vals = _awkward_doubles(40 * (width - 1))
+    rows = [[k * 1e-3] + vals[k * (width - 1):(k + 1) * (width - 1)] for k in range(40)]
+    fn = compile_plan(plan)
+    for row in rows:
+        assert all(_same_bits(g, _plan_value(op, row)) for g, op in zip(fn(row), plan))
+    path = tmp_path / "plan.csv"
+    stream = open_csv_stream(path, ["time"] + [f"c{i}" for i in range(len(plan))], child=child,
+                             width=width, plan=plan)
+    for row in rows:
+        stream.write(row[0], row[1:])
+    stream.close()
+    lines = path.read_text().splitlines()
+    assert len(lines) == 1 + len(rows)
+    for line, row in zip(lines[1:], rows):
+        fields = line.split(",")
+        assert fields[0] == "%.15g" % row[0]
+        assert fields[1:] == [repr(_plan_value(op, row)) for op in plan]
 
 
 def test_bad_plan_is_refused():
     from cosim.engine.observer._csvformat import compile_plan
     with pytest.raises(ValueError, match="bad column plan operation"):
         compile_plan([["v", 1], ["exec", 2]])
+    with pytest.raises(ValueError, match="bad column plan operation"):
+        compile_plan([["-", ["v", 1], ["v", -2]]])
     with pytest.raises(ValueError, match="the column plan has 1 columns, the header 2"):
         InlineCSVStream(Path("/tmp/never.csv"), ["time", "a", "b"], width=3, plan=[["v", 1]])

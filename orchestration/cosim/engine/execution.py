@@ -11,11 +11,10 @@ Per macro step the loop makes three Python calls: the algorithm's
 :meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step` (one generated function
 with every FMI call inlined, :func:`~cosim.engine.algorithm.algorithms.compile_gauss_seidel`
 or :func:`~cosim.engine.algorithm.algorithms.compile_jacobi`), the bond and passivity books
-(:class:`~cosim.engine.observer.observers.EnergyBooks`, one generated function; their state
-is written back into the observers when the loop ends, normally or not), and
+(:class:`~cosim.engine.observer.books.EnergyBooks`, one generated function, whose numbers
+``summary.json`` reports up to the last finished step, normally or not), and
 the recording (:class:`~cosim.engine.observer.observers.BlockRecording`: one raw row copied
-as bytes). Each is checked bit for bit against the reference methods in
-tests/test_engine_fast.py.
+as bytes). Each is the one implementation of what it does.
 
 Errors
 ------
@@ -41,11 +40,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping
 
-from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm, step_multiples, time_grid, _multiple
+from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
 from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
-from cosim.engine.observer.observers import BlockRecording, BondEnergyObserver, EnergyBooks, PassivityObserver
+from cosim.engine.observer.observers import BlockRecording, EnergyBooks
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
+from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
 
 __all__ = ["RunOptions", "RunResult", "simulate", "recorded_variables",
            "evaluate_e0"]
@@ -247,7 +247,6 @@ class _Run:
         self.system, self.options, self.factory = system, options, factory
         self.out = Path(options.out_dir)
         self.slaves: dict = {}
-        self.observers: list = []
         self.recorders: list = []
         self.failed: dict[str, int] = {}
         self.n_done = 0
@@ -259,7 +258,7 @@ class _Run:
         time_grid(ex)
         step_multiples(sy)
         self.every = (1 if sy.outputs.interval is None
-                      else _multiple(sy.outputs.interval, ex.step, "outputs.interval"))
+                      else multiple(sy.outputs.interval, ex.step, "outputs.interval"))
         self.slaves = _open_slaves(sy, tmp, self.factory)
         self.bonds = sy.bonds   # side energies resolved by the loader (None: that side has none)
         self.recorded = recorded_variables(sy, self.slaves) if self.options.record else ()
@@ -282,13 +281,9 @@ class _Run:
 
     def make_observers(self) -> None:
         sy, opt = self.system, self.options
-        h = sy.experiment.step
-        bond_obs = BondEnergyObserver(self.bus, self.bonds, h)
-        pas = [PassivityObserver(p, self.bus, evaluate_e0(p, self.slaves), h, opt.passivity_atol)
-               for p in sy.passivity]
-        self.bond_obs, self.passivity_obs = bond_obs, pas
-        self.observers = [bond_obs] + pas
-        self.books = EnergyBooks(bond_obs, pas)
+        e0 = [evaluate_e0(p, self.slaves) for p in sy.passivity]
+        self.books = EnergyBooks(self.bus, self.bonds, sy.passivity, e0, sy.experiment.step,
+                                 opt.passivity_atol)
         if opt.record:
             self.out.mkdir(parents=True, exist_ok=True)
             self.recorders = [BlockRecording(self.out, self.bus, self.recorded, self.books,
@@ -299,9 +294,7 @@ class _Run:
     def loop(self, alg: MasterAlgorithm) -> None:
         sy, opt = self.system, self.options
         start, h, N = alg.start, alg.h, alg.n_steps
-        for o in self.observers:
-            o.observe(0, start)
-        calls = [self.books.start()] + [r.observe for r in self.recorders]
+        calls = [self.books.start(start)] + [r.observe for r in self.recorders]
         for r in self.recorders:      # after the books hold the t_0 state
             r.observe(0, start)
         bar = _progress_bar(N, opt.progress)
@@ -330,7 +323,6 @@ class _Run:
         except OSError as exc:
             raise RecordingError(exc.filename or self.out, t, exc.strerror or str(exc)) from exc
         finally:
-            self.books.sync()  # the observers' own state, up to the last finished step
             if bar is not None:
                 bar.close()
 
@@ -429,8 +421,8 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
         sim_time=sim_time, wall_time=loop_time,
         rtf=sim_time / loop_time if loop_time > 0 else math.inf,
         steps=run.n_done, setup_time=setup_time,
-        bonds=run.bond_obs.summary() if hasattr(run, "bond_obs") else {},
-        passivity={p.spec.name: p.summary() for p in getattr(run, "passivity_obs", [])},
+        bonds=run.books.bonds_summary() if hasattr(run, "books") else {},
+        passivity=run.books.passivity_summary() if hasattr(run, "books") else {},
         algebraic_loops=[{"cycle": lp.cycle, "certain": lp.certain, "iterated": lp.iterated}
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.recorders else None,

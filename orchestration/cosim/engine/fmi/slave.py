@@ -73,6 +73,10 @@ class SlaveLike(Protocol):
     can_get_set_state : bool
     time : float
         The slave's current communication point (s).
+
+    A slave may also offer ``raw_real_calls()`` (:meth:`FMUSlave.raw_real_calls`);
+    the generated macro step (:mod:`cosim.engine.algorithm.codegen`) then makes
+    its FMI calls directly instead of calling the three hot-path methods.
     """
     name: str
     variables: dict
@@ -88,14 +92,6 @@ class SlaveLike(Protocol):
     def get_state(self, state=None): ...
     def set_state(self, state) -> None: ...
     def free_state(self, state) -> None: ...
-    def step_and_publish(self):
-        """One callable ``f(t, h)`` doing :meth:`set_inputs`, :meth:`do_step` and
-        :meth:`get_outputs` (same calls, checks and errors) in a single Python
-        frame: the master's hot path. None when the slave exchanges Integer or
-        Boolean values (then the three methods are used). Optional: a slave
-        without it is driven through the three methods; :class:`FMUSlave`
-        offers :meth:`FMUSlave.raw_real_calls` instead, for masters that
-        inline the calls (:func:`cosim.engine.algorithm.algorithms.compile_gauss_seidel`)."""
     def enable_rollback(self, on: bool = True) -> None: ...
     def get_value(self, name: str) -> Any: ...
 

@@ -83,6 +83,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
+from cosim.engine.algorithm.jacobi import Jacobi
 from cosim.engine.errors import ConfigurationError
 from cosim.engine.structure.system import Component, System, VarRef
 
@@ -375,7 +376,7 @@ def _outer_ref(ref: VarRef, layer: str) -> VarRef:
 def _semantic_warnings(system: System) -> list[str]:
     ex = system.experiment
     out = []
-    if str(ex.algorithm).lower().replace("_", "-") != "jacobi":
+    if ex.algorithm != Jacobi.name:
         out.append(f"experiment.algorithm = {ex.algorithm!r}: the network FMU couples "
                    f"Jacobi-style (fmpy's container steps every member, then applies every "
                    f"connection), so it reproduces 'cosim run --algorithm jacobi', not "

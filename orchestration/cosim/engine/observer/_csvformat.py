@@ -1,7 +1,7 @@
 """CSV text of numeric rows: one function, and the child process that uses it.
 
 This file imports only the standard library, so :mod:`cosim.engine.observer.csvstream` can run
-it as a script in a child Python (``python -I _csvformat.py PATH NCOLS``)
+it as a script in a child Python (``python -I -S _csvformat.py``, protocol below)
 without importing :mod:`cosim`. The parent formats with the same
 :func:`format_rows` when it writes inline, so both ways give the same bytes.
 
@@ -14,14 +14,12 @@ Raw rows and a column plan
 A stream may carry *raw* rows of ``width`` doubles (``raw[0]`` the time) and a
 *plan* that makes the CSV columns from them, so the recording process only
 copies numbers and the arithmetic runs where the text is made. A plan is a
-list of operations over raw indices (each the same IEEE operations, in the
-same order, as the Python they replace, so the values are the same bits)::
+list of expressions, one per column, over raw indices; each is the IEEE
+operations it spells, in the order it spells them (the same bits as the
+Python it stands for)::
 
     ["v", i]             raw[i]
-    ["d", i, j]          raw[i] - raw[j]
-    ["dd", i, j, k, l]   (raw[i] - raw[j]) - (raw[k] - raw[l])
-    ["dv", i, j, k]      (raw[i] - raw[j]) - raw[k]
-    ["vd", k, i, j]      raw[k] - (raw[i] - raw[j])
+    ["-", a, b]          a - b          (a, b expressions)
     ["nan"]              nan
 
 No plan: the columns are ``raw[1:]``.
@@ -50,32 +48,34 @@ from array import array
 
 __all__ = ["format_rows", "compile_plan"]
 
-_OPS = {
-    "v": "r[{0}]",
-    "d": "(r[{0}] - r[{1}])",
-    "dd": "((r[{0}] - r[{1}]) - (r[{2}] - r[{3}]))",
-    "dv": "((r[{0}] - r[{1}]) - r[{2}])",
-    "vd": "(r[{0}] - (r[{1}] - r[{2}]))",
-    "nan": "NAN",
-}
+
+def _expr(op, at) -> str:
+    """Python text of the plan expression ``op``; ``at(i)`` is the text of raw index ``i``."""
+    if isinstance(op, (list, tuple)) and op:
+        name, *args = op
+        if name == "v" and len(args) == 1 and type(args[0]) is int and args[0] >= 0:
+            return at(args[0])
+        if name == "-" and len(args) == 2:
+            return f"({_expr(args[0], at)} - {_expr(args[1], at)})"
+        if name == "nan" and not args:
+            return "NAN"
+    raise ValueError(f"bad column plan operation {op!r}")
 
 
 def compile_plan(plan):
-    """``f(raw_row) -> tuple`` of the plan's columns (module docstring); None for no plan."""
+    """``f(raw_row) -> tuple`` of the plan's columns (module docstring); None for no plan.
+
+    ``f.row(values, i)`` is the CSV line of the raw row starting at ``values[i]``.
+    """
     if plan is None:
         return None
-    exprs = []
-    for op in plan:
-        name, *idx = op
-        if name not in _OPS or not all(isinstance(i, int) and i >= 0 for i in idx):
-            raise ValueError(f"bad column plan operation {op!r}")
-        exprs.append(_OPS[name].format(*idx))
+    exprs = [_expr(op, lambda i: f"r[{i}]") for op in plan]
     body = "(" + ", ".join(exprs) + ",)" if exprs else "()"
     env = {"NAN": float("nan"), "FMT": _row_format(len(exprs))}
     fn = eval("lambda r: " + body, env)  # noqa: S307 - built from checked ops
     fn.ncols = len(exprs)
     # the same expressions on row i of a flat list, straight into the row's text
-    at = [_OPS[op[0]].format(*(f"i + {k}" for k in op[1:])) for op in plan]
+    at = [_expr(op, lambda k: f"r[i + {k}]") for op in plan]
     fn.row = eval("lambda r, i: FMT % (" + ", ".join(["r[i]"] + at) + ",)", env)  # noqa: S307
     return fn
 

@@ -41,20 +41,18 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from cosim.engine.algorithm.algorithms import ALGORITHMS
 from cosim.engine.catalog import catalog
 from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
+from cosim.engine.structure.timegrid import integer_multiple
 
-__all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_schema",
+__all__ = ["Problem", "TopologyError", "load_topology", "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
            "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text"]
 
-#: Master algorithms the loader accepts (``experiment.algorithm``).
-ALGORITHMS: tuple[str, ...] = ("gauss-seidel", "jacobi")
-
 SCHEMA_VERSION_URI = "https://json-schema.org/draft/2020-12/schema"
-_REL_TOL = 1e-9   # relative tolerance of "integer multiple" tests
 
 
 # --------------------------------------------------------------------------- problems
@@ -154,12 +152,6 @@ def did_you_mean(word: str, candidates: Iterable[str], prefix: str = "") -> str 
     if not close:
         return None
     return "did you mean " + " or ".join(f"{prefix}{c}" for c in close) + "?"
-
-
-def _is_multiple(value: float, base: float) -> bool:
-    ratio = value / base
-    n = round(ratio)
-    return n >= 1 and abs(ratio - n) <= _REL_TOL * max(1.0, n)
 
 
 def _fmt(x: float) -> str:
@@ -584,7 +576,7 @@ def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], fl
     base = min(steps.values())
     bad = False
     for comp, h in steps.items():
-        if not _is_multiple(h, base):
+        if integer_multiple(h, base) is None:
             n = max(1, math.floor(h / base))
             ctx.add(paths[comp], f"component {comp!r}: step {_fmt(h)} s is not an integer multiple "
                     f"of the base step {_fmt(base)} s (the smallest component step)",
@@ -597,8 +589,8 @@ def _output_interval(ctx: _Context, times: _Times, base: float) -> float:
     out = ctx.doc.get("outputs") if isinstance(ctx.doc.get("outputs"), dict) else {}
     interval = out.get("interval")
     if not isinstance(interval, (int, float)) or isinstance(interval, bool) or interval <= 0:
-        return times.default_step if _is_multiple(times.default_step, base) else base
-    if not _is_multiple(interval, base):
+        return times.default_step if integer_multiple(times.default_step, base) else base
+    if integer_multiple(interval, base) is None:
         n = max(1, math.floor(interval / base))
         ctx.add("$.outputs.interval", f"output interval {_fmt(interval)} s is not an integer "
                 f"multiple of the base step {_fmt(base)} s",

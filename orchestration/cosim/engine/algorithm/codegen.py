@@ -1,0 +1,191 @@
+"""The coupling rules of a macro step, written once as source templates.
+
+Each master algorithm is one generated ``step(n)`` per system
+(:func:`~cosim.engine.algorithm.gauss_seidel.compile_gauss_seidel`,
+:func:`~cosim.engine.algorithm.jacobi.compile_jacobi`): the algorithm only
+arranges the parts made here, and there is no other implementation of them.
+
+* A connection's value (:func:`connection_value`): a copy passes ``Y[y]`` on
+  as it is; any other connection is ``gain * (0.0 + Y[y1] + Y[y2] ...) +
+  offset``, summed left to right (when ``gain == 1`` and ``offset == 0`` the
+  product and the sum are left out: they would not change a bit, the sum
+  starting at ``+0.0`` is never ``-0.0``). The same text writes an input
+  (:func:`transfer_lines`, :func:`compile_transfer`) and measures a loop
+  block's residual (:func:`compile_residual`).
+* A unit's feed and step (:func:`feed_lines`): its inputs from ``Y``, then
+  ``fmi2SetReal``, ``fmi2DoStep`` over ``h`` or, for a unit of ``m`` base
+  steps, over ``min(m, N - n) * h`` (the last step cut at ``stop``; the unit's
+  ``end`` set to ``n + min(m, N - n)``); its publish (:func:`publish_lines`):
+  ``fmi2GetReal`` into ``Y``. A unit steps at the steps ``n`` with
+  ``n % m == 0`` (:func:`when_due`); a slower unit's outputs are published
+  when the base clock reaches the end of its step (:func:`when_ended`, used
+  by Jacobi).
+
+Two spellings of the same calls, chosen per unit: a Real-only FMU is called
+through its untyped ctypes functions (:meth:`FMUSlave.raw_real_calls`, every
+index, array, pointer and handle bound at generation time, the same status
+checks and :class:`~cosim.engine.errors.FMUError` as the slave's methods, and
+``slave.time`` kept); any other slave (Integer or Boolean exchange, a test
+double) through its ``set_inputs`` / ``do_step`` / ``get_outputs``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+
+__all__ = ["connection_value", "transfer_lines", "compile_transfer", "compile_residual",
+           "feed_lines", "publish_lines", "when_due", "when_ended", "generate"]
+
+_PAD = "    "
+
+
+def number(x: float, env: dict, name: str) -> str:
+    """Source text of the float ``x``: its repr when that reads back exactly, else a name."""
+    if math.isfinite(x):
+        return repr(float(x))
+    env[name] = x
+    return name
+
+
+def connection_value(source, env: dict, key: str) -> str:
+    """Source text of the value a connection gives from ``Y`` (module docstring).
+
+    ``source`` is a copy ``(u, y)`` or a general connection ``(u, (y, ...),
+    gain, offset)`` of :attr:`cosim.engine.algorithm.bus.Bus.transfers`;
+    non-finite gains or offsets are bound in ``env`` under names made from ``key``.
+    """
+    if len(source) == 2:
+        return f"Y[{source[1]}]"
+    _, ys, g, o = source
+    s = "(0.0" + "".join(f" + Y[{yi}]" for yi in ys) + ")"
+    if g == 1.0 and o == 0.0 and str(o) == "0.0":
+        return s
+    return f"{number(g, env, f'g{key}')} * {s} + {number(o, env, f'o{key}')}"
+
+
+def transfer_lines(copies, general, env: dict, key: str) -> list[str]:
+    """``U[u] = <connection value>`` for every input of a unit: copies first, then the rest."""
+    return [f"U[{c[0]}] = {connection_value(c, env, f'{key}_{j}')}"
+            for j, c in enumerate((*copies, *general))]
+
+
+def _compile(source: str, env: dict, name: str, label: str):
+    exec(compile(source, f"<cosim {label}>", "exec"), env)  # noqa: S102 - the engine's own plans
+    fn = env[name]
+    fn.source = source
+    return fn
+
+
+def compile_transfer(copies, general, label: str = "transfer"):
+    """``transfer(Y, U)``: write a unit's connected inputs into ``U`` from ``Y``."""
+    env: dict = {}
+    body = transfer_lines(copies, general, env, "t") or ["pass"]
+    return _compile("def transfer(Y, U):\n" + "".join(f"{_PAD}{b}\n" for b in body),
+                    env, "transfer", label)
+
+
+def compile_residual(copies, general, label: str = "residual"):
+    """``residual(Y, U)``: the largest ``|v - U[u]| / max(1, |v|)`` over the given inputs,
+    ``v`` the value their connections give from ``Y`` now (0.0 for none; NaN is skipped)."""
+    env: dict = {}
+    body = ["r = 0.0"]
+    for j, c in enumerate((*copies, *general)):
+        body += [f"v = {connection_value(c, env, f'r_{j}')}",
+                 f"d = abs(v - U[{c[0]}]) / max(1.0, abs(v))",
+                 "if d > r:",
+                 f"{_PAD}r = d"]
+    body.append("return r")
+    return _compile("def residual(Y, U):\n" + "".join(f"{_PAD}{b}\n" for b in body),
+                    env, "residual", label)
+
+
+def indent(lines: list[str], level: int = 1) -> list[str]:
+    """``lines`` indented by ``level`` steps."""
+    return [_PAD * level + line for line in lines]
+
+
+def when_due(unit, lines: list[str]) -> list[str]:
+    """``lines`` run at the steps ``n`` where a unit of ``m`` base steps steps (``n % m == 0``)."""
+    return lines if unit.m == 1 or not lines else [f"if n % {unit.m} == 0:"] + indent(lines)
+
+
+def when_ended(unit, k: int, lines: list[str]) -> list[str]:
+    """``lines`` run when unit ``k``'s step ends at ``t_{n+1}`` (every step for ``m == 1``)."""
+    return lines if unit.m == 1 or not lines else [f"if u{k}.end == n + 1:"] + indent(lines)
+
+
+def _raw_calls(unit):
+    """:meth:`FMUSlave.raw_real_calls` of the unit's slave, None for other slaves."""
+    raw = getattr(unit.slave, "raw_real_calls", None)
+    return raw() if raw is not None else None
+
+
+def _bind(unit, k: int, env: dict):
+    """Bind unit ``k``'s calls in ``env``; its raw-call tuple, or None (method calls)."""
+    raw = _raw_calls(unit)
+    env.update({f"u{k}": unit, f"s{k}": unit.slave})
+    if raw is None:
+        env.update({f"set_inputs{k}": unit.set_inputs, f"do_step{k}": unit.do_step,
+                    f"get_outputs{k}": unit.get_outputs})
+        return None
+    c, fset, n_in, vin, pin, fstep, noset, fget, n_out, vout, pout, fail = raw
+    env.update({f"c{k}": c, f"set{k}": fset, f"vin{k}": vin, f"pin{k}": pin, f"nin{k}": n_in,
+                f"dostep{k}": fstep, f"noset{k}": noset, f"get{k}": fget, f"vout{k}": vout,
+                f"pout{k}": pout, f"nout{k}": n_out, f"fail{k}": fail})
+    return raw
+
+
+def _checked(call: str, k: int, function: str, time: str) -> list[str]:
+    return [f"st = {call}", "if st > 1:", f"{_PAD}raise fail{k}('{function}', st, {time})"]
+
+
+def feed_lines(unit, k: int, env: dict) -> list[str]:
+    """Unit ``k``'s inputs from ``Y``, ``fmi2SetReal`` and ``fmi2DoStep`` (module docstring).
+
+    The raw calls take the time from the step's shared ``c_double`` ``tv`` and
+    the step size from ``hv`` (or, for a unit of ``m`` base steps, ``hkv``).
+    """
+    raw = _bind(unit, k, env)
+    slow = unit.m != 1
+    lines = transfer_lines(unit.copies, unit.general, env, str(k))
+    if raw is not None and raw[2].value:
+        lines += _checked(f"set{k}(c{k}, vin{k}, nin{k}, pin{k})", k, "fmi2SetReal", f"s{k}.time")
+    elif raw is None:
+        lines.append(f"set_inputs{k}()")
+    if slow:
+        lines += ["kk = N - n", f"if kk > {unit.m}:", f"{_PAD}kk = {unit.m}", "hk = kk * h"]
+        lines += ["hkv.value = hk"] if raw is not None else []
+    hk, hv = ("hk", "hkv") if slow else ("h", "hv")
+    if raw is not None:
+        lines += _checked(f"dostep{k}(c{k}, tv, {hv}, noset{k})", k, "fmi2DoStep", "t")
+        lines.append(f"s{k}.time = t + {hk}")
+    else:
+        lines.append(f"do_step{k}(t, {hk})")
+    if slow:
+        lines.append(f"u{k}.end = n + kk")
+    return lines
+
+
+def publish_lines(unit, k: int, env: dict) -> list[str]:
+    """Unit ``k``'s ``fmi2GetReal`` into ``Y`` (after :func:`feed_lines` bound its calls)."""
+    if f"get_outputs{k}" in env:
+        return [f"get_outputs{k}()"]
+    if env[f"nout{k}"].value:
+        return _checked(f"get{k}(c{k}, vout{k}, nout{k}, pout{k})", k, "fmi2GetReal", f"s{k}.time")
+    return []
+
+
+def solve_lines(block, k: int, env: dict) -> list[str]:
+    """A loop block's fixed-point iteration over the macro step (:meth:`LoopBlock.solve`)."""
+    env[f"solve{k}"] = block.solve
+    return [f"solve{k}(Y, U, t, h)"]
+
+
+def generate(alg, body: list[str], env: dict):
+    """Compile ``def step(n)`` with ``body`` in ``env`` plus the shared names: ``t_n`` as
+    ``t`` (and in ``tv``), ``h``, ``N``, the bus ``Y`` and ``U``."""
+    env.update({"start": alg.start, "h": alg.h, "N": alg.n_steps, "Y": alg.bus.Y, "U": alg.bus.U,
+                "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()})
+    lines = ["def step(n):", "    t = start + n * h", "    tv.value = t"] + indent(body)
+    return _compile("\n".join(lines) + "\n", env, "step", f"{alg.name} step of {alg.system.name}")

@@ -1,0 +1,270 @@
+"""The energy books: every bond's energy and every passivity check, one definition each.
+
+The books see the signal bus (:class:`cosim.engine.algorithm.bus.Bus`) at every
+communication point ``t_n = start + n*h`` -- once after initialisation
+(``n = 0``) and after every macro step; they never call an FMU.
+
+Energy rule
+-----------
+Port power is ``P = effort * flow`` (W) from the *exchanged* signals, the
+values on the bus at the communication point. Over a macro step both are
+held at their values at the start of the step (zero-order hold, as the
+slaves see their inputs), so the energy (J) is the left Riemann sum
+
+    E(t_n) = sum_{k < n} effort(t_k) * flow(t_k) * h .
+
+Bond residual
+-------------
+(Sadjina et al. 2017, "Energy conservation and power bonds in
+co-simulations"): each side of a bond integrates its own port energy from its
+own continuous signals and the other side's held output; the two disagree by
+the energy the coupling itself created or destroyed,
+``residual = dE_flow_side - dE_effort_side`` (J), where ``dE`` is the change
+of the side's energy output since ``t_0``. With one side's energy output
+only, that side is compared with the bond energy ``E``: ``dE_flow - E`` or
+``E - dE_effort``. For a zero-order-hold coupling the residual is first order in ``h``.
+
+Passivity (eq. 11)
+------------------
+A port set is passive when ``E(t) + e0 >= 0`` for all ``t``, with
+``E(t) = int sum_ports sign * effort * flow dt`` by the energy rule;
+``margin(t) = E(t) + e0`` (J), its minimum over the communication points and
+the time of that minimum are tracked.
+
+One source each
+---------------
+The per-step laws (the two Riemann sums, the powers, the margin and its
+minimum) are the source templates of :meth:`EnergyBooks._laws`, generated
+into one function per system. The side-energy changes and the residual are
+the column expressions of :func:`bond_columns`: ``energy.csv``'s formatter
+evaluates them (:mod:`cosim.engine.observer._csvformat`), and so does
+:meth:`EnergyBooks.bonds_summary`, with the same compiled plan.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+from typing import Sequence
+
+from cosim.engine.observer._csvformat import compile_plan
+from cosim.engine.structure.system import Bond, PassivitySpec
+
+__all__ = ["EnergyBooks", "bond_columns"]
+
+NAN = ["nan"]
+
+
+def bond_columns(energy: list, effort_side: tuple | None, flow_side: tuple | None) -> list:
+    """A bond's four ``energy.csv`` columns as column-plan expressions (:mod:`._csvformat`).
+
+    Parameters
+    ----------
+    energy : plan expression
+        The bond energy ``E`` (J).
+    effort_side, flow_side : (now, at_t0) plan expressions, or None
+        A side's energy output now and at ``t_0`` (J); None: that side has none.
+
+    Returns
+    -------
+    list
+        ``[E, dE_effort, dE_flow, residual]`` (module docstring; ``nan`` where undefined).
+    """
+    d_effort = ["-", *effort_side] if effort_side else NAN
+    d_flow = ["-", *flow_side] if flow_side else NAN
+    if effort_side and flow_side:
+        residual = ["-", d_flow, d_effort]
+    elif flow_side:
+        residual = ["-", d_flow, energy]
+    elif effort_side:
+        residual = ["-", energy, d_effort]
+    else:
+        residual = NAN
+    return [energy, d_effort, d_flow, residual]
+
+
+def _num(x: float, env: dict, name: str) -> str:
+    """Source text of ``x``: its repr when that reads back to the same double, else a name."""
+    if math.isfinite(x):
+        return repr(float(x))
+    env[name] = x
+    return name
+
+
+class EnergyBooks:
+    """Bond energies and passivity checks on one bus, stepped by one generated call.
+
+    Parameters
+    ----------
+    bus : Bus
+        ``Y`` and ``y_slot`` are used; every variable named must have a slot.
+    bonds : sequence of Bond
+        With ``effort_energy`` / ``flow_energy`` resolved (None: that side has none).
+    passivity : sequence of PassivitySpec
+    e0 : sequence of float
+        Each check's initial-energy constant (J), already evaluated.
+    h : float
+        Base step (s).
+    atol : float
+        A check passes when ``min_margin >= -atol`` (J), to forgive round-off.
+
+    Attributes
+    ----------
+    W : array of float
+        The recorded state, updated at every observation: the bond energies
+        (J, from :attr:`i_energy`), the side-energy outputs present at ``t_0``
+        (J, from :attr:`i_e0`, in bond order, effort side first), each check's
+        ``E`` and ``margin`` (J, from :attr:`i_pas`); :attr:`n_recorded` values.
+    """
+
+    def __init__(self, bus, bonds: Sequence[Bond], passivity: Sequence[PassivitySpec] = (),
+                 e0: Sequence[float] = (), h: float = 1.0, atol: float = 1e-9):
+        self.bonds, self.passivity = tuple(bonds), tuple(passivity)
+        self.e0 = tuple(float(x) for x in e0)
+        if len(self.e0) != len(self.passivity):
+            raise ValueError(f"EnergyBooks: {len(self.passivity)} passivity checks, "
+                             f"{len(self.e0)} e0 values")
+        self.h, self.atol = float(h), float(atol)
+        self._Y = bus.Y
+        slot = bus.y_slot
+        self._ef = tuple((slot[b.effort], slot[b.flow]) for b in self.bonds)
+        self._side = tuple((slot[b.effort_energy] if b.effort_energy else None,
+                            slot[b.flow_energy] if b.flow_energy else None) for b in self.bonds)
+        self._ports = tuple(tuple((slot[p.effort], slot[p.flow], float(p.sign)) for p in spec.ports)
+                            for spec in self.passivity)
+        self._present = [(k, side) for k, pair in enumerate(self._side)
+                         for side, s in enumerate(pair) if s is not None]
+        nb, npr = len(self.bonds), len(self._present)
+        self.i_energy = 0                        # W[k]: bond k's energy (J)
+        self.i_e0 = nb                           # W[nb + i]: present side output i at t_0 (J)
+        self.i_pas = nb + npr                    # W[i_pas + 2j], +1: check j's E, margin (J)
+        self.n_recorded = nb + npr + 2 * len(self.passivity)
+        self.W = array("d", bytes(8 * self.n_recorded))
+        self._state = None
+        self._summary_plan = None
+
+    # -- the laws
+    def _laws(self, env: dict) -> tuple[list[str], list[str], list[str]]:
+        """Source lines: ``(cells, at t_0, at t_n for n >= 1)`` of the books (module docstring).
+
+        Each bus slot is read once per observation (``y<slot>``); the state
+        lives in closure cells (``E``/``P`` per bond, ``PE``/``PP``/``MIN``/``TMIN``
+        per check), the recorded part is stored into ``W``.
+        """
+        cells = [f"E{k}" for k in range(len(self.bonds))] + [f"P{k}" for k in range(len(self.bonds))]
+        slots = sorted({i for e, f in self._ef for i in (e, f)}
+                       | {i for ports in self._ports for e, f, _ in ports for i in (e, f)})
+        read = [f"y{i} = Y[{i}]" for i in slots]
+        first = [f"W[{self.i_e0 + i}] = Y[{self._side[k][side]}]"
+                 for i, (k, side) in enumerate(self._present)]      # side outputs at t_0
+        step = []
+        hb = _num(self.h, env, "hb")
+        for k, (e, f) in enumerate(self._ef):
+            power = [f"P{k} = y{e} * y{f}"]
+            step += [f"E{k} = E{k} + P{k} * {hb}", f"W[{self.i_energy + k}] = E{k}"] + power
+            first += power
+        for j, ports in enumerate(self._ports):
+            cells += [f"PE{j}", f"PP{j}", f"MIN{j}", f"TMIN{j}"]
+            iE = self.i_pas + 2 * j
+            terms = "".join(f" + {_num(sg, env, f's{j}_{i}')} * y{e} * y{f}"
+                            for i, (e, f, sg) in enumerate(ports))
+            power_and_margin = [f"PP{j} = 0.0{terms}",
+                                f"m = PE{j} + {_num(self.e0[j], env, f'e0_{j}')}",
+                                f"W[{iE + 1}] = m",
+                                f"if m < MIN{j}:",
+                                f"    MIN{j} = m",
+                                f"    TMIN{j} = t"]
+            step += [f"PE{j} = PE{j} + PP{j} * {hb}", f"W[{iE}] = PE{j}"] + power_and_margin
+            first += power_and_margin
+        return cells, read + first, read + step
+
+    def _initial(self) -> tuple:
+        """The cells before ``t_0``: energies and powers 0, minimum margins inf, times nan."""
+        nb = len(self.bonds)
+        return (0.0,) * (2 * nb) + (0.0, 0.0, math.inf, math.nan) * len(self.passivity)
+
+    def start(self, t0: float):
+        """Observe ``t_0`` (s); returns ``observe(n, t)``, the observation at ``t_n``, ``n >= 1``.
+
+        The books start anew: energies 0, side outputs at ``t_0`` taken from the bus.
+        """
+        env = {"Y": self._Y, "W": self.W}
+        cells, first, step = self._laws(env)
+        names = ", ".join(cells)
+        tup = f"({names},)" if cells else "()"
+        nonlocal_ = [f"        nonlocal {names}"] if cells else []
+        lines = (["def make(init):", f"    {tup} = init",
+                  "    def begin(t):"] + nonlocal_ + [f"        {x}" for x in first or ["pass"]]
+                 + ["    def observe(n, t):"] + nonlocal_ + [f"        {x}" for x in step or ["pass"]]
+                 + ["    def state():", f"        return {tup}",
+                    "    return begin, observe, state"])
+        source = "\n".join(lines) + "\n"
+        for i in range(len(self.W)):
+            self.W[i] = 0.0
+        exec(compile(source, "<cosim energy books>", "exec"), env)  # noqa: S102 - own plans
+        begin, observe, self._state = env["make"](self._initial())
+        begin(t0)
+        observe.source = source
+        return observe
+
+    def _cells(self) -> tuple:
+        return self._state() if self._state is not None else self._initial()
+
+    # -- the columns
+    def columns(self) -> list[str]:
+        """``energy.csv`` column names after ``time``: per bond ``energy``, ``effort_energy``,
+        ``flow_energy``, ``residual``; per check ``E``, ``margin`` (all J)."""
+        cols = []
+        for b in self.bonds:
+            cols += [f"{b.name}.energy", f"{b.name}.effort_energy", f"{b.name}.flow_energy",
+                     f"{b.name}.residual"]
+        for p in self.passivity:
+            cols += [f"{p.name}.E", f"{p.name}.margin"]
+        return cols
+
+    def energy_plan(self, y_base: int, w_base: int) -> list:
+        """Column plan (:mod:`cosim.engine.observer._csvformat`) of :meth:`columns` over a
+        raw row holding ``Y`` at ``y_base`` and :attr:`W` at ``w_base``."""
+        where = {(k, side): i for i, (k, side) in enumerate(self._present)}
+        plan = []
+        for k, pair in enumerate(self._side):
+            sides = [None if s is None else (["v", y_base + s], ["v", w_base + self.i_e0 + where[k, j]])
+                     for j, s in enumerate(pair)]
+            plan += bond_columns(["v", w_base + self.i_energy + k], *sides)
+        for j in range(len(self.passivity)):
+            plan += [["v", w_base + self.i_pas + 2 * j], ["v", w_base + self.i_pas + 2 * j + 1]]
+        return plan
+
+    # -- the numbers
+    def bonds_summary(self) -> dict:
+        """``{bond: {"energy", "residual", "effort_energy", "flow_energy", "effort", "flow",
+        "effort_energy_variable", "flow_energy_variable"}}``, energies in J (None where a
+        side has no energy output), as :meth:`energy_plan` gives them from the bus now."""
+        if self._summary_plan is None:
+            self._summary_plan = compile_plan(self.energy_plan(1, 1 + len(self._Y)))
+        values = self._summary_plan([0.0, *self._Y, *self.W])
+        res = {}
+        for k, b in enumerate(self.bonds):
+            energy, d_effort, d_flow, residual = values[4 * k:4 * k + 4]
+            a, f = self._side[k]
+            res[b.name] = {"energy": energy,
+                           "residual": None if a is None and f is None else residual,
+                           "effort_energy": None if a is None else d_effort,
+                           "flow_energy": None if f is None else d_flow,
+                           "effort": str(b.effort), "flow": str(b.flow),
+                           "effort_energy_variable": str(b.effort_energy) if b.effort_energy else None,
+                           "flow_energy_variable": str(b.flow_energy) if b.flow_energy else None}
+        return res
+
+    def passivity_summary(self) -> dict:
+        """``{check: {"passed", "min_margin", "t_min", "e0", "energy", "e0_expression"}}``:
+        ``passed`` is ``min_margin >= -atol``; energies in J, ``t_min`` in s."""
+        cells = self._cells()
+        base = 2 * len(self.bonds)
+        res = {}
+        for j, spec in enumerate(self.passivity):
+            energy, _, min_margin, t_min = cells[base + 4 * j:base + 4 * j + 4]
+            res[spec.name] = {"passed": min_margin >= -self.atol, "min_margin": min_margin,
+                              "t_min": t_min, "e0": self.e0[j], "energy": energy,
+                              "e0_expression": spec.e0 if isinstance(spec.e0, str) else None}
+        return res
