@@ -48,7 +48,13 @@ def main(argv=None) -> int:
                 if n % u.m:
                     continue
                 c, fset, nin, vin, pin, fstep, noset, fget, nout, vout, pout, _ = raw
-                u.transfer(Y, U)
+                for ui, yi in u.copies:          # the connections, as the floor moves them
+                    U[ui] = Y[yi]
+                for ui, ys, g, o in u.general:
+                    s_ = 0.0
+                    for yi in ys:
+                        s_ += Y[yi]
+                    U[ui] = g * s_ + o
                 a = pc()
                 fset(c, vin, nin, pin)
                 b = pc()

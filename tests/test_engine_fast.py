@@ -171,6 +171,35 @@ def test_inlined_fmu_calls_fail_like_the_slave_methods(cfmus, tmp_path, algorith
     assert own_files["results.csv"].count(b"\n") == 1 + 7                # header, t_0 .. t_6
 
 
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_inlined_fmu_calls_in_an_iterated_loop(cfmus, tmp_path, algorithm):
+    """g1.u = g2.y, g2.u = g1.y + decay.x (a summed connection inside the loop): a certain
+    algebraic loop of two C FMUs, iterated with rollback. The sweeps with raw calls and
+    with the slave methods give the same files; every recorded point is converged
+    (g1.u = g2.y to the tolerance)."""
+    V = VarRef.parse
+    comps = {"g1": Component("g1", cfmus["Gain"], {"k": 0.5, "c": 1.0}),
+             "g2": Component("g2", cfmus["Gain"], {"k": -0.8, "c": 0.3}),
+             "decay": Component("decay", cfmus["Decay"], {"a": 2.0, "x0": 1.0})}
+    conns = (Connection((V("g2.y"),), V("g1.u")),
+             Connection((V("g1.y"), V("decay.x")), V("g2.u")),
+             Connection((V("g1.y"),), V("decay.u"), -1.0, 0.5))
+    record = ("g1.u", "g1.y", "g2.y", "decay.x")
+    system = System("loop", Experiment(0.0, 0.2, 0.01, algorithm, 1e-12, 100), comps, conns, (), (),
+                    OutputSpec(None, tuple(V(r) for r in record)))
+    own, own_files, _ = _run(system, tmp_path / "own", None)
+    meth, meth_files, _ = _run(system, tmp_path / "methods", False)
+    assert own.ok and meth.ok, (own.error, meth.error)
+    assert own_files == meth_files
+    assert own.algebraic_loops == [{"cycle": ["g2.y", "g1.u", "g1.y", "g2.u", "g2.y"],
+                                    "certain": True, "iterated": True}]
+    rows = list(csv.DictReader((tmp_path / "own" / "results.csv").open()))
+    assert len(rows) == 21
+    for row in rows:
+        assert abs(float(row["g1.u"]) - float(row["g2.y"])) <= 1e-11
+        assert float(row["g1.y"]) == 0.5 * float(row["g1.u"]) + 1.0
+
+
 # --------------------------------------------------------------------------- the books
 def _bus(n_slots: int):
     refs = [VarRef("c", f"y{i}") for i in range(n_slots)]

@@ -10,8 +10,8 @@ arranges the parts made here, and there is no other implementation of them.
   offset``, summed left to right (when ``gain == 1`` and ``offset == 0`` the
   product and the sum are left out: they would not change a bit, the sum
   starting at ``+0.0`` is never ``-0.0``). The same text writes an input
-  (:func:`transfer_lines`, :func:`compile_transfer`) and measures a loop
-  block's residual (:func:`compile_residual`).
+  (:func:`transfer_lines`) and measures a loop block's residual
+  (:func:`compile_residual`).
 * A unit's feed and step (:func:`feed_lines`): its inputs from ``Y``, then
   ``fmi2SetReal``, ``fmi2DoStep`` over ``h`` or, for a unit of ``m`` base
   steps, over ``min(m, N - n) * h`` (the last step cut at ``stop``; the unit's
@@ -34,8 +34,9 @@ from __future__ import annotations
 import ctypes
 import math
 
-__all__ = ["connection_value", "transfer_lines", "compile_transfer", "compile_residual",
-           "feed_lines", "publish_lines", "when_due", "when_ended", "generate"]
+__all__ = ["connection_value", "transfer_lines", "compile_residual",
+           "input_lines", "step_lines", "feed_lines", "publish_lines", "solve_lines",
+           "compile_sweep", "when_due", "when_ended", "generate"]
 
 _PAD = "    "
 
@@ -75,14 +76,6 @@ def _compile(source: str, env: dict, name: str, label: str):
     fn = env[name]
     fn.source = source
     return fn
-
-
-def compile_transfer(copies, general, label: str = "transfer"):
-    """``transfer(Y, U)``: write a unit's connected inputs into ``U`` from ``Y``."""
-    env: dict = {}
-    body = transfer_lines(copies, general, env, "t") or ["pass"]
-    return _compile("def transfer(Y, U):\n" + "".join(f"{_PAD}{b}\n" for b in body),
-                    env, "transfer", label)
 
 
 def compile_residual(copies, general, label: str = "residual"):
@@ -140,24 +133,31 @@ def _checked(call: str, k: int, function: str, time: str) -> list[str]:
     return [f"st = {call}", "if st > 1:", f"{_PAD}raise fail{k}('{function}', st, {time})"]
 
 
-def feed_lines(unit, k: int, env: dict) -> list[str]:
-    """Unit ``k``'s inputs from ``Y``, ``fmi2SetReal`` and ``fmi2DoStep`` (module docstring).
-
-    The raw calls take the time from the step's shared ``c_double`` ``tv`` and
-    the step size from ``hv`` (or, for a unit of ``m`` base steps, ``hkv``).
-    """
+def input_lines(unit, k: int, env: dict) -> list[str]:
+    """Unit ``k``'s inputs from ``Y`` and ``fmi2SetReal`` (binds its calls in ``env``)."""
     raw = _bind(unit, k, env)
-    slow = unit.m != 1
     lines = transfer_lines(unit.copies, unit.general, env, str(k))
-    if raw is not None and raw[2].value:
-        lines += _checked(f"set{k}(c{k}, vin{k}, nin{k}, pin{k})", k, "fmi2SetReal", f"s{k}.time")
-    elif raw is None:
+    if raw is None:
         lines.append(f"set_inputs{k}()")
+    elif raw[2].value:
+        lines += _checked(f"set{k}(c{k}, vin{k}, nin{k}, pin{k})", k, "fmi2SetReal", f"s{k}.time")
+    return lines
+
+
+def step_lines(unit, k: int, env: dict) -> list[str]:
+    """Unit ``k``'s ``fmi2DoStep`` from ``t`` (after :func:`input_lines` bound its calls).
+
+    The raw call takes the time from the shared ``c_double`` ``tv`` and the
+    step size from ``hv`` (or, for a unit of ``m`` base steps, ``hkv``).
+    """
+    raw = f"do_step{k}" not in env
+    slow = unit.m != 1
+    lines = []
     if slow:
         lines += ["kk = N - n", f"if kk > {unit.m}:", f"{_PAD}kk = {unit.m}", "hk = kk * h"]
-        lines += ["hkv.value = hk"] if raw is not None else []
+        lines += ["hkv.value = hk"] if raw else []
     hk, hv = ("hk", "hkv") if slow else ("h", "hv")
-    if raw is not None:
+    if raw:
         lines += _checked(f"dostep{k}(c{k}, tv, {hv}, noset{k})", k, "fmi2DoStep", "t")
         lines.append(f"s{k}.time = t + {hk}")
     else:
@@ -165,6 +165,11 @@ def feed_lines(unit, k: int, env: dict) -> list[str]:
     if slow:
         lines.append(f"u{k}.end = n + kk")
     return lines
+
+
+def feed_lines(unit, k: int, env: dict) -> list[str]:
+    """:func:`input_lines` then :func:`step_lines`: feed unit ``k`` and step it."""
+    return input_lines(unit, k, env) + step_lines(unit, k, env)
 
 
 def publish_lines(unit, k: int, env: dict) -> list[str]:
@@ -180,6 +185,23 @@ def solve_lines(block, k: int, env: dict) -> list[str]:
     """A loop block's fixed-point iteration over the macro step (:meth:`LoopBlock.solve`)."""
     env[f"solve{k}"] = block.solve
     return [f"solve{k}(Y, U, t, h)"]
+
+
+def compile_sweep(units, jacobi: bool, stepping: bool, label: str = "sweep"):
+    """``sweep(Y, U, t, h)``: one sweep of a loop block's units (all of one base step).
+
+    ``stepping``: each unit is fed and stepped over ``h`` from ``t`` and
+    publishes right after its step, or (``jacobi``) all publish after the
+    last step; otherwise (initialisation) each is fed and publishes, no step.
+    """
+    env: dict = {"tv": ctypes.c_double(), "hv": ctypes.c_double()}
+    body, last = (["tv.value = t", "hv.value = h"] if stepping else []), []
+    for k, u in enumerate(units):
+        body += input_lines(u, k, env) + (step_lines(u, k, env) if stepping else [])
+        (last if stepping and jacobi else body).extend(publish_lines(u, k, env))
+    body += last
+    return _compile("def sweep(Y, U, t, h):\n" + "".join(f"{_PAD}{b}\n" for b in body or ["pass"]),
+                    env, "sweep", label)
 
 
 def generate(alg, body: list[str], env: dict):

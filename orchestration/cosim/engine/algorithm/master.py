@@ -32,6 +32,7 @@ import warnings
 from typing import Mapping
 
 from cosim.engine.algorithm.bus import Bus
+from cosim.engine.algorithm.codegen import compile_sweep
 from cosim.engine.algorithm.loops import AlgebraicLoopWarning, component_order, find_algebraic_loops
 from cosim.engine.algorithm.units import LoopBlock, Unit
 from cosim.engine.errors import AlgebraicLoopError
@@ -194,9 +195,7 @@ class MasterAlgorithm(abc.ABC):
             if e.block:
                 e.solve(Y, U, self.start, None)
             else:
-                e.transfer(Y, U)
-                e.set_inputs()
-                e.get_outputs()
+                compile_sweep([e], False, False, f"initial feed of {e.name}")(Y, U, self.start, None)
 
     def after_initialization(self) -> None:
         """Read every slave once more after ``fmi2ExitInitializationMode``."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cosim.engine.algorithm.codegen import compile_residual, compile_transfer
+from cosim.engine.algorithm.codegen import compile_residual, compile_sweep
 from cosim.engine.errors import ConvergenceError
 
 __all__ = ["Unit", "LoopBlock"]
@@ -19,14 +19,11 @@ class Unit:
         Its step in base steps.
     copies, general
         Its inputs' connections (:attr:`cosim.engine.algorithm.bus.Bus.transfers`).
-    transfer : callable
-        ``transfer(Y, U)``: write its connected inputs into ``U`` from ``Y``
-        (:func:`cosim.engine.algorithm.codegen.compile_transfer`).
     end : int
         Base step at which its last step ends (units of ``m > 1`` base steps).
     """
     __slots__ = ("name", "slave", "m", "copies", "general", "set_inputs", "do_step",
-                 "get_outputs", "transfer", "end", "block")
+                 "get_outputs", "end", "block")
 
     def __init__(self, name: str, slave, m: int, transfers):
         self.name, self.slave, self.m = name, slave, m
@@ -34,7 +31,6 @@ class Unit:
         self.set_inputs = slave.set_inputs
         self.do_step = slave.do_step
         self.get_outputs = slave.get_outputs
-        self.transfer = compile_transfer(self.copies, self.general, f"transfer of {name}")
         self.end = 0
         self.block = False
 
@@ -73,20 +69,18 @@ class LoopBlock:
         self.jacobi = jacobi
         self.states = [None] * len(self.units)
         self.iterations = 0          # total sweeps done (diagnostics)
+        self._sweeps: dict = {}
         for u in self.units:
             u.slave.enable_rollback(True)
 
-    def _sweep(self, Y, U, t: float, h: float | None) -> None:
-        for u in self.units:
-            u.transfer(Y, U)
-            u.set_inputs()
-            if h is not None:
-                u.do_step(t, h)
-            if not self.jacobi or h is None:
-                u.get_outputs()
-        if self.jacobi and h is not None:
-            for u in self.units:
-                u.get_outputs()
+    def _sweep(self, stepping: bool):
+        """The generated sweep (:func:`cosim.engine.algorithm.codegen.compile_sweep`), made on
+        first use (the slaves are instantiated by then)."""
+        fn = self._sweeps.get(stepping)
+        if fn is None:
+            fn = self._sweeps[stepping] = compile_sweep(
+                self.units, self.jacobi, stepping, f"{'step' if stepping else 'initial'} sweep of {self.name}")
+        return fn
 
     def solve(self, Y, U, t: float, h: float | None) -> int:
         """Iterate one macro step ``t -> t+h`` (``h=None``: initialisation, no step).
@@ -96,9 +90,10 @@ class LoopBlock:
         if h is not None:
             for k, u in enumerate(self.units):
                 self.states[k] = u.slave.get_state(self.states[k])
+        sweep = self._sweep(h is not None)
         r = float("inf")
         for it in range(1, self.max_iterations + 1):
-            self._sweep(Y, U, t, h)
+            sweep(Y, U, t, h)
             self.iterations += 1
             r = self.residual(Y, U)
             if r <= self.tolerance:
