@@ -19,7 +19,8 @@ arranges the parts made here, and there is no other implementation of them.
   ``fmi2GetReal`` into ``Y``. A unit steps at the steps ``n`` with
   ``n % m == 0`` (:func:`when_due`); a slower unit's outputs are published
   when the base clock reaches the end of its step (:func:`when_ended`, used
-  by Jacobi).
+  by Jacobi). A loop block's sweeps and the initial feed of each unit are
+  made of the same parts (:func:`compile_sweep`).
 
 Two spellings of the same calls, chosen per unit: a Real-only FMU is called
 through its untyped ctypes functions (:meth:`FMUSlave.raw_real_calls`, every
@@ -34,7 +35,7 @@ from __future__ import annotations
 import ctypes
 import math
 
-__all__ = ["connection_value", "transfer_lines", "compile_residual",
+__all__ = ["number", "connection_value", "transfer_lines", "compile_residual",
            "input_lines", "step_lines", "feed_lines", "publish_lines", "solve_lines",
            "compile_sweep", "when_due", "when_ended", "generate"]
 

@@ -47,6 +47,7 @@ import math
 from array import array
 from typing import Sequence
 
+from cosim.engine.algorithm.codegen import number
 from cosim.engine.observer._csvformat import compile_plan
 from cosim.engine.structure.system import Bond, PassivitySpec
 
@@ -81,14 +82,6 @@ def bond_columns(energy: list, effort_side: tuple | None, flow_side: tuple | Non
     else:
         residual = NAN
     return [energy, d_effort, d_flow, residual]
-
-
-def _num(x: float, env: dict, name: str) -> str:
-    """Source text of ``x``: its repr when that reads back to the same double, else a name."""
-    if math.isfinite(x):
-        return repr(float(x))
-    env[name] = x
-    return name
 
 
 class EnergyBooks:
@@ -158,7 +151,7 @@ class EnergyBooks:
         first = [f"W[{self.i_e0 + i}] = Y[{self._side[k][side]}]"
                  for i, (k, side) in enumerate(self._present)]      # side outputs at t_0
         step = []
-        hb = _num(self.h, env, "hb")
+        hb = number(self.h, env, "hb")
         for k, (e, f) in enumerate(self._ef):
             power = [f"P{k} = y{e} * y{f}"]
             step += [f"E{k} = E{k} + P{k} * {hb}", f"W[{self.i_energy + k}] = E{k}"] + power
@@ -166,10 +159,10 @@ class EnergyBooks:
         for j, ports in enumerate(self._ports):
             cells += [f"PE{j}", f"PP{j}", f"MIN{j}", f"TMIN{j}"]
             iE = self.i_pas + 2 * j
-            terms = "".join(f" + {_num(sg, env, f's{j}_{i}')} * y{e} * y{f}"
+            terms = "".join(f" + {number(sg, env, f's{j}_{i}')} * y{e} * y{f}"
                             for i, (e, f, sg) in enumerate(ports))
             power_and_margin = [f"PP{j} = 0.0{terms}",
-                                f"m = PE{j} + {_num(self.e0[j], env, f'e0_{j}')}",
+                                f"m = PE{j} + {number(self.e0[j], env, f'e0_{j}')}",
                                 f"W[{iE + 1}] = m",
                                 f"if m < MIN{j}:",
                                 f"    MIN{j} = m",
