@@ -310,12 +310,12 @@ def test_memory_recording_grows_without_a_step_count():
     """Without ``steps`` the tables grow past their first 1024 rows, keeping every row."""
     from array import array
     from types import SimpleNamespace
+    from cosim.engine.observer.books import EnergyBooks
     from cosim.engine.observer.memory import MemoryRecording
-    from cosim.engine.observer.observers import BondEnergyObserver, EnergyBooks
     from cosim.engine.structure.system import VarRef
     a, b = VarRef("c", "a"), VarRef("c", "b")
     bus = SimpleNamespace(Y=array("d", [0.0, 0.0]), y_slot={a: 0, b: 1})
-    rec = MemoryRecording(bus, [b], EnergyBooks(BondEnergyObserver(bus, [], 0.1), []))
+    rec = MemoryRecording(bus, [b], EnergyBooks(bus, [], h=0.1))
     for n in range(3000):
         bus.Y[0], bus.Y[1] = n * 0.5, n * 0.1
         rec.observe(n, n * 0.1)

@@ -23,7 +23,8 @@ from __future__ import annotations
 from typing import Sequence
 
 from cosim.engine.observer.csvstream import RowBlock
-from cosim.engine.observer.observers import EnergyBooks, Observer
+from cosim.engine.observer.books import EnergyBooks
+from cosim.engine.observer.observers import Observer
 from cosim.engine.structure.system import VarRef
 
 __all__ = ["MemoryRecording", "plan_columns"]
@@ -79,8 +80,7 @@ class MemoryRecording(Observer):
         self._block = RowBlock([_Sink(self._width, self._take)], sources, _NEVER)
         self.observe = self._block.observer(self.every)   # the per-step call, generated
         self.results_header = ["time"] + [str(v) for v in variables]
-        self.energy_header = ["time"] + [c for o in (books.bonds, *books.passivity)
-                                         for c in o.columns()]
+        self.energy_header = ["time"] + books.columns()
         self._plans = ([["v", 1 + bus.y_slot[v]] for v in variables],
                        books.energy_plan(1, 1 + ny))
         rows = 1024 if steps is None else steps // self.every + 2
@@ -156,15 +156,19 @@ def plan_columns(raw, plan: Sequence) -> list:
     raw : numpy.ndarray
         ``(rows, width)`` float64.
     plan : sequence of list
-        Operations ``["v", i]``, ``["d", i, j]``, ``["dd", i, j, k, l]``,
-        ``["dv", i, j, k]``, ``["vd", k, i, j]``, ``["nan"]`` over raw indices,
-        each the same IEEE operations in the same order as the formatter's.
+        One expression per column over raw indices: ``["v", i]``, ``["-", a, b]``
+        (``a``, ``b`` expressions), ``["nan"]``; each evaluated column-wise with the
+        IEEE operations it spells, in the order it spells them (the formatter's bits).
     """
     import numpy as np
-    c = lambda i: raw[:, i]           # noqa: E731 - one column
-    ops = {"v": lambda i: c(i), "d": lambda i, j: c(i) - c(j),
-           "dd": lambda i, j, k, l: (c(i) - c(j)) - (c(k) - c(l)),
-           "dv": lambda i, j, k: (c(i) - c(j)) - c(k),
-           "vd": lambda k, i, j: c(k) - (c(i) - c(j)),
-           "nan": lambda: np.full(len(raw), np.nan)}
-    return [ops[op[0]](*op[1:]) for op in plan]
+
+    def column(op):
+        name, *args = op
+        if name == "v":
+            return raw[:, args[0]]
+        if name == "-":
+            return column(args[0]) - column(args[1])
+        if name == "nan":
+            return np.full(len(raw), np.nan)
+        raise ValueError(f"bad column plan operation {op!r}")
+    return [column(op) for op in plan]
