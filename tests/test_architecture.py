@@ -90,7 +90,8 @@ def test_the_layer_table_covers_every_package():
     rows = _layer_table()
     assert {p for p, _ in rows} >= {"teleop_models", "teleop_fmus", "cosim.engine", "cosim.teleop", "cosim.cli"}
     modules, _ = _graph()
-    unowned = [m for m in modules if m not in ("cosim", "cosim.exit_codes") and _owner(m, rows) is None]
+    unowned = [m for m in modules if m not in ("cosim", "cosim.__main__", "cosim.exit_codes")
+               and _owner(m, rows) is None]
     assert not unowned
 
 

@@ -1,4 +1,4 @@
-"""The generic FMI co-simulation engine: it knows FMUs, connections and energy, never a teleoperator.
+"""The generic FMI co-simulation engine: it knows FMUs, connections and energy, never an application's model.
 
 ``structure`` (the system and its topology file), ``fmi`` (FMU slaves), ``algorithm`` (master
 algorithms), ``observer`` (recording and energy books), ``formats`` (SSP, OSP, network FMU, JUnit),
