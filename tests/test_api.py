@@ -81,7 +81,7 @@ def test_run_gives_the_cli_numbers_and_writes_nothing(cli_foam, builtin_dir, cle
         got = np.column_stack([table[h] for h in header])
         assert np.array_equal(got, values, equal_nan=True)     # the parsed floats, exactly
     assert len(r.results) == 1001 and r.results["time"][-1] == 1.0
-    assert r.results["time"][3] == 0.003                      # the file's time, not 3 * 0.001
+    assert r.results["time"][9] == 0.009 != 9 * 0.001         # the file's time, not t_0 + 9 h
     summary = json.loads((cli_foam / "summary.json").read_text())
     for key in ("passivity", "bonds", "t_end", "steps", "status", "algorithm", "name"):
         assert r.summary[key] == summary[key], key
