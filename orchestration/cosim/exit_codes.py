@@ -6,7 +6,11 @@ code  meaning
 0     done; for ``check``: every passivity entry passive
 1     ``check``: a passivity entry is active; ``report``: a paper claim fails
 2     bad input (file, JSON path or argument named on stderr)
-3     a simulation or an FMU build failed (partial results kept)
+3     a simulation or an FMU build failed, or a file could not be written (partial
+      results kept)
+130   stopped by SIGINT (Ctrl-C): the files hold every step made, summary.json
+      says ``"status": "interrupted"``
+143   stopped by SIGTERM (as 130)
 ====  ==========================================================================
 """
 
@@ -15,9 +19,12 @@ EXIT_ACTIVE = 1
 EXIT_CLAIM_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 3
+EXIT_SIGINT = 130       # 128 + SIGINT
+EXIT_SIGTERM = 143      # 128 + SIGTERM
 
 #: With several outcomes (``cosim check A B``) the most severe code wins, in this order.
-SEVERITY = {EXIT_BAD_INPUT: 3, EXIT_FAILED: 2, EXIT_ACTIVE: 1, EXIT_OK: 0}
+SEVERITY = {EXIT_SIGTERM: 5, EXIT_SIGINT: 4, EXIT_BAD_INPUT: 3, EXIT_FAILED: 2, EXIT_ACTIVE: 1,
+            EXIT_OK: 0}
 
 
 def most_severe(codes) -> int:

@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from cosim.cli.common import err
+from cosim.cli.common import check_outputs, err
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 __all__ = ["add_parser", "command"]
@@ -64,6 +64,9 @@ def command(args: argparse.Namespace) -> int:
     from cosim.teleop.analysis.analyze import AnalysisConfig, analyze
     from cosim.teleop.analysis.inputs import AnalysisInputError, load_model
     from cosim.teleop.analysis.report import summary_text, write_report
+    bad = check_outputs((args.out, "--output", True))
+    if bad is not None:
+        return bad
     try:
         config = AnalysisConfig(env=args.env, f_min=args.fmin, f_max=args.fmax,
                                 df_velocity=args.df_velocity, depth=args.depth,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cosim.cli.common import err
+from cosim.cli.common import check_outputs, err
 from cosim.exit_codes import EXIT_FAILED, EXIT_OK
 
 __all__ = ["add_parser", "command"]
@@ -11,6 +11,9 @@ __all__ = ["add_parser", "command"]
 def command(args) -> int:
     """Run ``cosim build``; exit 3 when a build failed."""
     from cosim.teleop import builtin
+    bad = check_outputs((args.output, "--output", True))
+    if bad is not None:
+        return bad
     try:
         paths = builtin.build_all(args.output, force=args.force)
     except builtin.BuildError as exc:

@@ -6,9 +6,10 @@ import tempfile
 from contextlib import ExitStack
 from pathlib import Path
 
-from cosim.cli.common import add_overrides, err, fmt, load_system, progress_wanted, report_problems
+from cosim.cli.common import (add_overrides, check_outputs, err, fmt, load_system, progress_wanted,
+                              report_problems)
 from cosim.exit_codes import EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, most_severe
-from cosim.cli.run import failure_text, simulate_system
+from cosim.cli.run import failure_text, interrupted_text, simulate_system
 
 __all__ = ["add_parser", "command"]
 
@@ -33,6 +34,10 @@ def _check_one(args, topology: str, out_root: Path):
         return EXIT_BAD_INPUT, Suite(system.name, [Case("load", classname, error=outcome.bad_input)])
     result = outcome.result
     suite = Suite(system.name, time=result.wall_time)
+    if result.status == "interrupted":
+        from cosim.engine.interrupt import exit_code
+        err(f"{system.name}: {interrupted_text(result)}")
+        return exit_code(result.signal), suite
     if result.status != "ok":
         err(f"{system.name}: {failure_text(result)}")
         names = [p.name for p in system.passivity] or ["run"]
@@ -65,6 +70,10 @@ def _passivity_case(system, name: str, result, classname: str):
 def command(args) -> int:
     """Run ``cosim check``; the most severe outcome's exit code."""
     from cosim.engine.formats.junit import write_junit
+    from cosim.engine.interrupt import requested
+    bad = check_outputs((args.output, "--output", True), (args.junit, "--junit", False))
+    if bad is not None:                 # before any FMU loads
+        return bad
     suites, codes = [], []
     with ExitStack() as stack:
         out_root = (Path(args.output) if args.output
@@ -73,6 +82,8 @@ def command(args) -> int:
             code, suite = _check_one(args, topology, out_root)
             suites.append(suite)
             codes.append(code)
+            if requested() is not None:
+                return code             # a stop signal: no report, the signal's exit code
     if args.junit:
         write_junit(args.junit, suites)
     return most_severe(codes)

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 from typing import Sequence
 
 from cosim.exit_codes import EXIT_BAD_INPUT
 
 __all__ = ["err", "report_problems", "fmt", "table", "load_system", "add_overrides", "progress_wanted",
-           "default_topology"]
+           "default_topology", "output_problem", "check_outputs", "add_max_steps"]
 
 
 def err(text: str) -> None:
@@ -51,6 +53,71 @@ def default_topology() -> str:
     return catalog().default_topology or "topology.json"
 
 
+def _short(path) -> str:
+    text = str(path)
+    return text if len(text) <= 120 else f"{text[:60]}...{text[-40:]} ({len(text)} characters)"
+
+
+def _input_problem(text: str, where: str):
+    """A Problem when the input path ``text`` cannot even be looked at (too long, a NUL)."""
+    from cosim.engine.structure.topology import Problem
+    try:
+        os.stat(text)
+    except (FileNotFoundError, NotADirectoryError):
+        return None                     # not there: the loader says so (or it is a shipped name)
+    except OSError as exc:
+        return Problem(where, f"cannot use the path {_short(text)!r}: {exc.strerror}")
+    except ValueError as exc:           # an embedded NUL
+        return Problem(where, f"cannot use the path {_short(text)!r}: {exc}")
+    return None
+
+
+def output_problem(path, option: str, folder: bool):
+    """A :class:`~cosim.engine.structure.topology.Problem` when ``path`` cannot be the
+    output folder (``folder``) or file an option names, else None; nothing is written.
+
+    Refused: an existing file where a folder is wanted (or a folder where a file
+    is), a path under an existing file, a name longer than the file system
+    allows, a folder that cannot be written, a NUL character.
+    """
+    from cosim.engine.structure.topology import Problem
+    p = Path(path)
+    want = "folder" if folder else "file"
+    try:
+        if p.exists():
+            if folder != p.is_dir():
+                return Problem(option, f"{_short(p)} is an existing {'file' if folder else 'folder'}; "
+                               f"give a {want} name", None,
+                               "a folder is created if missing" if folder else None)
+            if folder and not os.access(p, os.W_OK | os.X_OK):
+                return Problem(option, f"the folder {_short(p)} is not writable")
+            return None
+        parent = next((q for q in p.parents if q.exists()), Path("."))
+        if not parent.is_dir():
+            return Problem(option, f"{_short(parent)} is a file, so the {want} {_short(p)} cannot "
+                           "be created under it")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            return Problem(option, f"cannot create {_short(p)}: the folder {_short(parent)} is not "
+                           "writable")
+        limit = os.pathconf(parent, "PC_NAME_MAX")
+        long = next((part for part in p.parts if len(os.fsencode(part)) > limit), None)
+        if long is not None:
+            return Problem(option, f"the name {_short(long)!r} is longer than the {limit} bytes "
+                           "the file system allows")
+    except (OSError, ValueError) as exc:
+        return Problem(option, f"cannot use {_short(p)!r}: {getattr(exc, 'strerror', None) or exc}")
+    return None
+
+
+def check_outputs(*checks) -> int | None:
+    """Report every :func:`output_problem` of ``(path, option, folder)`` triples (skipping
+    None paths); the exit code 2 when there is one, else None."""
+    from cosim.engine.structure.topology import TopologyError
+    problems = [p for path, option, folder in checks if path is not None
+                for p in [output_problem(path, option, folder)] if p is not None]
+    return report_problems(TopologyError(problems)) if problems else None
+
+
 def load_system(args, topology: str):
     """The System of a topology.json / shipped name, an SSP (``.ssp``, ``.ssd`` or
     unzipped folder) or an ``OspSystemStructure.xml`` (file or folder), with the
@@ -60,8 +127,12 @@ def load_system(args, topology: str):
     from cosim.engine.structure.topology import Problem, TopologyError, load_topology
     kw = dict(stop=getattr(args, "stop", None), step=getattr(args, "step", None),
               algorithm=getattr(args, "algorithm", None),
-              sets=getattr(args, "set", None) or ())
+              sets=getattr(args, "set", None) or (), max_steps=getattr(args, "max_steps", None))
     energy = getattr(args, "energy", None)
+    bad = [p for p in (_input_problem(str(topology), "TOPOLOGY"),
+                       _input_problem(energy, "--energy") if energy is not None else None) if p]
+    if bad:
+        raise TopologyError(bad)
     if is_ssp(topology):
         return load_ssp(topology, energy=energy, **kw)
     if is_osp(topology):
@@ -89,6 +160,24 @@ def add_overrides(p: argparse.ArgumentParser) -> None:
                         "beside it, if present)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
+    add_max_steps(p)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n} must be >= 1")
+    return n
+
+
+def add_max_steps(p: argparse.ArgumentParser) -> None:
+    """``--max-steps N``: the most base steps a run may take."""
+    p.add_argument("--max-steps", type=_positive_int, metavar="N",
+                   help="allow up to N base steps per run (default 1e8; a run that would take "
+                        "more is refused before it starts)")
 
 
 def progress_wanted(args) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.cli.common import err, report_problems
+from cosim.cli.common import check_outputs, err, report_problems
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 __all__ = ["add_parser", "command"]
@@ -42,6 +42,9 @@ def command(args) -> int:
     from cosim.engine.errors import ConfigurationError
     from cosim.engine.formats.export_osp import EccoConfiguration, export_osp
     from cosim.engine.structure.topology import TopologyError, load_topology
+    bad = check_outputs((args.output, "--output", args.format == "osp"))
+    if bad is not None:
+        return bad
     try:
         system = load_topology(args.topology, stop=args.stop, step=args.step, sets=args.set)
         if args.format == "ssp":

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.cli.common import load_system, report_problems
+from cosim.cli.common import check_outputs, load_system, report_problems
 from cosim.exit_codes import EXIT_OK
 
 __all__ = ["add_parser", "command"]
@@ -14,6 +14,14 @@ def command(args) -> int:
     """Run ``cosim graph``."""
     from cosim.engine.structure.topology import TopologyError
     from cosim.engine.view.graph import draw_png, to_dot
+    dot_path = png_path = None
+    if args.output:
+        out = Path(args.output)
+        dot_path, png_path = ((out.with_suffix(".dot"), out) if out.suffix.lower() == ".png"
+                              else (out, out.with_suffix(".png")))
+        bad = check_outputs((dot_path, "--output", False), (png_path, "--output", False))
+        if bad is not None:
+            return bad
     try:
         system = load_system(args, args.topology)
     except TopologyError as exc:
@@ -22,9 +30,6 @@ def command(args) -> int:
     if not args.output:
         print(dot, end="")
         return EXIT_OK
-    out = Path(args.output)
-    dot_path, png_path = ((out.with_suffix(".dot"), out) if out.suffix.lower() == ".png"
-                          else (out, out.with_suffix(".png")))
     dot_path.parent.mkdir(parents=True, exist_ok=True)
     dot_path.write_text(dot, encoding="utf-8")
     draw_png(system, png_path)

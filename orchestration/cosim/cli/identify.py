@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.cli.common import err
+from cosim.cli.common import check_outputs, err
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 __all__ = ["add_parser", "command"]
@@ -30,6 +30,9 @@ def _report(result, source: str) -> str:
 def command(args) -> int:
     """Run ``cosim identify``; exit 2 for a bad loop file or option."""
     from cosim.teleop.identify import IdentifyError, fit_loop, parameter_overrides, read_loop
+    bad = check_outputs((args.output, "--output", False))
+    if bad is not None:
+        return bad
     try:
         loop = read_loop(args.loop, args.x_column, args.f_column)
         friction = None

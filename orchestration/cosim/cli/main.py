@@ -4,20 +4,25 @@ Each command is one module of :mod:`cosim.cli` with ``add_parser(subparsers)``
 (cheap: argparse only) and ``command(args) -> int`` (imports what it needs when
 it runs), so ``cosim --help`` loads neither fmpy, python-control, scipy nor dask.
 Exit codes: :mod:`cosim.exit_codes`. Bad input prints every problem (file, JSON
-path, message, suggestion) to stderr, never a Python traceback.
+path, message, suggestion) to stderr, never a Python traceback. SIGINT and
+SIGTERM stop a command cleanly (:mod:`cosim.engine.interrupt`; exit 130 / 143);
+a file that cannot be read or written where no command expected it is reported
+with its name (exit 3). FMU messages at fmi2Warning or worse are printed with
+the component's name (``fmu warning:`` / ``fmu error:``).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 import warnings
 from typing import Sequence
 
 from cosim import __version__
 from cosim.cli.common import err
-from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
+from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -42,18 +47,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cosim`` console script; returns the exit code."""
+    from cosim.engine import interrupt
+    with interrupt.handling():
+        try:
+            return _main(argv)
+        except interrupt.Interrupted as exc:
+            err(f"interrupted by {interrupt.signal_name(exc.signum)}")
+            return exc.exit_code
+
+
+def _main(argv) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:          # --help, --version, usage errors (2)
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BAD_INPUT
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _fmu_messages():
         warnings.showwarning = _show_warning
         try:
             return args.func(args)
         except BrokenPipeError:        # `cosim inspect X | head`: the reader left; not an error of ours
             _silence_stdout()
             return EXIT_OK
+        except OSError as exc:         # a file no check foresaw (a full disk, a removed folder)
+            name = f"{exc.filename}: " if exc.filename else ""
+            err(f"error: {name}{exc.strerror or exc}")
+            return EXIT_FAILED
 
 
 def _silence_stdout() -> None:
@@ -63,6 +82,28 @@ def _silence_stdout() -> None:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     except OSError:  # pragma: no cover - no stdout file descriptor at all
         pass
+
+
+class _FMUFormatter(logging.Formatter):
+    def format(self, record) -> str:
+        kind = "warning" if record.levelno < logging.ERROR else "error"
+        return f"fmu {kind}: {record.getMessage()}"
+
+
+class _fmu_messages:
+    """FMU log messages (:data:`cosim.engine.fmi.slave.FMU_LOGGER`) to stderr, for the block."""
+
+    def __enter__(self):
+        self.logger = logging.getLogger("cosim.fmu")
+        self.handler = logging.StreamHandler(sys.stderr)
+        self.handler.setFormatter(_FMUFormatter())
+        self.logger.addHandler(self.handler)
+        self.propagate, self.logger.propagate = self.logger.propagate, False
+        return self
+
+    def __exit__(self, *exc):
+        self.logger.removeHandler(self.handler)
+        self.logger.propagate = self.propagate
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:

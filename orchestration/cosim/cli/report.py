@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.cli.common import err
+from cosim.cli.common import check_outputs, err
 from cosim.exit_codes import EXIT_BAD_INPUT
 from cosim.teleop.reproduction.report import DEFAULT_OUT, PARTS
 
@@ -21,6 +21,9 @@ def command(args: argparse.Namespace) -> int:
     except ValueError as exc:
         err(f"error: {exc}")
         return EXIT_BAD_INPUT
+    bad = check_outputs((args.output, "--output", True))
+    if bad is not None:
+        return bad
     return make_report(Path(args.output), quick=args.quick, only=only)
 
 

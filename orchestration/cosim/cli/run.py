@@ -5,11 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.cli.common import (add_overrides, default_topology, err, fmt, load_system, progress_wanted,
-                              report_problems, table)
+from cosim.cli.common import (add_overrides, check_outputs, default_topology, err, fmt, load_system,
+                              progress_wanted, report_problems, table)
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
-__all__ = ["add_parser", "command", "Outcome", "simulate_system", "summary_text", "failure_text"]
+__all__ = ["add_parser", "command", "Outcome", "simulate_system", "summary_text", "failure_text",
+           "interrupted_text", "kept_text"]
 
 
 @dataclass
@@ -71,6 +72,23 @@ def failure_text(result) -> str:
     return f"error: simulation failed at t = {fmt(result.t_end, '.9g')} s: {result.error}"
 
 
+def interrupted_text(result) -> str:
+    """``interrupted by SIGINT at t = ... s after N steps``."""
+    from cosim.engine.interrupt import signal_name
+    return (f"interrupted by {signal_name(result.signal)} at t = {fmt(result.t_end, '.9g')} s "
+            f"after {result.steps} steps")
+
+
+def kept_text(result, out_dir: Path) -> str:
+    """What a failed or interrupted run left in ``out_dir`` (never claims files that are not there)."""
+    kept = [p for p in (result.results_csv, result.energy_csv, result.summary_json)
+            if p is not None and Path(p).is_file()]
+    if result.results_csv is None or not Path(result.results_csv).is_file():
+        return (f"no results written (the run ended before its first step); "
+                f"{'summary.json' if result.summary_json else 'nothing'} kept in {out_dir}")
+    return f"partial results kept in {out_dir}: {', '.join(Path(p).name for p in kept)}"
+
+
 def _plots(system, out_dir: Path) -> list[Path]:
     from cosim.engine.view.plots import plot_run
     try:
@@ -82,24 +100,38 @@ def _plots(system, out_dir: Path) -> list[Path]:
 
 def command(args) -> int:
     """Run ``cosim run``; returns the exit code."""
+    from cosim.engine.errors import RecordingError
+    from cosim.engine.interrupt import exit_code
     from cosim.engine.structure.topology import TopologyError
+    bad = check_outputs((args.output, "--output", True))      # before any FMU loads
+    if bad is not None:
+        return bad
     try:
         system = load_system(args, args.topology or default_topology())
     except TopologyError as exc:
         return report_problems(exc)
     out_dir = Path(args.output) if args.output else Path("cosim-results") / system.name
+    bad = None if args.output else check_outputs((out_dir, "--output", True))
+    if bad is not None:
+        return bad
     outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
     if outcome.bad_input is not None:
         err(f"error: {outcome.bad_input}")
         return EXIT_BAD_INPUT
     result = outcome.result
-    _plots(system, out_dir)
+    if result.status == "ok" or (result.status == "failed"
+                                 and not isinstance(result.error, RecordingError)):
+        _plots(system, out_dir)   # not after a stop signal (exit now) nor on a full disk
     print(summary_text(system, result))
     files = [p.name for p in sorted(out_dir.glob("*")) if p.suffix in (".csv", ".json", ".png")]
     print(f"\nwrote {out_dir}/: {', '.join(files) if files else 'nothing'}")
+    if result.status == "interrupted":
+        err(interrupted_text(result))
+        err(kept_text(result, out_dir))
+        return exit_code(result.signal)
     if result.status != "ok":
         err(failure_text(result))
-        err(f"partial results kept in {out_dir}")
+        err(kept_text(result, out_dir))
         return EXIT_FAILED
     return EXIT_OK
 

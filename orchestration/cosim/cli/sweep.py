@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.cli.common import err, progress_wanted, report_problems
-from cosim.exit_codes import EXIT_FAILED, EXIT_OK
+from cosim.cli.common import add_max_steps, check_outputs, err, progress_wanted, report_problems
+from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["add_parser", "command"]
 
@@ -35,13 +35,18 @@ def add_parser(subparsers):
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME-sweep)")
+    add_max_steps(p)
     p.set_defaults(func=command)
     return p
 
 
 def command(args) -> int:
+    from cosim.engine.errors import ConfigurationError
     from cosim.engine.structure.topology import TopologyError, resolve_topology
     from cosim.engine.sweep import SweepSpec, parse_grid, run_sweep, sweep_report
+    bad = check_outputs((args.output, "--output", True))
+    if bad is not None:
+        return bad
     try:
         grid = parse_grid(args.grid)
         name = _system_name(resolve_topology(args.topology))
@@ -49,11 +54,14 @@ def command(args) -> int:
                          stop=args.stop, step=args.step, algorithm=args.algorithm, sets=tuple(args.set),
                          metrics=None if args.metrics.lower() == "none" else args.metrics,
                          record=args.record, keep_runs=args.keep_runs, workers=args.workers,
-                         scheduler=args.scheduler)
+                         scheduler=args.scheduler, max_steps=args.max_steps)
         progress = progress_wanted(args)
         result = run_sweep(spec, progress=progress)
     except TopologyError as exc:
         return report_problems(exc)
+    except ConfigurationError as exc:      # another sweep writes the folder
+        err(f"error: {exc}")
+        return EXIT_BAD_INPUT
     print(sweep_report(result))
     for r in result.rows:
         if r.get("status") != "ok":

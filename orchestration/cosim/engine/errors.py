@@ -163,8 +163,7 @@ class RecordingError(CosimError):
 
     def __init__(self, path: str, time: float, reason: str):
         self.path, self.time, self.reason = str(path), time, reason
-        super().__init__(f"{self.path}: recording failed at t = {time:.9g} s: {reason}; the "
-                         f"rows handed on before that are in the file")
+        super().__init__(f"{self.path}: recording failed at t = {time:.9g} s: {reason}")
 
     def __reduce__(self):
         return (type(self), (self.path, self.time, self.reason))

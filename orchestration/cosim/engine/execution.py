@@ -26,12 +26,35 @@ Errors
   ``results.csv`` keeps every step finished before the failure and
   ``summary.json`` names the component, FMI function, status and time (the
   CLI's exit 3).
+* A file that cannot be written (disk full) ends the run the same way with a
+  :class:`~cosim.engine.errors.RecordingError` naming the file; the CSV files
+  then end with a whole line, both at the same row
+  (:mod:`cosim.engine.observer.csvstream`).
+
+Signals
+-------
+SIGINT and SIGTERM stop the run between two steps (:mod:`cosim.engine.interrupt`):
+every row stepped so far goes to both CSV files (the last step is written
+even when ``outputs.interval`` would skip it), ``summary.json`` says
+``"status": "interrupted"`` with the same ``t_end`` as the files' last row,
+and the extracted FMUs are removed.
+
+Output folder
+-------------
+A run that writes files holds the folder's lock (:mod:`cosim.engine.outlock`)
+from before its FMUs load until its files are complete; another live run's
+lock is a :class:`~cosim.engine.outlock.FolderBusyError`. The folder's
+``results.csv``, ``energy.csv`` and ``summary.json`` are this run's or
+absent: those of an earlier run are removed when the lock is taken, and
+``summary.json`` is written to a temporary file and renamed into place, so it
+is complete JSON or not there.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import tempfile
 import time as _time
@@ -40,9 +63,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping
 
+from cosim.engine import archive, interrupt
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
 from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
+from cosim.engine.outlock import FolderLock
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
@@ -76,7 +101,8 @@ class RunOptions:
     progress_callback : callable, optional
         ``callback(t, stop)`` (s) about 200 times per run.
     logging_on : bool
-        ``loggingOn`` of ``fmi2Instantiate``.
+        ``loggingOn`` of ``fmi2Instantiate`` (default on, so an FMU's warnings and
+        errors reach the user: :mod:`cosim.engine.fmi.slave`).
     write_summary : bool
         Write ``summary.json``.
     """
@@ -87,7 +113,7 @@ class RunOptions:
     format_child: bool | None = None
     passivity_atol: float = 1e-9
     progress_callback: Callable[[float, float], None] | None = None
-    logging_on: bool = False
+    logging_on: bool = True
     write_summary: bool = True
 
 
@@ -98,9 +124,11 @@ class RunResult:
     Attributes
     ----------
     status : str
-        ``"ok"`` or ``"failed"``.
+        ``"ok"``, ``"failed"`` or ``"interrupted"`` (a stop signal arrived; the
+        files hold every step made).
     error : CosimError or None
-        The :class:`FMUError` (or :class:`ConvergenceError`) that ended a failed run.
+        The :class:`FMUError` (or :class:`ConvergenceError`, :class:`RecordingError`)
+        that ended a failed run.
     t_end : float
         Last communication point reached (s).
     sim_time : float
@@ -137,6 +165,7 @@ class RunResult:
     energy_csv: Path | None = None
     summary_json: Path | None = None
     algorithm: str = ""
+    signal: int | None = None
 
     @property
     def ok(self) -> bool:
@@ -159,6 +188,8 @@ class RunResult:
                       (("results", self.results_csv), ("energy", self.energy_csv))},
             "error": self.error.to_dict() if self.error is not None else None,
         }
+        if self.signal is not None:
+            data["signal"] = interrupt.signal_name(self.signal)
         return _json_safe(data)
 
 
@@ -228,15 +259,17 @@ def _observed(system: System, bonds, recorded) -> list[VarRef]:
     return refs
 
 
-def _open_slaves(system: System, tmp: Path, factory=None) -> dict:
-    """Load every component's FMU, extracting each distinct file once.
+def _open_slaves(system: System, tmp: Path, factory=None, slaves: dict | None = None) -> dict:
+    """Load every component's FMU into ``slaves``, extracting each distinct file once.
 
     ``factory(name, component) -> SlaveLike`` replaces FMU loading (test doubles).
+    ``slaves`` is filled as the FMUs load, so a failure half way leaves the loaded
+    ones there to be freed.
     """
-    from fmpy import extract
     dirs: dict[Path, Path] = {}
-    slaves = {}
+    slaves = {} if slaves is None else slaves
     for name, comp in system.components.items():
+        interrupt.check()
         if factory is not None:
             slaves[name] = factory(name, comp)
             continue
@@ -245,7 +278,10 @@ def _open_slaves(system: System, tmp: Path, factory=None) -> dict:
             raise ConfigurationError(f"components.{name}.fmu: file {str(path)!r} does not exist")
         key = path.resolve()
         if key not in dirs:
-            dirs[key] = Path(extract(str(path), unzipdir=tmp / f"{len(dirs)}_{path.stem}"))
+            try:
+                dirs[key] = archive.extract(path, tmp / f"{len(dirs)}_{path.stem}")
+            except archive.ArchiveError as exc:
+                raise ConfigurationError(f"components.{name}.fmu: {exc}") from None
         slaves[name] = FMUSlave(name, path, unzip_dir=dirs[key])
     return slaves
 
@@ -269,25 +305,29 @@ class _Run:
         step_multiples(sy)
         self.every = (1 if sy.outputs.interval is None
                       else multiple(sy.outputs.interval, ex.step, "outputs.interval"))
-        self.slaves = _open_slaves(sy, tmp, self.factory)
+        self.slaves = {}
+        _open_slaves(sy, tmp, self.factory, self.slaves)
         self.bonds = sy.bonds   # side energies resolved by the loader (None: that side has none)
         self.recorded = recorded_variables(sy, self.slaves) if self.options.record else ()
         self.bus = Bus(sy, self.slaves, _observed(sy, self.bonds, self.recorded))
         self.bus.bind(self.slaves)
         alg = make_algorithm(sy, self.slaves, self.bus)
         for name, slave in self.slaves.items():
+            interrupt.check()
             slave.instantiate(self.options.logging_on)
             slave.setup_experiment(ex.start, ex.stop)
             slave.set_start_values(sy.components[name].parameters)
         return alg
 
     def initialize(self, alg: MasterAlgorithm) -> None:
+        interrupt.check()
         for slave in self.slaves.values():
             slave.enter_initialization()
         alg.initialize()
         for slave in self.slaves.values():
             slave.exit_initialization()
         alg.after_initialization()
+        interrupt.check()
 
     def make_observers(self) -> None:
         sy, opt = self.system, self.options
@@ -312,6 +352,7 @@ class _Run:
         report = bar is not None or opt.progress_callback is not None
         step = alg.fast_step()
         t = start
+        stop = interrupt.STATE       # a stop signal, looked at after every step (~20 ns)
         try:
             for n in range(N):
                 step(n)
@@ -325,8 +366,11 @@ class _Run:
                         bar.update(tick)
                     if opt.progress_callback is not None:
                         opt.progress_callback(t, sy.experiment.stop)
+                if stop.signum is not None:
+                    break
+            n_end = self.n_done      # N, or the last step made before a stop signal
             for r in self.recorders:
-                r.finish(N, start + N * h)
+                r.finish(n_end, start + n_end * h)
                 r.end_writing()
             for r in self.recorders:
                 r.close()      # inside the timed loop: the files are complete when it returns
@@ -387,14 +431,79 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
     Returns
     -------
     RunResult
-        ``status == "failed"`` when an FMU (or a loop iteration) failed
-        mid-run; files are then kept up to the last finished step.
+        ``status == "failed"`` when an FMU (or a loop iteration, or writing a
+        file) failed mid-run; files are then kept up to the last finished
+        step. ``status == "interrupted"`` when SIGINT or SIGTERM arrived
+        (module docstring): the files hold every step made.
 
     Raises
     ------
     ConfigurationError
-        The system cannot be run as described; nothing was simulated.
+        The system cannot be run as described; nothing was simulated. A
+        :class:`~cosim.engine.outlock.FolderBusyError` when another live run
+        writes ``options.out_dir``.
+    cosim.engine.interrupt.Interrupted
+        A stop signal was received before this run started.
     """
+    with interrupt.handling(), interrupt.deferred():
+        interrupt.check()                # no new run once a stop was requested
+        lock = _lock(Path(options.out_dir)) if options.record or options.write_summary else None
+        try:
+            return _simulate(system, options, slave_factory)
+        finally:
+            if lock is not None:
+                lock.release()
+                if lock.created:
+                    _remove_if_empty(lock.folder)
+
+
+#: The files of a run in its output folder (removed when a new run takes the folder).
+RUN_FILES = ("results.csv", "energy.csv", "summary.json")
+
+
+def _lock(out: Path) -> FolderLock:
+    """The output folder's lock, and the folder cleared of an earlier run's files."""
+    try:
+        lock = FolderLock(out).acquire()
+    except OSError as exc:
+        raise ConfigurationError(f"output folder {str(out)!r}: cannot use it: "
+                                 f"{exc.strerror or exc}") from None
+    for name in RUN_FILES:
+        try:
+            (out / name).unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            lock.release()
+            raise ConfigurationError(f"{out / name}: cannot replace it: {exc.strerror}") from None
+    return lock
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:
+        pass
+
+
+def _write_summary(path: Path, data: dict) -> None:
+    """``summary.json`` written whole or not at all (temporary file, then ``os.replace``)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=2)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
+
+
+def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
     run = _Run(system, options, slave_factory)
     ex = system.experiment
     t_wall0 = _time.perf_counter()
@@ -402,10 +511,12 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
     loop_time = 0.0
     alg: MasterAlgorithm | None = None
     tmp = Path(tempfile.mkdtemp(prefix="cosim_"))
+    interrupt.register_temp(tmp)
     try:
         alg = run.setup(tmp)
         run.initialize(alg)
         run.make_observers()
+        interrupt.check()
         t_loop = _time.perf_counter()
         try:
             run.loop(alg)
@@ -415,6 +526,8 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
         raise
     except CosimError as exc:
         error = exc
+    except interrupt.Interrupted:
+        pass                             # a stop signal during the setup: STATE.signum says it
     finally:
         if alg is not None:
             try:
@@ -423,11 +536,14 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
                 pass
         run.close(error)
         shutil.rmtree(tmp, ignore_errors=True)
+        interrupt.unregister_temp(tmp)
     setup_time = _time.perf_counter() - t_wall0 - loop_time
     t_end = ex.start + run.n_done * ex.step
     sim_time = t_end - ex.start
+    signum = interrupt.requested()
+    status = "interrupted" if signum is not None else "failed" if error is not None else "ok"
     result = RunResult(
-        status="failed" if error is not None else "ok", error=error, t_end=t_end,
+        status=status, error=error, t_end=t_end,
         sim_time=sim_time, wall_time=loop_time,
         rtf=sim_time / loop_time if loop_time > 0 else math.inf,
         steps=run.n_done, setup_time=setup_time,
@@ -437,10 +553,15 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.recorders else None,
         energy_csv=run.out / "energy.csv" if run.recorders else None,
-        algorithm=alg.name if alg else "")
+        algorithm=alg.name if alg else "", signal=signum)
     if options.write_summary:
-        run.out.mkdir(parents=True, exist_ok=True)
-        result.summary_json = run.out / "summary.json"
-        with open(result.summary_json, "w") as f:
-            json.dump(result.summary(system), f, indent=2)
+        path = run.out / "summary.json"
+        try:
+            _write_summary(path, result.summary(system))
+            result.summary_json = path
+        except OSError as exc:
+            if result.error is None:
+                result.error = RecordingError(path, t_end, exc.strerror or str(exc))
+            if result.status == "ok":
+                result.status = "failed"
     return result

@@ -58,6 +58,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
 from cosim.engine.errors import ConfigurationError
+from cosim.engine.outlock import FolderLock
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_topology, model_description,
                        number_or_text, resolve_topology)
@@ -93,6 +94,9 @@ class SweepSpec:
         ``sweep.csv`` goes here; per-point run folders under ``out_dir/"points"/ID``.
     stop, step : float, optional
         Override ``experiment.stop`` / ``experiment.step`` (s).
+    max_steps : int, optional
+        Most base steps a point may take (default
+        :data:`cosim.engine.structure.topology.MAX_STEPS`).
     algorithm : str, optional
         Override the master algorithm.
     sets : tuple of str
@@ -126,6 +130,7 @@ class SweepSpec:
     keep_runs: bool = False
     workers: int | None = None
     scheduler: str | None = None
+    max_steps: int | None = None
 
 
 @dataclass
@@ -323,7 +328,7 @@ def _preflight(spec: SweepSpec) -> System:
     if problems:
         raise TopologyError(problems)
     system = load_topology(spec.topology, stop=spec.stop, step=spec.step,
-                           algorithm=spec.algorithm, sets=list(spec.sets))
+                           algorithm=spec.algorithm, sets=list(spec.sets), max_steps=spec.max_steps)
     problems = _check_names(system, spec.grid)
     if problems:
         raise TopologyError(problems)
@@ -368,12 +373,16 @@ def _extracted_dir(fmu: Path) -> Path:
     st = p.stat()
     key = (str(p), st.st_mtime_ns, st.st_size)
     if key not in _EXTRACTED:
-        from fmpy import extract
+        from cosim.engine import archive, interrupt
         if not _EXTRACT_ROOT:
             _EXTRACT_ROOT.append(Path(tempfile.mkdtemp(prefix="cosim_sweep_fmus_")))
             atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
+            interrupt.register_temp(_EXTRACT_ROOT[0])
         target = _EXTRACT_ROOT[0] / f"{len(_EXTRACTED)}_{p.stem}"
-        _EXTRACTED[key] = Path(extract(str(p), unzipdir=str(target)))
+        try:
+            _EXTRACTED[key] = archive.extract(p, target)
+        except archive.ArchiveError as exc:
+            raise ConfigurationError(str(exc)) from None
     return _EXTRACTED[key]
 
 
@@ -455,7 +464,7 @@ def run_point(spec: SweepSpec, point: dict) -> dict:
 def _simulate_point(spec: SweepSpec, point: dict, run_dir: Path) -> dict:
     from cosim.engine.execution import RunOptions, simulate
     system = load_topology(spec.topology, stop=spec.stop, step=spec.step, algorithm=spec.algorithm,
-                           sets=[*spec.sets, *_set_texts(point)])
+                           sets=[*spec.sets, *_set_texts(point)], max_steps=spec.max_steps)
     if run_dir.exists():
         shutil.rmtree(run_dir)
     # format_child=False: every core already runs a worker; a formatter process per file
@@ -685,6 +694,8 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
         name that is not a settable parameter (with a did-you-mean), a
         malformed grid, ``workers < 0``, an unreachable scheduler (10 s
         timeout), an output folder holding a sweep of other settings.
+    cosim.engine.outlock.FolderBusyError
+        Another live sweep writes the output folder.
 
     Notes
     -----
@@ -694,6 +705,11 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
     t0 = time.perf_counter()
     spec = _absolute(spec)
     _preflight(spec)
+    with FolderLock(spec.out_dir):       # one sweep per folder (cosim.engine.outlock)
+        return _run_sweep(spec, progress, client, t0)
+
+
+def _run_sweep(spec: SweepSpec, progress: bool, client, t0: float) -> SweepResult:
     _check_manifest(spec)
     points = grid_points(spec.grid)
     ids = [point_id(p) for p in points]

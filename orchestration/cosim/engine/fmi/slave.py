@@ -24,24 +24,42 @@ converted (round-half-even / nonzero) on the way.
 
 Any object with the same attributes and methods (see :class:`SlaveLike`) can
 stand in for an FMU, e.g. the pure-Python mock slaves of the tests.
+
+FMU log messages
+----------------
+Every message an FMU logs goes into its slave's :attr:`FMUSlave.log` (the
+last 50); a message at ``fmi2Warning`` or worse is also logged at once on the
+Python logger :data:`FMU_LOGGER` (``cosim.fmu``: WARNING for fmi2Warning,
+ERROR above) as ``component 'NAME' [fmi2Error]: text``, and an
+:class:`~cosim.engine.errors.FMUError` quotes the last warnings and errors
+(an FMU's reason for refusing, e.g. a parameter out of range). FMI 2.0 lets
+an FMU stay silent unless ``loggingOn`` is true at ``fmi2Instantiate``
+(PythonFMU's FMUs do), so the engine instantiates with ``loggingOn`` by
+default (:class:`cosim.engine.execution.RunOptions`).
 """
 
 from __future__ import annotations
 
 import ctypes
 import difflib
+import logging
 import shutil
+import tempfile
 from collections import deque
 from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p, c_char_p
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Protocol, Sequence
 
+from cosim.engine import archive, interrupt
 from cosim.engine.fmi import pythonfmu_runtime
-from cosim.engine.errors import ConfigurationError, FMUError
+from cosim.engine.errors import ConfigurationError, FMUError, status_name
 
 __all__ = ["VariableInfo", "SlaveLike", "FMI2Calls", "FMUSlave", "read_variables",
-           "open_slave", "coerce_start_value"]
+           "open_slave", "coerce_start_value", "FMU_LOGGER"]
+
+#: The logger that FMU messages at fmi2Warning or worse go to (module docstring).
+FMU_LOGGER = logging.getLogger("cosim.fmu")
 
 _OK_MAX = 1          # fmi2Warning: anything above is a failure
 _SETTABLE = {"parameter", "input"}
@@ -97,16 +115,32 @@ class SlaveLike(Protocol):
 
 
 # --------------------------------------------------------------------------- logging
-_LOGS: dict[int, deque] = {}
+_LOGS: dict[int, tuple[str, deque]] = {}
 _next_log_key = [1]
+_QUOTED = 3          # warnings/errors an FMUError quotes
 
 
 def _log_message(env, instance_name, status, category, message):  # pragma: no cover - C callback
     key = env or 0
     text = message.decode("utf-8", "replace") if message else ""
-    log = _LOGS.get(key)
-    if log is not None:
-        log.append((int(status), text))
+    entry = _LOGS.get(key)
+    if entry is None:
+        return
+    name, log = entry
+    status = int(status)
+    log.append((status, text))
+    if status >= 1:
+        try:
+            FMU_LOGGER.log(logging.WARNING if status == 1 else logging.ERROR,
+                           "component %r [%s]: %s", name, status_name(status), " ".join(text.split()))
+        except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
+            pass
+
+
+def quoted_log(log: deque) -> str:
+    """The FMU's last warnings and errors (else its last message) as one line, or ""."""
+    bad = [(st, text) for st, text in log if st >= 1][-_QUOTED:] or list(log)[-1:]
+    return " | ".join(f"[{status_name(st)}] {' '.join(text.split())}" for st, text in bad)
 
 
 def _make_callbacks(key: int):
@@ -151,9 +185,8 @@ class FMI2Calls:
 
     def fail(self, function: str, status: int, time: float | None = None) -> FMUError:
         """The :class:`FMUError` for a failed call (quotes the FMU's last log message)."""
-        msg = ""
-        if self.log:
-            msg = "last FMU log message: " + self.log[-1][1]
+        quoted = quoted_log(self.log)
+        msg = f"FMU log: {quoted}" if quoted else ""
         return FMUError(self.component, function, int(status),
                         self.time if time is None else time, msg)
 
@@ -270,7 +303,7 @@ class FMUSlave:
     """
 
     def __init__(self, name: str, fmu_path, unzip_dir=None):
-        from fmpy import read_model_description, extract
+        from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
         path = Path(fmu_path)
         if not path.exists():
@@ -291,11 +324,11 @@ class FMUSlave:
         #: The FMU is PythonFMU-made: it runs in this interpreter and takes the GIL itself.
         self.takes_gil = str(md.generationTool or "").startswith("PythonFMU")
         self._own_dir = unzip_dir is None
-        self.unzip_dir = Path(extract(str(path)) if unzip_dir is None else unzip_dir)
+        self.unzip_dir = Path(unzip_dir) if unzip_dir is not None else self._extract(name, path)
         self._log_key = _next_log_key[0]
         _next_log_key[0] += 1
         self.log: deque = deque(maxlen=50)
-        _LOGS[self._log_key] = self.log
+        _LOGS[self._log_key] = (name, self.log)
         try:
             fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self.unzip_dir),
                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
@@ -430,9 +463,22 @@ class FMUSlave:
             _LOGS.pop(self._log_key, None)
             self._cleanup_dir()
 
+    @staticmethod
+    def _extract(name: str, path: Path) -> Path:
+        """A private extracted copy (:mod:`cosim.engine.archive`: names checked, size capped)."""
+        folder = Path(tempfile.mkdtemp(prefix="cosim_fmu_"))
+        interrupt.register_temp(folder)
+        try:
+            return archive.extract(path, folder)
+        except archive.ArchiveError as exc:
+            shutil.rmtree(folder, ignore_errors=True)
+            interrupt.unregister_temp(folder)
+            raise ConfigurationError(f"component {name!r}: {exc}") from None
+
     def _cleanup_dir(self) -> None:
         if self._own_dir:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            interrupt.unregister_temp(self.unzip_dir)
 
     # ------------------------------------------------------------ hot path
     def bind(self, inputs: Sequence[str], u_index: Sequence[int], U,

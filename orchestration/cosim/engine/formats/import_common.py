@@ -32,7 +32,8 @@ from pathlib import Path
 from typing import Sequence
 
 from cosim.engine.structure.system import System
-from cosim.engine.structure.topology import Problem, TopologyError, did_you_mean, load_topology
+from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_topology,
+                                             parse_json)
 
 __all__ = ["Origin", "Draft", "ENERGY_SECTIONS", "ENERGY_SUFFIX", "energy_path_for",
            "read_energy_file", "resolve", "jsonpath"]
@@ -132,16 +133,12 @@ def read_energy_file(path: str | Path) -> dict:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise TopologyError([Problem("--energy", f"cannot read the energy file {str(p)!r}: "
-                                     f"{exc.strerror}", None,
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TopologyError([Problem("--energy", f"cannot read the energy file {str(p)[:200]!r}: "
+                                     f"{getattr(exc, 'strerror', None) or exc}", None,
                                      "give a JSON file with 'bonds', 'passivity' and "
                                      "'outputs' sections")]) from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise TopologyError([Problem("$", f"invalid JSON at line {exc.lineno}, column "
-                                     f"{exc.colno}: {exc.msg}", str(p))]) from None
+    doc = parse_json(text, str(p))
     if not isinstance(doc, dict):
         raise TopologyError([Problem("$", "an energy file is a JSON object with 'bonds', "
                                      f"'passivity' and 'outputs', got {type(doc).__name__}",
@@ -181,7 +178,7 @@ def _remap(problem: Problem, draft: Draft, energy_file: str | None) -> Problem:
 
 def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | None = None,
             step: float | None = None, algorithm: str | None = None,
-            sets: Sequence[str] = ()) -> System:
+            sets: Sequence[str] = (), max_steps: int | None = None) -> System:
     """Validate a draft like a topology.json and return the :class:`System`.
 
     Parameters
@@ -190,9 +187,9 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
     energy : path-like, optional
         The energy side file (``--energy``); default :func:`energy_path_for`
         of the input if that file exists.
-    stop, step, algorithm, sets
+    stop, step, algorithm, sets, max_steps
         As for :func:`cosim.engine.structure.topology.load_topology` (``--stop``, ``--step``,
-        ``--algorithm``, ``--set``); ``step`` rescales every component step
+        ``--algorithm``, ``--set``, ``--max-steps``); ``step`` rescales every component step
         (ratios kept) unless the file had no step at all.
 
     Raises
@@ -219,7 +216,7 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
         try:
             system = load_topology(tmp_file, stop=stop if draft.stop_from_file else None,
                                    step=step if draft.step_from_file else None,
-                                   algorithm=algorithm, sets=sets)
+                                   algorithm=algorithm, sets=sets, max_steps=max_steps)
         except TopologyError as exc:
             raise TopologyError([_remap(p, draft, energy_file) for p in exc.problems]) from None
     return replace(system, source=draft.file)

@@ -44,11 +44,11 @@ import math
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 from typing import Sequence
 from urllib.parse import unquote, urlparse
 
+from cosim.engine import archive, interrupt
 from cosim.engine.formats.import_common import Draft, Origin, jsonpath, resolve
 from cosim.engine.structure.system import System
 from cosim.engine.structure.topology import Problem, TopologyError
@@ -92,21 +92,25 @@ def _cleanup() -> None:
 atexit.register(_cleanup)
 
 
-def _extract(archive: Path) -> Path:
-    """Unzip an .ssp into a private temporary folder (removed at exit); refuse unsafe names."""
+def _extract(path: Path) -> Path:
+    """Unzip an .ssp into a private temporary folder (removed at exit), with the checks of
+    :mod:`cosim.engine.archive` (unsafe member names refused, expanded size capped)."""
     try:
-        zf = zipfile.ZipFile(archive)
-    except (OSError, zipfile.BadZipFile) as exc:
-        raise _fatal(archive, "$", f"cannot open the SSP archive: {exc}",
-                     "an .ssp file is a zip archive with SystemStructure.ssd at its root")
-    with zf:
-        for name in zf.namelist():
-            if name.startswith(("/", "\\")) or ".." in Path(name).parts:
-                raise _fatal(archive, name, "unsafe file name in the archive (absolute or "
-                             "with '..')")
-        folder = tempfile.mkdtemp(prefix="cosim_ssp_")
-        _EXTRACTED.append(folder)
-        zf.extractall(folder)
+        archive.check_archive(path)
+    except archive.ArchiveError as exc:
+        raise _fatal(path, exc.member or "$", f"the SSP archive is refused: {exc.reason}",
+                     f"set {archive.ENV_MAX_MB} to allow larger archives" if "MiB" in exc.reason
+                     else "an .ssp file is a zip archive with SystemStructure.ssd at its root")
+    folder = tempfile.mkdtemp(prefix="cosim_ssp_")
+    _EXTRACTED.append(folder)
+    interrupt.register_temp(folder)
+    try:
+        archive.extract(path, folder)
+    except archive.ArchiveError as exc:
+        raise _fatal(path, exc.member or "$", f"the SSP archive is refused: {exc.reason}")
+    except OSError as exc:
+        raise _fatal(path, "$", f"cannot extract the SSP archive into {folder}: "
+                     f"{exc.strerror or exc}", "free space in the temporary folder (TMPDIR)")
     return Path(folder)
 
 
@@ -432,7 +436,7 @@ def read_ssp(path: str | Path, *, stop: float | None = None,
 
 def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None = None,
              algorithm: str | None = None, sets: Sequence[str] = (),
-             energy: str | Path | None = None) -> System:
+             energy: str | Path | None = None, max_steps: int | None = None) -> System:
     """Read an SSP 1.0 system and validate it like a topology.json.
 
     Parameters
@@ -453,6 +457,8 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
     energy : path-like, optional
         Energy side file (bonds, passivity, outputs); default
         ``<name>.energy.json`` beside the input if it exists.
+    max_steps : int, optional
+        Most base steps (default :data:`cosim.engine.structure.topology.MAX_STEPS`).
 
     Returns
     -------
@@ -465,4 +471,5 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
         Every problem, naming the file and the element (XPath-like).
     """
     draft = read_ssp(path, stop=stop, step=step)
-    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets)
+    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets,
+                   max_steps=max_steps)

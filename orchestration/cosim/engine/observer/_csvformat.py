@@ -28,20 +28,32 @@ Child protocol: ``python -I -S _csvformat.py``: one formatter process serves
 any number of files. The parent writes frames ``<I stream, <B kind, <I n``
 followed by ``n`` payload bytes to the child's stdin:
 
-* kind 0, open: payload JSON ``{"path", "width", "plan"}``; the file (its
-  header already written) is opened for appending;
+* kind 0, open: payload JSON ``{"path", "width", "plan", "group"}``; the file
+  (its header already written) is opened for appending;
 * kind 1, rows: whole raw rows as native ``float64`` bytes; their text is
-  appended and the file flushed;
+  appended with ``write(2)`` calls (no buffer left behind);
 * kind 2, close: the file is closed and the child answers on its stdout with
-  ``<I stream, <I m`` and ``m`` bytes of error text (``m = 0``: the file is
-  complete).
+  ``<I stream, <i errno, <I m`` and ``m`` bytes of error text (``m = 0``: the
+  file is complete).
 
-At end of input the child closes what is open and exits 0.
+Whole lines, one last time: a chunk of rows that cannot be written whole
+(disk full) is cut off again (``ftruncate`` to the size before it), so a file
+only ever holds whole lines. The streams of one ``group`` (``results.csv`` and
+``energy.csv`` of a run, fed the same chunks in turn) then all stop at the
+chunk before the failed one: a stream that already took that chunk is cut
+back too, and every later chunk of the group is dropped. The failing
+stream's answer is sent at once (its close sends none), so the parent learns
+of the failure at its next hand-off; the others answer ``m = 0`` at close.
+
+The child ignores SIGINT and SIGTERM (a Ctrl-C reaches the whole process
+group): it writes what the parent sends until its stdin ends, then closes
+what is open and exits 0.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import struct
 import sys
 from array import array
@@ -110,20 +122,82 @@ def format_rows(values, width: int, plan=None) -> str:
 
 
 FRAME = struct.Struct("<IBI")
-ACK = struct.Struct("<II")
+ACK = struct.Struct("<IiI")
+
+
+def write_all(fd: int, data: bytes, size: int) -> int:
+    """Append ``data`` to ``fd`` (at ``size`` bytes) whole or not at all; the new size.
+
+    A failed or short write is undone (``ftruncate`` back to ``size``) and
+    its ``OSError`` raised, so the file never ends inside a line.
+    """
+    view, done = memoryview(data), 0
+    try:
+        while done < len(view):
+            n = os.write(fd, view[done:])
+            if n <= 0:
+                raise OSError(28, os.strerror(28))          # ENOSPC: nothing more fits
+            done += n
+    except OSError:
+        try:
+            os.ftruncate(fd, size)
+        except OSError:  # pragma: no cover - shrinking a regular file does not fail
+            pass
+        raise
+    return size + done
 
 
 class _File:
-    """One open output of the child: file, raw width, compiled plan."""
+    """One open output of the child: file, raw width, compiled plan, group."""
 
     def __init__(self, spec: dict):
         self.width = int(spec["width"])
         self.plan = compile_plan(spec.get("plan"))
-        self.out = open(spec["path"], "a", newline="")
+        self.group = spec.get("group")
+        self.fd = os.open(spec["path"], os.O_WRONLY | os.O_APPEND)
+        self.size = os.fstat(self.fd).st_size
+        self.start = self.size           # size before the last chunk written
+        self.chunks = 0                  # chunks written whole
+        self.last_t = None               # time of the last row in the file
+        self.failed = False              # this stream's group stopped writing
+        self.answered = False            # the close answer was sent already
 
     def rows(self, data: bytes) -> None:
-        self.out.write(format_rows(array("d", data), self.width, self.plan))
-        self.out.flush()
+        values = array("d", data)
+        text = format_rows(values, self.width, self.plan).encode()
+        size = write_all(self.fd, text, self.size)
+        self.start, self.size = self.size, size
+        self.chunks += 1
+        if values:
+            self.last_t = values[len(values) - self.width]
+
+    def cut_last(self) -> None:
+        """Remove the last chunk again (its group could not write the same chunk)."""
+        os.ftruncate(self.fd, self.start)
+        self.size = self.start
+        self.chunks -= 1
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def _answer(stdout, sid: int, errno: int, text: bytes) -> None:
+    stdout.write(ACK.pack(sid, errno, len(text)) + text)
+    stdout.flush()
+
+
+def _fail(files: dict, sid: int, exc: OSError, stdout) -> None:
+    """Stream ``sid`` could not write a chunk: stop its group there and answer at once."""
+    bad = files[sid]
+    for other in files.values():
+        if other is not bad and other.group is not None and other.group == bad.group:
+            if other.chunks > bad.chunks and not other.failed:
+                other.cut_last()
+            other.failed = True
+    bad.failed = bad.answered = True
+    kept = "no row" if bad.last_t is None else f"the row at t = {bad.last_t:.15g} s"
+    text = f"{exc.strerror or exc}; the file ends with {kept}"
+    _answer(stdout, sid, exc.errno or 5, text.encode())
 
 
 def _read(stream, n: int) -> bytes:
@@ -150,21 +224,32 @@ def _serve() -> int:
         if kind == 0:
             files[sid] = _File(json.loads(payload))
         elif kind == 1:
-            files[sid].rows(payload)
-        else:
-            error = b""
+            f = files[sid]
+            if f.failed:
+                continue                 # its group stopped at a failed chunk
             try:
-                files.pop(sid).out.close()
+                f.rows(payload)
+            except OSError as exc:
+                _fail(files, sid, exc, stdout)
+        else:
+            errno, error = 0, b""
+            f = files.pop(sid, None)
+            try:
+                if f is None:
+                    raise KeyError(f"stream {sid} is not open")
+                f.close()
             except (KeyError, OSError) as exc:
-                error = repr(exc).encode()
-            stdout.write(ACK.pack(sid, len(error)) + error)
-            stdout.flush()
+                errno, error = getattr(exc, "errno", None) or 5, repr(exc).encode()
+            if f is None or not f.answered:
+                _answer(stdout, sid, errno, error)
     for f in files.values():
-        f.out.close()
+        f.close()
     return 0
 
 
 if __name__ == "__main__":  # pragma: no cover - exercised through cosim.engine.observer.csvstream
+    for _sig in (signal.SIGINT, signal.SIGTERM):   # the parent decides when to stop
+        signal.signal(_sig, signal.SIG_IGN)
     code = _serve()
     sys.stdout.flush()
     os._exit(code)          # every file is closed: skip the interpreter's teardown

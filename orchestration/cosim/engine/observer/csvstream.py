@@ -16,14 +16,28 @@ time after the previous hand-off, when 32 KiB are buffered, and at
 before a failure is lost. Only if this process is killed outright (a segfault
 inside an FMU) can the rows since the last hand-off be missing. ``flush_interval = 0`` writes and flushes every row inline: the old,
 slower, crash-proof behaviour.
+
+Whole lines
+-----------
+Every chunk of rows goes to the file in ``write(2)`` calls of its whole
+text; a chunk that does not fit (disk full, file too large) is cut off again
+(``ftruncate`` back to the size before it), here and in the formatter, so a
+file never ends inside a line. The streams fed by one :class:`RowBlock`
+(``results.csv`` and ``energy.csv``) stop at the same chunk: when one cannot
+take a chunk, a stream that already took it is cut back and the block hands
+on nothing more, so both files end at the same row. The error (an
+``OSError`` naming the file, raised by the next hand-off or by
+:meth:`CSVStream.close`) ends the run.
 """
 
 from __future__ import annotations
 
 import abc
 import errno
+import itertools
 import json
 import os
+import select
 import subprocess
 import sys
 from time import perf_counter
@@ -31,14 +45,32 @@ from array import array
 from pathlib import Path
 from typing import Sequence
 
-from cosim.engine.observer._csvformat import ACK, FRAME, compile_plan, format_rows
+from cosim.engine.observer._csvformat import ACK, FRAME, compile_plan, format_rows, write_all
 
-__all__ = ["CSVStream", "InlineCSVStream", "ChildCSVStream", "RowBlock", "open_csv_stream"]
+__all__ = ["CSVStream", "InlineCSVStream", "ChildCSVStream", "ChildFileError", "RowBlock",
+           "open_csv_stream", "new_group"]
 
 _CHILD_SCRIPT = Path(__file__).with_name("_csvformat.py")
 _writev = getattr(os, "writev", None)       # POSIX; elsewhere one write per part
 _BATCH_VALUES = 4096       # values (32 KiB) that make a batch whatever the clock says
 _PIPE_BYTES = 1 << 20      # pipe buffer asked for, so the parent never waits on the child
+_GROUPS = itertools.count(1)
+
+
+def new_group() -> int:
+    """A fresh group number for streams that must end at the same row (:class:`RowBlock`)."""
+    return next(_GROUPS)
+
+
+def _write_header(path: Path, text: str) -> None:
+    """Create (truncate) ``path`` holding the header line, whole or empty."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o666)
+    try:
+        write_all(fd, text.encode(), 0)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+    finally:
+        os.close(fd)
 
 
 class CSVStream(abc.ABC):
@@ -56,10 +88,14 @@ class CSVStream(abc.ABC):
         Raw rows of ``width`` doubles and the column plan that turns them into
         the ``len(header) - 1`` columns after the time (:mod:`cosim.engine.observer._csvformat`);
         default: the rows are the columns.
+    group : int, optional
+        Streams of one group (:func:`new_group`) end at the same row when one
+        of them fails (module docstring).
     """
 
     def __init__(self, path: Path, header: Sequence[str], flush_interval: float,
-                 width: int | None = None, plan: Sequence | None = None):
+                 width: int | None = None, plan: Sequence | None = None,
+                 group: int | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.ncols = len(header)
@@ -71,8 +107,9 @@ class CSVStream(abc.ABC):
                              f"header {self.ncols - 1} after the time")
         self._plan_fn = compile_plan(self.plan)
         self.flush_interval = float(flush_interval)
+        self.group = group
         self.rows = 0
-        self.path.write_text(",".join(header) + "\n")
+        _write_header(self.path, ",".join(header) + "\n")
         self._buf = array("d")
         self._batch = _BATCH_VALUES
         self._t_flush = perf_counter()
@@ -114,11 +151,18 @@ class CSVStream(abc.ABC):
             try:
                 self._emit(buf)
             except OSError as exc:
+                if isinstance(exc, ChildFileError) or exc.filename:
+                    raise
                 raise OSError(exc.errno, exc.strerror or str(exc), str(self.path)) from exc
 
     @abc.abstractmethod
     def _emit(self, values: array) -> None:
         """Send whole rows on (to the file or the formatter)."""
+
+    def cut_last(self) -> None:
+        """Take the last chunk handed on out of the file again, if this stream can
+        (another stream of its group could not write it); the formatter does it
+        for its own streams."""
 
     def end_writing(self) -> None:
         """Flush and say no more rows come (the formatter goes on meanwhile); idempotent.
@@ -147,16 +191,35 @@ class InlineCSVStream(CSVStream):
     """Formats in this process (module docstring)."""
 
     def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1,
-                 width: int | None = None, plan: Sequence | None = None):
-        super().__init__(path, header, flush_interval, width, plan)
-        self._file = open(self.path, "a", newline="")
+                 width: int | None = None, plan: Sequence | None = None,
+                 group: int | None = None):
+        super().__init__(path, header, flush_interval, width, plan, group)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC)
+        self._size = self._start = os.fstat(self._fd).st_size
+        self._last_t = self._prev_t = None      # time of the file's last row, and before it
 
     def _emit(self, values: array) -> None:
-        self._file.write(format_rows(values, self.width, self._plan_fn))
-        self._file.flush()
+        text = format_rows(values, self.width, self._plan_fn).encode()
+        try:
+            size = write_all(self._fd, text, self._size)      # whole, or undone and raised
+        except OSError as exc:
+            kept = "no row" if self._last_t is None else f"the row at t = {self._last_t:.15g} s"
+            raise OSError(exc.errno, f"{exc.strerror}; the file ends with {kept}",
+                          str(self.path)) from None
+        self._start, self._size = self._size, size
+        if values:
+            self._prev_t, self._last_t = self._last_t, values[len(values) - self.width]
+
+    def cut_last(self) -> None:
+        if self._fd is not None and self._start < self._size:
+            os.ftruncate(self._fd, self._start)
+            self._size = self._start
+            self._last_t = self._prev_t
 
     def _end(self) -> None:
-        self._file.close()
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)
 
 
 class _Formatter:
@@ -176,9 +239,11 @@ class _Formatter:
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE)
         self.fd = self.proc.stdin.fileno()
+        self.out_fd = self.proc.stdout.fileno()     # read raw (select must see every byte)
         _widen_pipe(self.fd)
         self.next_id = 1
-        self.acks: dict[int, bytes] = {}
+        self.acks: dict[int, tuple[int, bytes]] = {}
+        self._inbuf = bytearray()
 
     @classmethod
     def get(cls) -> "_Formatter":
@@ -201,15 +266,45 @@ class _Formatter:
         except OSError:              # a broken pipe, or its end already closed
             raise OSError(errno.EPIPE, self.error()) from None
 
-    def wait_closed(self, sid: int) -> bytes:
-        """Block until the child confirms stream ``sid`` closed; its error text (b"" if none)."""
-        out = self.proc.stdout
+    def _parse(self) -> None:
+        """Move every complete answer in the input buffer into :attr:`acks`."""
+        buf = self._inbuf
+        while len(buf) >= ACK.size:
+            sid, code, n = ACK.unpack_from(buf)
+            if len(buf) < ACK.size + n:
+                return
+            self.acks[sid] = (code, bytes(buf[ACK.size:ACK.size + n]))
+            del buf[:ACK.size + n]
+
+    def _read_some(self) -> bool:
+        """Read what the child wrote (blocking); False at its end of output."""
+        try:
+            data = os.read(self.out_fd, 65536)
+        except OSError:
+            return False
+        self._inbuf += data
+        self._parse()
+        return bool(data)
+
+    def poll(self) -> None:
+        """Take in, without waiting, the answers the child sent so far (an early failure)."""
+        try:
+            while select.select([self.out_fd], [], [], 0)[0]:
+                if not self._read_some():
+                    return
+        except (OSError, ValueError):  # pragma: no cover - a closed pipe: the next send says it
+            pass
+
+    def failure(self, sid: int) -> tuple[int, bytes] | None:
+        """The child's early answer for stream ``sid`` (a chunk it could not write), or None."""
+        got = self.acks.get(sid)
+        return got if got is not None and got[1] else None
+
+    def wait_closed(self, sid: int) -> tuple[int, bytes]:
+        """Block until the child confirms stream ``sid`` closed; (errno, error text), b"" if none."""
         while sid not in self.acks:
-            head = out.read(ACK.size)
-            if len(head) < ACK.size:
+            if not self._read_some():
                 raise OSError(errno.EIO, self.error())
-            got, n = ACK.unpack(head)
-            self.acks[got] = out.read(n)
         return self.acks.pop(sid)
 
     def error(self) -> str:
@@ -231,14 +326,16 @@ class ChildCSVStream(CSVStream):
     """
 
     def __init__(self, path: Path, header: Sequence[str], flush_interval: float = 0.1,
-                 width: int | None = None, plan: Sequence | None = None):
-        super().__init__(path, header, flush_interval, width, plan)
+                 width: int | None = None, plan: Sequence | None = None,
+                 group: int | None = None):
+        super().__init__(path, header, flush_interval, width, plan, group)
         self._formatter = _Formatter.get()
         self._id = self._formatter.next_id
         self._formatter.next_id += 1
-        spec = {"path": str(self.path), "width": self.width, "plan": self.plan}
+        spec = {"path": str(self.path), "width": self.width, "plan": self.plan, "group": group}
         self._call(0, json.dumps(spec).encode())
         self._waiting = False
+        self._reported = False      # the child's failure was raised already
 
     def _call(self, kind: int, payload) -> None:
         try:
@@ -247,6 +344,14 @@ class ChildCSVStream(CSVStream):
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
 
     def _emit(self, values: array) -> None:
+        if self._reported:
+            return                   # the child drops this stream's rows since its failure
+        f = self._formatter
+        f.poll()
+        failed = f.failure(self._id)
+        if failed is not None:
+            self._reported = True
+            raise ChildFileError(failed[0], failed[1].decode(errors="replace"), str(self.path))
         self._call(1, values)
 
     def _end(self) -> None:
@@ -258,11 +363,16 @@ class ChildCSVStream(CSVStream):
             return
         self._waiting = False
         try:
-            error = self._formatter.wait_closed(self._id)
+            code, error = self._formatter.wait_closed(self._id)
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
-        if error:
-            raise OSError(errno.EIO, error.decode(errors="replace"), str(self.path))
+        if error and not self._reported:
+            self._reported = True
+            raise ChildFileError(code or errno.EIO, error.decode(errors="replace"), str(self.path))
+
+
+class ChildFileError(OSError):
+    """The formatter could not write this stream's file (its own error, e.g. disk full)."""
 
 
 class RowBlock:
@@ -311,16 +421,22 @@ class RowBlock:
         width = self.width
         state = {"k": 0, "t": perf_counter()}     # k: doubles used; t: last hand-off
         self._state, self._view = state, B
+        self.failed: OSError | None = None        # a stream could not take a chunk
 
         def hand_on(k: int) -> None:
             state["k"] = 0
-            self.rows += k // width
+            if self.failed is not None:
+                return                             # the files end at the failed chunk
             chunk = B[:8 * k]
-            for st in self.streams:
+            for j, st in enumerate(self.streams):
                 try:
                     st.write_raw(chunk)
                 except OSError as exc:
-                    raise self._blame(st, exc) from exc
+                    for done in self.streams[:j]:  # same last row in every file
+                        done.cut_last()
+                    self.failed = self._blame(st, exc)
+                    raise self.failed from exc
+            self.rows += k // width
 
         self._hand_on = hand_on
         # one generated function: the spans are constants (module docstring of _csvformat:
@@ -358,6 +474,8 @@ class RowBlock:
         fails, and that is reported on the block's first file (its rows went first)."""
         first = self.streams[0]
         shared = getattr(stream, "_formatter", None)
+        if isinstance(exc, ChildFileError):
+            return exc                  # that file's own error, not the formatter's
         if stream is not first and shared is not None and shared is getattr(first, "_formatter", None):
             return OSError(exc.errno, exc.strerror, str(first.path))
         return exc
@@ -381,12 +499,12 @@ def _widen_pipe(fd: int) -> None:
 
 def open_csv_stream(path: Path, header: Sequence[str], *, child: bool | None = None,
                     flush_interval: float = 0.1, width: int | None = None,
-                    plan: Sequence | None = None) -> CSVStream:
+                    plan: Sequence | None = None, group: int | None = None) -> CSVStream:
     """A :class:`ChildCSVStream` or an :class:`InlineCSVStream`.
 
     Parameters
     ----------
-    path, header, width, plan
+    path, header, width, plan, group
         As :class:`CSVStream`.
     child : bool, optional
         Format in a child process; default: when this machine has more than
@@ -397,5 +515,5 @@ def open_csv_stream(path: Path, header: Sequence[str], *, child: bool | None = N
     if child is None:
         child = flush_interval > 0.0 and (os.cpu_count() or 1) > 1
     if child and flush_interval > 0.0:
-        return ChildCSVStream(path, header, flush_interval, width, plan)
-    return InlineCSVStream(path, header, flush_interval, width, plan)
+        return ChildCSVStream(path, header, flush_interval, width, plan, group)
+    return InlineCSVStream(path, header, flush_interval, width, plan, group)

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Sequence
 
 from cosim.engine.observer.books import EnergyBooks
-from cosim.engine.observer.csvstream import RowBlock, open_csv_stream
+from cosim.engine.observer.csvstream import RowBlock, new_group, open_csv_stream
 from cosim.engine.structure.system import VarRef
 
 __all__ = ["Observer", "EnergyBooks", "BlockRecording"]
@@ -74,7 +74,7 @@ class BlockRecording(Observer):
         width = 1 + ny + books.n_recorded
         results = ["time"] + [str(v) for v in variables]
         energy = ["time"] + books.columns()
-        opts = dict(child=child, flush_interval=flush_interval, width=width)
+        opts = dict(child=child, flush_interval=flush_interval, width=width, group=new_group())
         self._streams = (
             open_csv_stream(self.path, results, **opts,
                             plan=[["v", 1 + bus.y_slot[v]] for v in variables]),

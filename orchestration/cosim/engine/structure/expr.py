@@ -20,6 +20,12 @@ literals, attribute access on anything but a name ...) is rejected with an
 :class:`ExpressionError` that names the offending token. Arithmetic is done in
 floating point; overflow, division by zero and complex results are errors.
 
+Size bounds: at most :data:`MAX_LENGTH` characters and :data:`MAX_DEPTH`
+levels of nesting (operators and parentheses), and every literal must be a
+finite double (``1e999`` or a 400-digit integer is refused). Whatever goes
+wrong -- the parser's own limits, a recursion or overflow -- surfaces as an
+:class:`ExpressionError`, never as another exception.
+
 Examples
 --------
 >>> e = parse("2 * joint.f_c2 * compensator.delta_c2")
@@ -39,10 +45,12 @@ from typing import Callable
 
 from cosim.engine.structure.system import VarRef
 
-__all__ = ["Expression", "ExpressionError", "parse", "evaluate", "MAX_LENGTH"]
+__all__ = ["Expression", "ExpressionError", "parse", "evaluate", "MAX_LENGTH", "MAX_DEPTH"]
 
 #: Longest accepted expression text (characters); longer text is rejected.
 MAX_LENGTH = 1000
+#: Deepest accepted nesting of operators and parentheses (``-(-(-1))`` is 3 deep).
+MAX_DEPTH = 64
 
 _BINARY: dict[type, Callable[[float, float], float]] = {
     ast.Add: operator.add,
@@ -85,9 +93,14 @@ class ExpressionError(ValueError):
         self.token = token
         self.column = column
         where = f" at column {column + 1}" if column is not None else ""
-        tok = f": {token!r}" if token is not None else ""
-        super().__init__(f"{message}{where}{tok} (in expression {text!r})")
+        tok = f": {_short(token)!r}" if token is not None else ""
+        super().__init__(f"{message}{where}{tok} (in expression {_short(text)!r})")
         self.reason = message
+
+
+def _short(text: str, keep: int = 60) -> str:
+    """``text``, cut to its first ``keep`` characters plus the length when longer."""
+    return text if len(text) <= keep + 20 else f"{text[:keep]}... ({len(text)} characters)"
 
 
 @dataclass(frozen=True)
@@ -124,7 +137,11 @@ class Expression:
             On division by zero, overflow, a complex result, or a non-numeric
             value returned by ``lookup``.
         """
-        return _Evaluator(self.text, lookup).visit(self._tree.body)
+        try:
+            return _Evaluator(self.text, lookup).visit(self._tree.body)
+        except (ArithmeticError, RecursionError, MemoryError) as exc:   # bounded by parse()
+            raise ExpressionError(f"arithmetic error ({exc or type(exc).__name__})",
+                                  self.text) from None
 
     def __str__(self) -> str:
         return self.text
@@ -142,7 +159,7 @@ def parse(text: str) -> Expression:
     if not isinstance(text, str):
         raise ExpressionError(f"expected a string, got {type(text).__name__}", repr(text))
     if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"longer than {MAX_LENGTH} characters", text[:40] + "...")
+        raise ExpressionError(f"longer than {MAX_LENGTH} characters", text)
     text = text.strip()
     if not text:
         raise ExpressionError("empty expression", text)
@@ -150,6 +167,12 @@ def parse(text: str) -> Expression:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
         raise _syntax_error(text, exc) from None
+    except (RecursionError, MemoryError):      # the parser's own depth limits
+        raise ExpressionError(f"nested deeper than {MAX_DEPTH} levels", text) from None
+    except (ValueError, OverflowError) as exc:   # e.g. a NUL character
+        raise ExpressionError(f"cannot parse ({exc})", text) from None
+    if _depth(tree.body) > MAX_DEPTH:
+        raise ExpressionError(f"nested deeper than {MAX_DEPTH} levels", text)
     variables: set[VarRef] = set()
     _check(tree.body, text, variables)
     return Expression(text, frozenset(variables), tree)
@@ -158,6 +181,19 @@ def parse(text: str) -> Expression:
 def evaluate(text: str, lookup: Callable[[VarRef], float]) -> float:
     """``parse(text).evaluate(lookup)``."""
     return parse(text).evaluate(lookup)
+
+
+def _depth(root: ast.AST) -> int:
+    """Nesting depth of a tree (iterative: any tree the parser made is measured)."""
+    deepest, todo = 0, [(root, 1)]
+    while todo:
+        node, d = todo.pop()
+        deepest = max(deepest, d)
+        if deepest > MAX_DEPTH:
+            break
+        todo.extend((child, d + 1) for child in ast.iter_child_nodes(node)
+                    if not isinstance(child, (ast.operator, ast.unaryop, ast.expr_context)))
+    return deepest
 
 
 def _syntax_error(text: str, exc: SyntaxError) -> ExpressionError:
@@ -208,6 +244,12 @@ def _check(node: ast.AST, text: str, variables: set[VarRef]) -> None:
     elif isinstance(node, ast.Constant):
         if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
             raise _reject(node, text, "only numbers are allowed as constants")
+        try:
+            finite = math.isfinite(float(node.value))
+        except OverflowError:
+            finite = False
+        if not finite:
+            raise _reject(node, text, "the number is too large for a double (|x| < 1.8e308)")
     elif isinstance(node, ast.Attribute):
         ref = _varref(node)
         if ref is None:

@@ -14,6 +14,8 @@ step" in the engine: the topology loader reports its failures as problems,
 
 from __future__ import annotations
 
+import math
+
 from cosim.engine.errors import ConfigurationError
 
 __all__ = ["REL_TOL", "integer_multiple", "multiple", "time_grid", "step_multiples"]
@@ -27,8 +29,11 @@ def integer_multiple(value: float, base: float) -> int | None:
 
     Both in seconds, ``base > 0``. "Is" means ``|value/base - m| <= REL_TOL * max(1, m)``:
     a relative round-off of 1e-9 is forgiven (``0.003 / 0.001`` is ``3.0000000000000004``).
+    None too when the ratio is not finite (``1e308 / 1e-3``, a NaN).
     """
     ratio = value / base
+    if not math.isfinite(ratio):
+        return None
     m = round(ratio)
     return m if m >= 1 and abs(ratio - m) <= REL_TOL * max(1.0, m) else None
 
@@ -39,12 +44,16 @@ def multiple(value: float, base: float, what: str) -> int:
     Raises
     ------
     ConfigurationError
-        ``value`` (s) is not positive, or not an integer multiple of ``base`` (s).
+        ``value`` (s) is not a finite positive number, or not an integer multiple of
+        ``base`` (s).
     """
-    if not value > 0:
-        raise ConfigurationError(f"{what} = {value!r} s must be positive")
+    if not (value > 0 and math.isfinite(value)):
+        raise ConfigurationError(f"{what} = {value!r} s must be a finite positive number")
     m = integer_multiple(value, base)
     if m is None:
+        if not math.isfinite(value / base):
+            raise ConfigurationError(f"{what} = {value!r} s is more than 1e308 base steps of "
+                                     f"{base!r} s")
         near = max(round(value / base), 1) * base
         raise ConfigurationError(f"{what} = {value!r} s is not an integer multiple of the base "
                                  f"step {base!r} s; use e.g. {near!r} s")
@@ -60,8 +69,8 @@ def time_grid(experiment) -> int:
         Non-positive step, ``stop <= start``, or a span not a multiple of the step.
     """
     h = experiment.step
-    if not h > 0:
-        raise ConfigurationError(f"experiment.step = {h!r} s must be positive")
+    if not (h > 0 and math.isfinite(h)):
+        raise ConfigurationError(f"experiment.step = {h!r} s must be a finite positive number")
     span = experiment.stop - experiment.start
     if not span > 0:
         raise ConfigurationError(f"experiment.stop ({experiment.stop!r} s) must be after "

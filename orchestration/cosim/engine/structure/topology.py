@@ -13,14 +13,19 @@ did-you-mean suggestion):
 * parameters (in the file or from ``--set comp.var=value``): unknown
   variable, a variable that is not a parameter, wrong value type, value
   outside the declared ``min``/``max``;
-* experiment: ``stop <= start``, non-positive steps, a component step that is
-  not an integer multiple of the base step (the smallest component step), an
-  output interval that is not a multiple of it, unknown algorithm;
+* experiment: ``stop <= start``, non-finite or non-positive times and steps
+  (``NaN``, ``Infinity``, ``--stop inf``), a component step that is not an
+  integer multiple of the base step (the smallest component step), an output
+  interval that is not a multiple of it, more base steps than
+  :data:`MAX_STEPS` (``--max-steps N`` raises the bound), unknown algorithm;
 * connections: unknown component or variable, a ``from`` that is not an
   output, a ``to`` that is not an input, an input fed twice, type mismatch,
   declared unit mismatch;
 * bonds, passivity ports, ``e0`` expressions and recorded outputs: unknown
-  variables, non-Real variables, expressions that do not parse.
+  variables, non-Real variables, expressions that do not parse or whose
+  constant value cannot be computed (``1/0``, ``9**9**9``);
+* FMU archives: unsafe member names and expanded sizes above the cap
+  (:mod:`cosim.engine.archive`).
 
 Time handling (libcosim style): ``experiment.step`` is the default
 communication step of every component; a component may set its own ``step``.
@@ -41,18 +46,24 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from cosim.engine import archive
 from cosim.engine.algorithm.algorithms import ALGORITHMS
 from cosim.engine.catalog import catalog
 from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
-from cosim.engine.structure.timegrid import integer_multiple
+from cosim.engine.structure.timegrid import REL_TOL, integer_multiple
 
 __all__ = ["Problem", "TopologyError", "load_topology", "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
-           "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text"]
+           "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text", "MAX_STEPS", "MAX_JSON_DEPTH",
+           "parse_json"]
 
 SCHEMA_VERSION_URI = "https://json-schema.org/draft/2020-12/schema"
+#: Most base steps a run may have unless ``max_steps`` (``--max-steps N``) allows more:
+#: 1e8 steps of a six-FMU system take about an hour and write about 30 GB of CSV.
+MAX_STEPS = 10**8
+_INT32 = (-2**31, 2**31 - 1)   # the range of an FMI 2.0 Integer (fmi2Integer is a C int)
 
 
 # --------------------------------------------------------------------------- problems
@@ -115,8 +126,12 @@ def resolve_topology(name_or_path: str | Path) -> Path:
         When neither exists, with a did-you-mean among the shipped names.
     """
     path = Path(name_or_path)
-    if path.is_file():
-        return path
+    try:
+        if path.is_file():
+            return path
+    except OSError as exc:     # a name longer than the file system allows, a loop, ...
+        raise TopologyError([Problem("$", f"cannot use this path: {exc.strerror}",
+                                     _short_path(name_or_path))]) from None
     shipped = shipped_topologies()
     stem = path.name[:-5] if path.name.endswith(".json") else path.name
     if str(path.parent) in ("", ".") and stem in shipped:
@@ -152,6 +167,31 @@ def did_you_mean(word: str, candidates: Iterable[str], prefix: str = "") -> str 
     if not close:
         return None
     return "did you mean " + " or ".join(f"{prefix}{c}" for c in close) + "?"
+
+
+def _short_path(path) -> str:
+    """A path for a message: long ones cut in the middle."""
+    text = str(path)
+    return text if len(text) <= 120 else f"{text[:60]}...{text[-40:]} ({len(text)} characters)"
+
+
+def _finite(x: Any) -> bool:
+    """A JSON number that is a finite double (not NaN, not +-Infinity, not a bool)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:          # an integer beyond the double range
+        return False
+
+
+def _multiples_hint(value: float, base: float) -> str | None:
+    """``use A or B``: the multiples of ``base`` around ``value`` (None when out of range)."""
+    ratio = value / base
+    if not (math.isfinite(ratio) and ratio < 1e15):
+        return None
+    n = max(1, math.floor(ratio))
+    return f"use {_fmt(n * base)} or {_fmt((n + 1) * base)}"
 
 
 def _fmt(x: float) -> str:
@@ -250,18 +290,54 @@ class _Context:
 
 
 # --------------------------------------------------------------------------- parsing
+#: Deepest nesting of JSON arrays and objects a topology or energy file may have.
+MAX_JSON_DEPTH = 32
+
+
+def parse_json(text: str, file: str) -> Any:
+    """The JSON document in ``text`` (read from ``file``).
+
+    Raises
+    ------
+    TopologyError
+        Invalid JSON (line and column), a number beyond the parser's limits,
+        or nesting deeper than :data:`MAX_JSON_DEPTH`.
+    """
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        lines = text.splitlines()
+        line = lines[exc.lineno - 1] if 0 < exc.lineno <= len(lines) else ""
+        raise TopologyError([Problem(
+            "$", f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}", file,
+            f"near {line.strip()[:60]!r}" if line.strip() else None)]) from None
+    except (ValueError, RecursionError) as exc:   # a 5000-digit integer, 10^5 nested brackets
+        raise TopologyError([Problem("$", f"unreadable JSON: {str(exc)[:200] or 'nested too deeply'}",
+                                     file)]) from None
+    if _json_depth(doc) > MAX_JSON_DEPTH:
+        raise TopologyError([Problem("$", f"JSON nested deeper than {MAX_JSON_DEPTH} levels", file)])
+    return doc
+
+
+def _json_depth(doc: Any) -> int:
+    deepest, todo = 0, [(doc, 1)]
+    while todo and deepest <= MAX_JSON_DEPTH:
+        node, d = todo.pop()
+        if isinstance(node, (dict, list)):
+            deepest = max(deepest, d)
+            todo.extend((v, d + 1) for v in (node.values() if isinstance(node, dict) else node))
+    return deepest
+
+
 def _read_json(path: Path) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise TopologyError([Problem("$", f"cannot read topology file: {exc.strerror}", str(path))])
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        line = text.splitlines()[exc.lineno - 1] if 0 < exc.lineno <= len(text.splitlines()) else ""
-        raise TopologyError([Problem(
-            "$", f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}", str(path),
-            f"near {line.strip()[:60]!r}" if line.strip() else None)]) from None
+    except UnicodeDecodeError as exc:
+        raise TopologyError([Problem("$", f"not UTF-8 text ({exc.reason} at byte {exc.start})",
+                                     str(path))]) from None
+    doc = parse_json(text, str(path))
     if not isinstance(doc, dict):
         raise TopologyError([Problem("$", f"a topology is a JSON object, got {type(doc).__name__}",
                                      str(path))])
@@ -322,23 +398,38 @@ def _resolve_fmu(ctx: _Context, name: str, spec: str, path: str) -> Path | None:
     candidate = Path(spec)
     if not candidate.is_absolute():
         candidate = ctx.base_dir / candidate
-    if candidate.is_file():
-        return candidate
+    try:
+        if candidate.is_file():
+            return candidate
+    except (OSError, ValueError) as exc:     # a name too long for the file system, a NUL
+        ctx.add(path, f"component {name!r}: cannot use the FMU path "
+                f"{_short_path(spec)!r}: {getattr(exc, 'strerror', None) or exc}")
+        return None
     looks_like_name = candidate.suffix.lower() != ".fmu" and "/" not in spec and "\\" not in spec
     if looks_like_name:
         ctx.add(path, f"component {name!r}: {spec!r} is neither a built-in FMU nor an .fmu file",
                 did_you_mean(spec, names) or (f"built-in FMUs: {', '.join(names)}" if names else None))
     else:
-        ctx.add(path, f"component {name!r}: FMU file not found: {candidate}",
+        ctx.add(path, f"component {name!r}: FMU file not found: {_short_path(candidate)}",
                 "paths are relative to the topology file")
     return None
 
 
-def _load_fmu(ctx: _Context, name: str, fmu_path: Path, path: str) -> _FmuInfo | None:
+def _load_fmu(ctx: _Context, name: str, fmu_path: Path, path: str,
+              limit: int | None) -> _FmuInfo | None:
+    try:
+        archive.check_archive(fmu_path, limit)
+    except archive.ArchiveError as exc:
+        ctx.add(path, f"component {name!r}: the FMU is refused: {exc.reason}"
+                + (f" (member {exc.member!r})" if exc.member is not None else ""),
+                None if "MiB" in exc.reason
+                else "an FMU is a zip archive with relative '/'-separated member names")
+        return None
     try:
         md = model_description(fmu_path)
     except Exception as exc:
-        ctx.add(path, f"component {name!r}: cannot read the model description of {fmu_path}: {exc}")
+        ctx.add(path, f"component {name!r}: cannot read the model description of "
+                f"{_short_path(fmu_path)}: {exc}")
         return None
     if md.fmiVersion != "2.0":
         ctx.add(path, f"component {name!r}: {fmu_path.name} is FMI {md.fmiVersion}; "
@@ -352,13 +443,18 @@ def _load_fmu(ctx: _Context, name: str, fmu_path: Path, path: str) -> _FmuInfo |
 
 
 def _components(ctx: _Context) -> None:
+    try:
+        limit = archive.max_expanded_bytes()
+    except archive.ArchiveError as exc:
+        ctx.add(f"environment variable {archive.ENV_MAX_MB}", exc.reason, command_line=True)
+        limit = archive.DEFAULT_MAX_MB << 20
     for name, spec in ctx.components().items():
         if not isinstance(spec, dict) or not isinstance(spec.get("fmu"), str):
             ctx.fmus[name] = None
             continue
         path = _jsonpath(["components", name, "fmu"])
         fmu = _resolve_fmu(ctx, name, spec["fmu"], path)
-        ctx.fmus[name] = _load_fmu(ctx, name, fmu, path) if fmu else None
+        ctx.fmus[name] = _load_fmu(ctx, name, fmu, path, limit) if fmu else None
 
 
 # --------------------------------------------------------------------------- parameters
@@ -376,6 +472,8 @@ def _convert(var, value: Any, from_text: bool) -> tuple[Any, str | None]:
             value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
             return None, f"must be an integer (Integer), got {value!r}"
+        if not _INT32[0] <= value <= _INT32[1]:
+            return None, f"= {value} is outside the 32-bit range of an FMI Integer"
         return _bounded(var, value)
     if kind == "Boolean":
         if not isinstance(value, bool):
@@ -533,9 +631,19 @@ def _times(ctx: _Context, stop: float | None, step: float | None) -> _Times | No
         file_stop, stop_path = stop, "--stop"
     else:
         stop_path = "$.experiment.stop"
-    if step is not None and not (step > 0 and math.isfinite(step)):
-        ctx.add("--step", f"the step must be > 0 s, got {step!r}", command_line=True)
+    for value, where in ((start, "$.experiment.start"), (file_stop, stop_path),
+                         (file_step, "$.experiment.step")):
+        if not _finite(value):
+            ctx.add(where, f"{value!r} is not a finite number of seconds",
+                    "give a plain number (JSON has no NaN or Infinity)" if where[0] == "$"
+                    else None, command_line=where.startswith("--"))
+            ok = False
+    if step is not None and not (_finite(step) and step > 0):
+        ctx.add("--step", f"the step must be > 0 s and finite, got {step!r}",
+                command_line=True)
         ok = False
+    if not ok:
+        return None
     if file_step <= 0:
         ok = False  # schema reported it
     if not file_stop > start:
@@ -564,6 +672,10 @@ def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], fl
     for comp, spec in ctx.components().items():
         own = spec.get("step") if isinstance(spec, dict) else None
         if isinstance(own, (int, float)) and not isinstance(own, bool):
+            if not _finite(own) or not _finite(own * times.scale):
+                ctx.add(_jsonpath(["components", comp, "step"]),
+                        f"component {comp!r}: step {own!r} is not a finite number of seconds")
+                return None
             if own <= 0:
                 return None  # the schema reported it
             steps[comp] = own * times.scale
@@ -577,24 +689,41 @@ def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], fl
     bad = False
     for comp, h in steps.items():
         if integer_multiple(h, base) is None:
-            n = max(1, math.floor(h / base))
             ctx.add(paths[comp], f"component {comp!r}: step {_fmt(h)} s is not an integer multiple "
                     f"of the base step {_fmt(base)} s (the smallest component step)",
-                    f"use {_fmt(n * base)} or {_fmt((n + 1) * base)}")
+                    _multiples_hint(h, base))
             bad = True
     return (None if bad else (steps, base))
+
+
+def _step_count(ctx: _Context, times: _Times, base: float, max_steps: int | None,
+                stop_given: bool, step_given: bool) -> None:
+    """A problem when the run would take more than ``max_steps`` base steps."""
+    limit = MAX_STEPS if max_steps is None else max_steps
+    n = (times.stop - times.start) / base
+    if n <= limit * (1 + REL_TOL):
+        return
+    where = "--step" if step_given else "--stop" if stop_given else "$.experiment.stop"
+    count = f"{n:.3g}" if math.isfinite(n) else "more than 1e308"
+    ctx.add(where, f"the run would take {count} base steps of {_fmt(base)} s from "
+            f"{_fmt(times.start)} s to {_fmt(times.stop)} s, more than the {limit:.0f} allowed",
+            f"pass --max-steps {math.ceil(n)}" if math.isfinite(n) and n < 1e15
+            else "use a larger step or an earlier stop", command_line=where.startswith("--"))
 
 
 def _output_interval(ctx: _Context, times: _Times, base: float) -> float:
     out = ctx.doc.get("outputs") if isinstance(ctx.doc.get("outputs"), dict) else {}
     interval = out.get("interval")
+    if isinstance(interval, (int, float)) and not isinstance(interval, bool) \
+            and not _finite(interval):
+        ctx.add("$.outputs.interval", f"output interval {interval!r} is not a finite number "
+                "of seconds")
+        return base
     if not isinstance(interval, (int, float)) or isinstance(interval, bool) or interval <= 0:
         return times.default_step if integer_multiple(times.default_step, base) else base
     if integer_multiple(interval, base) is None:
-        n = max(1, math.floor(interval / base))
         ctx.add("$.outputs.interval", f"output interval {_fmt(interval)} s is not an integer "
-                f"multiple of the base step {_fmt(base)} s",
-                f"use {_fmt(n * base)} or {_fmt((n + 1) * base)}")
+                f"multiple of the base step {_fmt(base)} s", _multiples_hint(interval, base))
     return float(interval)
 
 
@@ -746,7 +875,13 @@ def _e0(ctx: _Context, value: Any, path: str):
     ok = all(ctx.variable(str(ref), path) is not None for ref in sorted(parsed.variables, key=str))
     if not ok:
         return None
-    return parsed.text if parsed.variables else parsed.evaluate(lambda ref: 0.0)
+    if parsed.variables:
+        return parsed.text
+    try:
+        return parsed.evaluate(lambda ref: 0.0)
+    except expr.ExpressionError as exc:
+        ctx.add(path, f"e0 cannot be computed: {exc}", "e0 is an energy in J: a finite number")
+        return None
 
 
 def _passivity(ctx: _Context) -> tuple[PassivitySpec, ...]:
@@ -786,7 +921,8 @@ def _outputs(ctx: _Context, interval: float) -> OutputSpec:
 
 # --------------------------------------------------------------------------- entry point
 def load_topology(path: str | Path, *, stop: float | None = None, step: float | None = None,
-                  algorithm: str | None = None, sets: Sequence[str] = ()) -> System:
+                  algorithm: str | None = None, sets: Sequence[str] = (),
+                  max_steps: int | None = None) -> System:
     """Read, validate and resolve a topology file.
 
     Parameters
@@ -802,6 +938,8 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     sets : sequence of str
         Parameter overrides ``"component.variable=value"``; the value is read as
         the variable's declared type (Real, Integer, Boolean, String, Enumeration).
+    max_steps : int, optional
+        Most base steps the run may take (default :data:`MAX_STEPS`).
 
     Returns
     -------
@@ -825,6 +963,8 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     times = _times(ctx, stop, step)
     algo = _algorithm(ctx, algorithm)
     steps = _component_steps(ctx, times) if times else None
+    if steps:
+        _step_count(ctx, times, steps[1], max_steps, stop is not None, step is not None)
     interval = _output_interval(ctx, times, steps[1]) if steps else None
     connections = _connections(ctx)
     bonds = _bonds(ctx)
