@@ -11,7 +11,7 @@ from typing import Sequence
 from cosim.exit_codes import EXIT_BAD_INPUT
 
 __all__ = ["err", "report_problems", "fmt", "table", "load_system", "add_overrides", "progress_wanted",
-           "default_topology", "output_problem", "check_outputs", "add_max_steps"]
+           "default_topology", "output_problem", "check_outputs", "add_max_steps", "input_problem"]
 
 
 def err(text: str) -> None:
@@ -58,7 +58,7 @@ def _short(path) -> str:
     return text if len(text) <= 120 else f"{text[:60]}...{text[-40:]} ({len(text)} characters)"
 
 
-def _input_problem(text: str, where: str):
+def input_problem(text: str, where: str):
     """A Problem when the input path ``text`` cannot even be looked at (too long, a NUL)."""
     from cosim.engine.structure.topology import Problem
     try:
@@ -83,6 +83,8 @@ def output_problem(path, option: str, folder: bool):
     from cosim.engine.structure.topology import Problem
     p = Path(path)
     want = "folder" if folder else "file"
+    if "\x00" in str(path):
+        return Problem(option, f"the {want} name {_short(path)!r} holds a NUL character")
     try:
         if p.exists():
             if folder != p.is_dir():
@@ -129,8 +131,8 @@ def load_system(args, topology: str):
               algorithm=getattr(args, "algorithm", None),
               sets=getattr(args, "set", None) or (), max_steps=getattr(args, "max_steps", None))
     energy = getattr(args, "energy", None)
-    bad = [p for p in (_input_problem(str(topology), "TOPOLOGY"),
-                       _input_problem(energy, "--energy") if energy is not None else None) if p]
+    bad = [p for p in (input_problem(str(topology), "TOPOLOGY"),
+                       input_problem(energy, "--energy") if energy is not None else None) if p]
     if bad:
         raise TopologyError(bad)
     if is_ssp(topology):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.cli.common import err, load_system, report_problems
+from cosim.cli.common import err, input_problem, load_system, report_problems
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 __all__ = ["add_parser", "command"]
@@ -16,6 +16,9 @@ def command(args) -> int:
     from cosim.engine.fmi.describe import describe_fmu
     from cosim.engine.structure.topology import TopologyError
     target = args.target
+    bad = input_problem(target, "FMU_OR_TOPOLOGY")
+    if bad is not None:
+        return report_problems(TopologyError([bad]))
     if target in catalog().fmu_names:
         print(describe_fmu(catalog().fmu_path(target)))
         return EXIT_OK

@@ -39,6 +39,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def command(args) -> int:
     """Run ``cosim export``; returns the exit code (0 done, 2 bad input)."""
+    from fmpy.model_description import ValidationError
     from cosim.engine.errors import ConfigurationError
     from cosim.engine.formats.export_osp import EccoConfiguration, export_osp
     from cosim.engine.structure.topology import TopologyError, load_topology
@@ -62,8 +63,8 @@ def command(args) -> int:
             path = export_osp(system, args.output, copy_fmus=not args.no_copy, ecco=ecco)
     except TopologyError as exc:
         return report_problems(exc)
-    except (ConfigurationError, ImportError, OSError) as exc:
-        err(f"error: {exc}")
+    except (ConfigurationError, ImportError, OSError, ValidationError) as exc:
+        err(f"error: {exc}")     # an FMU whose modelDescription.xml other tools would refuse
         return EXIT_BAD_INPUT
     print(path)
     return EXIT_OK

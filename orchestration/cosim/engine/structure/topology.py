@@ -760,6 +760,8 @@ def _connection(ctx: _Context, i: int, conn: dict, fed: dict[VarRef, int]) -> Co
     if target is None or not sources or any(s is None for s in sources):
         return None
     gain, offset = conn.get("gain", 1.0), conn.get("offset", 0.0)
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (gain, offset)):
+        return None                      # the schema reported it
     if not _compatible(ctx, base, sources, target, conn, gain, offset):
         return None
     return Connection(tuple(s[0] for s in sources), target[0], float(gain), float(offset))

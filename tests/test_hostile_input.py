@@ -1,0 +1,393 @@
+"""Hostile input: every bad input is exit 2 with a named location, never a traceback.
+
+Each case runs ``cosim.cli.main`` in this process on a small system of
+model-description-only FMUs (``test_topology.make_fmu``: the loader needs no
+binaries) and checks the exit code, that stderr names where the problem is
+(file and JSON path, the option, the archive member) and that nothing was
+written where the output should have gone. The fuzz tests (hypothesis) feed
+random topology documents, SSP/OSP files and command lines to ``main`` and
+fail on any exception escaping it (the in-process form of a traceback) or an
+exit code outside {0, 2, 3}.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from cosim.cli import main
+from cosim.engine import archive
+from cosim.engine.structure.topology import MAX_STEPS, TopologyError, load_topology
+
+from test_topology import MASS, SPRING, good_doc, make_fmu, write
+
+NAME_MAX = 255
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("hostile_fmus")
+    return {"Mass": make_fmu(folder, "Mass", MASS), "Spring": make_fmu(folder, "Spring", SPRING)}
+
+
+def cli(capsys, *argv) -> tuple[int, str, str]:
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:      # main returns its code; a SystemExit escaping it is a bug too
+        pytest.fail(f"SystemExit({exc.code}) escaped main for {argv!r}")
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err
+
+
+def doc_with(fmus, edit) -> dict:
+    doc = good_doc(fmus)
+    edit(doc)
+    return doc
+
+
+def refused(capsys, tmp_path, topology, *extra, where: str) -> str:
+    """Run ``cosim run`` on ``topology``; exit 2, ``where`` named, no output folder made."""
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", topology, "-o", out, *extra)
+    assert code == 2, err
+    assert where in err, err
+    assert not out.exists()
+    return err
+
+
+# --------------------------------------------------------------------------- times and sizes
+@pytest.mark.parametrize("args, where, text", [
+    (["--stop", "1e308"], "--stop", "more than the 100000000 allowed"),
+    (["--stop", "inf"], "--stop", "inf is not a finite number"),
+    (["--stop=-inf"], "--stop", "-inf is not a finite number"),
+    (["--stop", "nan"], "--stop", "nan is not a finite number"),
+    (["--step", "1e-300"], "--step", "2e+300 base steps"),
+    (["--step", "nan"], "--step", "> 0 s and finite"),
+    (["--stop", "1e6"], "--stop", "pass --max-steps 1000000000"),
+])
+def test_absurd_times_on_the_command_line(capsys, tmp_path, fmus, args, where, text):
+    err = refused(capsys, tmp_path, write(tmp_path, good_doc(fmus)), *args, where=where)
+    assert text in err
+
+
+@pytest.mark.parametrize("edit, where", [
+    (lambda d: d["experiment"].update(step=float("nan")), "$.experiment.step"),
+    (lambda d: d["experiment"].update(start=float("-inf")), "$.experiment.start"),
+    (lambda d: d["experiment"].update(stop=float("inf")), "$.experiment.stop"),
+    (lambda d: d["experiment"].update(stop=1e308), "$.experiment.stop"),
+    (lambda d: d["components"]["mass"].update(step=float("nan")), "$.components.mass.step"),
+    (lambda d: d["components"]["mass"].update(step=1e308), "$.components.mass.step"),
+    (lambda d: d["outputs"].update(interval=float("nan")), "$.outputs.interval"),
+    (lambda d: d["outputs"].update(interval=1e308), "$.outputs.interval"),
+    (lambda d: d["components"]["mass"]["parameters"].update(n=2**40), "$.components.mass.parameters.n"),
+])
+def test_non_finite_and_absurd_times_in_the_file(capsys, tmp_path, fmus, edit, where):
+    path = write(tmp_path, json.dumps(doc_with(fmus, edit)))     # NaN / Infinity as JSON allows
+    err = refused(capsys, tmp_path, path, where=where)
+    assert str(path) in err
+
+
+def test_max_steps_allows_a_long_run_and_bounds_a_short_one(tmp_path, fmus):
+    path = write(tmp_path, good_doc(fmus))
+    with pytest.raises(TopologyError) as info:
+        load_topology(path, stop=1e6)                # 1e6 s / 1 ms (the base step) = 1e9 steps
+    assert "pass --max-steps 1000000000" in str(info.value)
+    assert load_topology(path, stop=1e6, max_steps=10**9).experiment.stop == 1e6
+    with pytest.raises(TopologyError, match="more than the 100 allowed"):
+        load_topology(path, max_steps=100)           # 1 s / 1 ms = 1000 steps
+    assert MAX_STEPS == 10**8
+
+
+# --------------------------------------------------------------------------- e0 expressions
+@pytest.mark.parametrize("e0, text", [
+    ("1/0", "division by zero"),
+    ("9**9**9", "arithmetic error"),
+    ("9" * 999, "too large for a double"),
+    ("-" * 998 + "1", "nested deeper than 64 levels"),
+    ("(" * 250 + "1" + ")" * 250, "too many nested parentheses"),
+    ("1e999", "too large for a double"),
+    ("2" + "**2" * 300, "nested deeper than 64 levels"),
+    ("x" * 5000, "longer than 1000 characters"),
+    ("1\x00", "null"),
+])
+def test_e0_expressions_that_cannot_be_computed(capsys, tmp_path, fmus, e0, text):
+    doc = doc_with(fmus, lambda d: d["passivity"][1].update(e0=e0))
+    err = refused(capsys, tmp_path, write(tmp_path, doc), where="$.passivity[1].e0")
+    assert text in err
+    assert len(err) < 2000                                  # long input is cut in the message
+
+
+# --------------------------------------------------------------------------- archives
+def _with_member(src: Path, dest: Path, member: str, data: bytes = b"x") -> Path:
+    shutil.copy(src, dest)
+    with zipfile.ZipFile(dest, "a", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(member, data)
+    return dest
+
+
+@pytest.mark.parametrize("member, text", [
+    ("/etc/evil.txt", "absolute path"), ("resources\\evil.txt", "backslash"),
+    ("../evil.txt", "'..' in the path"), ("C:/evil.txt", "drive or device letter"),
+])
+def test_fmu_with_unsafe_member_names(capsys, tmp_path, fmus, member, text):
+    bad = _with_member(fmus["Mass"], tmp_path / "Mass.fmu", member)
+    doc = doc_with(fmus, lambda d: d["components"]["mass"].update(fmu=str(bad)))
+    err = refused(capsys, tmp_path, write(tmp_path, doc), where="$.components.mass.fmu")
+    assert text in err and repr(member) in err
+
+
+def test_archive_expansion_is_capped(capsys, tmp_path, fmus, monkeypatch):
+    bomb = _with_member(fmus["Mass"], tmp_path / "Mass.fmu", "resources/zeros.bin", bytes(3 << 20))
+    assert bomb.stat().st_size < 50_000                     # 3 MiB of zeros, a few kB zipped
+    doc = doc_with(fmus, lambda d: d["components"]["mass"].update(fmu=str(bomb)))
+    monkeypatch.setenv(archive.ENV_MAX_MB, "2")
+    err = refused(capsys, tmp_path, write(tmp_path, doc), where="$.components.mass.fmu")
+    assert "expands to 3.0 MiB, more than the 2 MiB allowed" in err
+    with pytest.raises(archive.ArchiveError, match="more than the 2 MiB"):
+        archive.extract(bomb, tmp_path / "x")               # the extractor refuses it too
+    assert not (tmp_path / "x").exists()
+    monkeypatch.setenv(archive.ENV_MAX_MB, "-1")
+    err = refused(capsys, tmp_path, write(tmp_path, doc), where=archive.ENV_MAX_MB)
+    monkeypatch.setenv(archive.ENV_MAX_MB, "4")
+    assert archive.extract(bomb, tmp_path / "y") == tmp_path / "y"
+    assert (tmp_path / "y" / "resources" / "zeros.bin").stat().st_size == 3 << 20
+
+
+def _ssp(tmp_path: Path, fmus, extra: dict[str, bytes]) -> Path:
+    ssd = SSD.format(mass=fmus["Mass"].name, spring=fmus["Spring"].name, stop="1.0", step="0.01")
+    path = tmp_path / "sys.ssp"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", ssd)
+        z.write(fmus["Mass"], f"resources/{fmus['Mass'].name}")
+        z.write(fmus["Spring"], f"resources/{fmus['Spring'].name}")
+        for name, data in extra.items():
+            z.writestr(name, data)
+    return path
+
+
+def test_ssp_archive_unsafe_names_and_size(capsys, tmp_path, fmus, monkeypatch):
+    err = refused(capsys, tmp_path, _ssp(tmp_path, fmus, {"/abs.txt": b"x"}), where="/abs.txt")
+    assert "absolute path" in err
+    err = refused(capsys, tmp_path, _ssp(tmp_path, fmus, {"a\\b.txt": b"x"}), where="a\\b.txt")
+    monkeypatch.setenv(archive.ENV_MAX_MB, "1")
+    err = refused(capsys, tmp_path, _ssp(tmp_path, fmus, {"big.bin": bytes(2 << 20)}),
+                  where="sys.ssp")
+    assert "more than the 1 MiB allowed" in err
+
+
+# --------------------------------------------------------------------------- paths
+def test_paths_longer_than_the_name_limit(capsys, tmp_path, fmus):
+    long = "x" * (NAME_MAX + 45)
+    topo = write(tmp_path, good_doc(fmus))
+    refused(capsys, tmp_path, tmp_path / f"{long}.json", where="File name too long")
+    refused(capsys, tmp_path, topo, "--energy", tmp_path / long, where="--energy")
+    code, _, err = cli(capsys, "run", topo, "-o", tmp_path / long)
+    assert code == 2 and "--output" in err and "File name too long" in err
+    doc = doc_with(fmus, lambda d: d["components"]["mass"].update(fmu=str(tmp_path / f"{long}.fmu")))
+    refused(capsys, tmp_path, write(tmp_path, doc), where="$.components.mass.fmu")
+
+
+def test_output_that_is_a_file_or_under_a_file(capsys, tmp_path, fmus):
+    topo = write(tmp_path, good_doc(fmus))
+    afile = tmp_path / "afile"
+    afile.write_text("keep me")
+    for out, text in ((afile, "is an existing file"), (afile / "sub", "is a file, so")):
+        code, _, err = cli(capsys, "run", topo, "-o", out)
+        assert code == 2 and "--output" in err and text in err, err
+    adir = tmp_path / "adir"
+    adir.mkdir()
+    code, _, err = cli(capsys, "check", topo, "--junit", adir)
+    assert code == 2 and "--junit: " in err and "is an existing folder" in err
+    code, _, err = cli(capsys, "check", topo, "--junit", afile / "r.xml")
+    assert code == 2 and "--junit: " in err
+    code, _, err = cli(capsys, "graph", topo, "-o", afile / "x.png")
+    assert code == 2 and "is a file, so the file" in err
+    assert afile.read_text() == "keep me" and list(adir.iterdir()) == []
+
+
+def test_output_checked_before_any_fmu_is_built_or_loaded(capsys, tmp_path, monkeypatch):
+    """A bad -o is refused before the topology (here one that names built-in FMUs) loads."""
+    import cosim.engine.structure.topology as topology
+    monkeypatch.setattr(topology, "load_topology", lambda *a, **k: pytest.fail("loaded"))
+    (tmp_path / "afile").write_text("")
+    code, _, err = cli(capsys, "run", "teleop_foam", "-o", tmp_path / "afile")
+    assert code == 2 and "--output" in err
+
+
+# --------------------------------------------------------------------------- fuzzing
+SSD = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+ xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+ xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations" name="fz" version="1.0">
+ <ssd:System name="s"><ssd:Elements>
+  <ssd:Component name="mass" source="resources/{mass}"/>
+  <ssd:Component name="spring" source="resources/{spring}"/>
+ </ssd:Elements><ssd:Connections>
+  <ssd:Connection startElement="mass" startConnector="x" endElement="spring" endConnector="x"/>
+  <ssd:Connection startElement="spring" startConnector="f" endElement="mass" endConnector="f">
+   <ssc:LinearTransformation factor="-1" offset="0"/></ssd:Connection>
+ </ssd:Connections></ssd:System>
+ <ssd:DefaultExperiment startTime="0" stopTime="{stop}"><ssd:Annotations>
+  <ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>
+   <osp:FixedStepAlgorithm baseStepSize="{step}"/></osp:Algorithm></ssc:Annotation>
+ </ssd:Annotations></ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+"""
+OSP = """<?xml version="1.0" encoding="UTF-8"?>
+<OspSystemStructure xmlns="http://opensimulationplatform.com/MSMI/OSPSystemStructure" version="0.1">
+ <StartTime>0.0</StartTime><EndTime>{stop}</EndTime><BaseStepSize>{step}</BaseStepSize>
+ <Simulators><Simulator name="mass" source="{mass}"/><Simulator name="spring" source="{spring}"/>
+ </Simulators><Connections><VariableConnection><Variable simulator="mass" name="x"/>
+ <Variable simulator="spring" name="x"/></VariableConnection></Connections>
+</OspSystemStructure>
+"""
+
+HOSTILE_TEXT = ["", "a", "a.b", "mass.x", "1/0", "9**9**9", "9" * 400, "-" * 998 + "1", "nan",
+                "inf", "-1", "0", "1e308", "1e-300", "\x00", "x" * 300, "../../etc/passwd",
+                "/abs", "C:\\x", "&amp;", "]]>", "<a>", "\u00e9\u4e2d", "mass.x=1", "%s%n"]
+HOSTILE_NUMBERS = [float("nan"), float("inf"), float("-inf"), 1e308, -1e308, 5e-324, 0, -1,
+                   2**64, 10**400, 0.5, 1]
+json_leaf = st.one_of(st.none(), st.booleans(), st.sampled_from(HOSTILE_NUMBERS),
+                      st.floats(allow_nan=True), st.integers(), st.sampled_from(HOSTILE_TEXT),
+                      st.text(max_size=20))
+json_value = st.recursive(json_leaf, lambda kids: st.one_of(
+    st.lists(kids, max_size=3), st.dictionaries(st.sampled_from(HOSTILE_TEXT + ["e0", "step"]),
+                                                kids, max_size=3)), max_leaves=6)
+#: ``COSIM_FUZZ_SCALE=10`` runs ten times the examples (about 1000: a deeper search).
+SCALE = int(os.environ.get("COSIM_FUZZ_SCALE", "1"))
+
+
+def fuzz(examples: int):
+    """Hypothesis settings: ``examples * SCALE`` examples, no deadline, no example database."""
+    return settings(max_examples=examples * SCALE, deadline=None, database=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                           HealthCheck.too_slow])
+
+
+def _paths(doc, prefix=()):
+    """Every JSON path (tuple of keys) in ``doc``."""
+    yield prefix
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from _paths(v, (*prefix, i))
+
+
+def _mutate(doc, path, value, delete: bool):
+    if not path:
+        return value
+    parent = doc
+    for key in path[:-1]:
+        parent = parent[key]
+    if delete and isinstance(parent, dict):
+        del parent[path[-1]]
+    else:
+        parent[path[-1]] = value
+    return doc
+
+
+def _exit_ok(code) -> None:
+    assert code in (0, 2, 3), code
+
+
+@fuzz(40)
+@given(data=st.data())
+def test_fuzz_topology_documents(capsys, tmp_path, fmus, data):
+    doc = good_doc(fmus)
+    for _ in range(data.draw(st.integers(1, 3))):
+        paths = list(_paths(doc))
+        path = data.draw(st.sampled_from(paths))
+        doc = _mutate(doc, path, data.draw(json_value), data.draw(st.booleans()))
+    text = json.dumps(doc)
+    if data.draw(st.booleans()):                       # and bytes that are not even JSON
+        cut = data.draw(st.integers(0, len(text)))
+        text = text[:cut] + data.draw(st.sampled_from(["", "\x00", "{", "]", "\ud800", "\xff"]))
+    path = tmp_path / "fuzz.json"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    command = data.draw(st.sampled_from(["graph", "run", "inspect"]))
+    argv = [command, path] + (["-o", tmp_path / "out"] if command == "run" else [])
+    code, _, _ = cli(capsys, *argv)
+    _exit_ok(code)
+
+
+@pytest.mark.filterwarnings("ignore:Duplicate name")
+@fuzz(30)
+@given(data=st.data())
+def test_fuzz_ssp_and_osp_files(capsys, tmp_path, fmus, data):
+    attr = st.one_of(st.sampled_from(HOSTILE_TEXT), st.text(max_size=10))
+    fields = {k: data.draw(attr) if data.draw(st.booleans()) else v
+              for k, v in (("mass", fmus["Mass"].name), ("spring", fmus["Spring"].name),
+                           ("stop", "1.0"), ("step", "0.01"))}
+    esc = {k: v.replace("&", "&amp;").replace("<", "&lt;").replace('"', "&quot;")
+           if data.draw(st.booleans()) else v for k, v in fields.items()}
+    kind = data.draw(st.sampled_from(["ssd", "ssp", "osp"]))
+    folder = tmp_path / "sys"
+    shutil.rmtree(folder, ignore_errors=True)
+    (folder / "resources").mkdir(parents=True)
+    for f in fmus.values():
+        shutil.copy(f, folder / "resources" / f.name)
+        shutil.copy(f, folder / f.name)
+    if kind == "osp":
+        target = folder / "OspSystemStructure.xml"
+        target.write_text(OSP.format(**esc), encoding="utf-8", errors="surrogatepass")
+    else:
+        target = folder / "SystemStructure.ssd"
+        target.write_text(SSD.format(**esc), encoding="utf-8", errors="surrogatepass")
+    if kind == "ssp":
+        members = data.draw(st.lists(st.sampled_from(["ok.txt", "/abs", "..\\x", "../x", "a:b",
+                                                      "SystemStructure.ssd"]), max_size=2))
+        ssp = tmp_path / "sys.ssp"
+        with zipfile.ZipFile(ssp, "w") as z:
+            for f in sorted(folder.rglob("*")):
+                if f.is_file():
+                    z.write(f, f.relative_to(folder).as_posix())
+            for m in members:
+                z.writestr(m, b"x")
+        target = ssp
+    args = data.draw(st.lists(st.sampled_from(["--stop", "--step", "--algorithm", "--set",
+                                               "--energy"]), max_size=2, unique=True))
+    argv = ["run", target, "-o", tmp_path / "out"]
+    for a in args:
+        argv += [a, data.draw(st.sampled_from(HOSTILE_TEXT + ["0.5", "jacobi", str(target)]))]
+    code, _, _ = cli(capsys, *argv)
+    _exit_ok(code)
+
+
+@fuzz(30)
+@given(data=st.data())
+def test_fuzz_command_lines(capsys, tmp_path, fmus, data, monkeypatch):
+    monkeypatch.chdir(tmp_path)                          # default output folders land here
+    topo = write(tmp_path, good_doc(fmus))
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    (tmp_path / "adir").mkdir(exist_ok=True)
+    value = st.sampled_from(HOSTILE_TEXT + [str(topo), str(afile), str(afile / "x"), "adir",
+                                            "mass.c=0.1,0.2", "0.5", "3", "-o", "--help"])
+    command = data.draw(st.sampled_from(["run", "check", "graph", "inspect", "schema", "export",
+                                         "identify", "analyze", "sweep", "nonsense"]))
+    options = {"run": ["-o", "--stop", "--step", "--algorithm", "--set", "--energy",
+                       "--max-steps"],
+               "check": ["-o", "--junit", "--stop", "--step", "--set", "--max-steps"],
+               "graph": ["-o"], "inspect": [], "schema": [],
+               "export": ["-o", "--format", "--stop", "--set", "--expose"],
+               "identify": ["-o", "--elements", "--friction", "--x-column"],
+               "analyze": ["-o", "--env", "--set", "--fmin"],
+               "sweep": ["-o", "--grid", "--stop", "--max-steps"], "nonsense": []}[command]
+    argv = [command]
+    if data.draw(st.booleans()) or command != "sweep":
+        argv.append(data.draw(st.one_of(st.just(str(topo)), value)))
+    for opt in data.draw(st.lists(st.sampled_from(options or ["-x"]), max_size=3)):
+        argv += [opt, data.draw(value)]
+    if command == "sweep":
+        argv += ["--workers", "0", "--metrics", "none"]
+    code, _, _ = cli(capsys, *argv)
+    _exit_ok(code)
