@@ -27,7 +27,7 @@ from pathlib import Path
 __all__ = ["ArchiveError", "check_archive", "extract", "max_expanded_bytes", "ENV_MAX_MB",
            "DEFAULT_MAX_MB", "MAX_MEMBERS"]
 
-#: Environment variable: the largest expanded size of one archive (MiB).
+#: The environment variable holding the largest expanded size of one archive (MiB).
 ENV_MAX_MB = "COSIM_MAX_EXTRACT_MB"
 #: Default of :data:`ENV_MAX_MB` (MiB).
 DEFAULT_MAX_MB = 512
