@@ -264,6 +264,37 @@ def test_disk_full_in_both_writers(builtin_fmus, small_fs, monkeypatch, child):
     assert f"t = {last:.15g} s" in result.error.reason
 
 
+INLINE = ("import sys; from cosim.engine.execution import RunOptions, simulate; "
+          "from cosim.engine.structure.topology import load_topology; "
+          "r = simulate(load_topology('teleop_foam', stop=20.0), "
+          "RunOptions(out_dir=sys.argv[1], format_child=False)); "
+          "print(r.status, r.error, file=sys.stderr); sys.exit(3 if r.status == 'failed' else 0)")
+
+
+def _file_size_limit():      # in the child, before exec: files may not grow past 1 MB
+    import resource
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)          # EFBIG instead of a kill
+    resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))
+
+
+@pytest.mark.parametrize("writer", ["cosim run", "inline"])
+def test_file_size_limit_stops_the_run_with_whole_lines(env, tmp_path, writer):
+    """The same guarantee under a file-size limit (RLIMIT_FSIZE, no root needed): a write
+    past 1 MB fails with EFBIG, whichever writer makes the text."""
+    out = tmp_path / "out"
+    args = (COSIM + ["run", "teleop_foam", "-o", str(out), "--stop", "20"] if writer == "cosim run"
+            else [sys.executable, "-c", INLINE, str(out)])
+    done = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300,
+                          preexec_fn=_file_size_limit)
+    assert "Traceback" not in done.stderr, done.stderr
+    state = folder_state(out)
+    assert done.returncode == 3, done.stderr
+    assert "File too large" in done.stderr and "energy.csv" in done.stderr
+    last = assert_consistent(state)
+    assert 0 < last < 20 and state["energy.csv"]["bytes"] <= 1 << 20
+    assert_tmp_clean(env)
+
+
 # --------------------------------------------------------------------------- one writer per folder
 def test_second_run_into_a_busy_folder_is_refused(env, tmp_path):
     out = tmp_path / "out"
