@@ -40,7 +40,8 @@ def _spec(args, workers: int):
     grid = parse_grid([f"compensator.k_c1=5000:15000:{args.n}",
                        f"compensator.k_c2=500:1500:{args.n}"])
     out = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
-    return SweepSpec(args.topology, grid, out, stop=args.stop, workers=workers)
+    return SweepSpec(args.topology, grid, out, stop=args.stop, workers=workers,
+                     metrics="cosim.teleop.metrics:scenario_metrics")
 
 
 def _timed(args, workers: int, client=None):

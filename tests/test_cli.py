@@ -23,14 +23,6 @@ from cosim.engine.structure.topology import load_schema
 from test_topology import good_doc, make_fmu, MASS, SPRING, write
 
 
-@pytest.fixture()
-def builtin_dir(builtin_fmus, monkeypatch) -> Path:
-    """Point cosim.teleop.builtin's cache at the session's freshly built FMUs (no rebuild)."""
-    folder = next(iter(builtin_fmus.values())).parent
-    monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
-    return folder
-
-
 @pytest.fixture(scope="module")
 def md_fmus(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("md_fmus")

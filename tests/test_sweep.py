@@ -21,14 +21,8 @@ from cosim.engine.execution import RunOptions, simulate
 from cosim.teleop.metrics import scenario_metrics
 from cosim.engine.sweep import SweepSpec, grid_points, parse_grid, point_id, read_sweep, run_sweep
 from cosim.engine.structure.topology import TopologyError, load_topology
-
-
-@pytest.fixture()
-def builtin_dir(builtin_fmus, monkeypatch) -> Path:
-    """Point cosim.teleop.builtin's cache at the session's FMUs (inherited by Dask worker processes)."""
-    folder = next(iter(builtin_fmus.values())).parent
-    monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
-    return folder
+from cosim.engine import execution
+from cosim.cli.sweep import DEFAULT_METRICS
 
 
 def _direct(topology: str, point: dict, tmp: Path, stop=None, sets=()):
@@ -122,7 +116,7 @@ def test_theorem1_grid_on_a_two_worker_dask_cluster_equals_single_runs(builtin_d
     client, cluster = sweep._local_client(2)     # what --workers 2 starts; reached by --scheduler
     try:
         assert len(client.scheduler_info()["workers"]) == 2
-        result = run_sweep(SweepSpec("theorem1_broken", THEOREM_GRID, out,
+        result = run_sweep(SweepSpec("theorem1_broken", THEOREM_GRID, out, metrics=DEFAULT_METRICS,
                                      scheduler=cluster.scheduler_address))
     finally:
         client.close()
@@ -152,8 +146,8 @@ def test_theorem1_grid_on_a_two_worker_dask_cluster_equals_single_runs(builtin_d
 
     # resume: same command, nothing is simulated, the file is byte for byte unchanged
     before = result.path.read_bytes()
-    monkeypatch.setattr(sweep, "run_point", lambda *a: pytest.fail("a done point was run again"))
-    again = run_sweep(SweepSpec("theorem1_broken", THEOREM_GRID, out, workers=0))
+    monkeypatch.setattr(execution, "simulate", lambda *a, **k: pytest.fail("a done point was run again"))
+    again = run_sweep(SweepSpec("theorem1_broken", THEOREM_GRID, out, metrics=DEFAULT_METRICS, workers=0))
     assert (again.n_run, again.n_skipped, again.n_failed) == (0, 4, 0)
     assert again.rows == [stored[r["id"]] for r in rows]
     argv = ["sweep", "theorem1_broken", "--grid", "compensator.k_c2=40000,1000",
@@ -196,7 +190,7 @@ def test_failed_point_is_recorded_and_retried_on_rerun(builtin_dir, tmp_path, ca
 
     # rerun: the ok point is skipped, the two others run again, still one row per id
     again = run_sweep(SweepSpec("teleop_foam", parse_grid(["joint.m1=-1,0.1,heavy"]), out, stop=0.3,
-                                workers=0))
+                                metrics=DEFAULT_METRICS, workers=0))
     assert (again.n_run, again.n_skipped, again.n_failed) == (2, 1, 2)
     assert [r["status"] for r in again.rows] == ["failed", "ok", "bad_input"]
     ids = [r["id"] for r in read_sweep(out / "sweep.csv")]
@@ -237,7 +231,7 @@ def test_metrics_equal_the_monolithic_definition_and_numbers(builtin_dir, tmp_pa
        compensation removes at least 75 % of the error (-82.9 %).
     """
     from teleop_models.scenario import ScenarioConfig, simulate_reference
-    spec = SweepSpec("teleop_foam", (), tmp_path / "cosim", workers=0)
+    spec = SweepSpec("teleop_foam", (), tmp_path / "cosim", metrics=DEFAULT_METRICS, workers=0)
     comp, nocomp = sweep.run_points(spec, [{}, {"compensator.k_c1": 0.0, "compensator.k_c2": 0.0}])
     for cfg, row in ((ScenarioConfig(), comp), (ScenarioConfig().without_compensation(), nocomp)):
         ref = simulate_reference(cfg)

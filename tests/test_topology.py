@@ -481,14 +481,6 @@ def test_topology_name_resolution(tmp_path):
 
 
 # --------------------------------------------------------------------------- shipped topologies
-@pytest.fixture()
-def builtin_dir(builtin_fmus, monkeypatch) -> Path:
-    """Point cosim.teleop.builtin's cache at the session's freshly built FMUs (no rebuild)."""
-    folder = next(iter(builtin_fmus.values())).parent
-    monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
-    return folder
-
-
 SHIPPED = ["teleop_foam", "teleop_foam_nocomp", "figure5", "figure5_nocomp", "theorem1_broken"]
 
 

@@ -9,7 +9,10 @@ from pathlib import Path
 from cosim.cli.common import err, progress_wanted, report_problems
 from cosim.exit_codes import EXIT_FAILED, EXIT_OK
 
-__all__ = ["add_parser", "command"]
+__all__ = ["add_parser", "command", "DEFAULT_METRICS"]
+
+#: ``--metrics`` default: the teleoperator's transparency metrics (the engine names none).
+DEFAULT_METRICS = "cosim.teleop.metrics:scenario_metrics"
 
 
 def add_parser(subparsers):
@@ -26,12 +29,15 @@ def add_parser(subparsers):
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
     p.add_argument("--workers", type=int, metavar="N",
                    help="LocalCluster worker processes (default: CPU count); 0: serial, no Dask")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:port)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler (tcp://host:port); its workers need only cosim "
+                        "installed, in this version")
     p.add_argument("--keep-runs", action="store_true", help="keep each point's run folder (OUT/points/ID)")
     p.add_argument("--record", action=argparse.BooleanOptionalAction, default=True,
                    help="write each point's results.csv/energy.csv (the metrics need them)")
-    p.add_argument("--metrics", default="cosim.teleop.metrics:scenario_metrics", metavar="MODULE:FUNC",
-                   help="metric function f(run_dir, summary) -> dict, or 'none'")
+    p.add_argument("--metrics", default=DEFAULT_METRICS, metavar="MODULE:FUNC",
+                   help="metric function f(run_dir, summary) -> dict (importable on the workers), "
+                        f"or 'none' (default {DEFAULT_METRICS})")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME-sweep)")

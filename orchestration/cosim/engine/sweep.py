@@ -8,6 +8,14 @@ given by its scheduler address, so a sweep that outgrows one machine needs
 no code change. ``workers=0`` runs the points serially in this process (no
 Dask; for tests and debugging).
 
+Workers share nothing with the client but the scheduler. The client loads
+the topology and sends each point its content (:mod:`cosim.engine.packing`:
+the document, the overrides, the FMUs by sha256); the FMU bytes go to each
+worker once, in a worker plugin (:mod:`cosim.engine.cluster`), which also
+refuses workers of another cosim version. A point runs in a private folder
+on its worker; its row (and, with ``keep_runs``, its files as bytes) comes
+back, and only the client writes ``OUT``.
+
 Results
 -------
 ``OUT/sweep.csv`` gets one row per point, written (and flushed) as soon as the
@@ -58,9 +66,10 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
 from cosim.engine.errors import ConfigurationError
+from cosim.engine.packing import PackedTopology, pack_topology, unpack
 from cosim.engine.structure.system import System, VarRef
-from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_topology, model_description,
-                       number_or_text, resolve_topology)
+from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_document, model_description,
+                       number_or_text, read_topology, resolve_topology)
 
 __all__ = ["SweepSpec", "SweepResult", "parse_grid", "grid_points", "point_id", "run_point",
            "run_sweep", "run_points", "read_sweep", "sweep_report", "SWEEP_CSV", "STATUSES"]
@@ -69,7 +78,7 @@ SWEEP_CSV = "sweep.csv"
 _MANIFEST = "sweep.json"
 #: Row statuses.
 STATUSES = ("ok", "failed", "bad_input")
-_GRID_HINT = "e.g. --grid compensator.k_c1=5000,10000,20000 or --grid compensator.k_c1=5000:20000:4"
+_GRID_HINT = "e.g. --grid mass.k=5000,10000,20000 or --grid mass.k=5000:20000:4"
 _TEXT_COLUMNS = frozenset({"id", "status", "error", "error_component", "error_function"})
 _BASE = ("status", "error", "error_component", "error_function", "error_time",
          "t_end", "wall_time", "setup_time", "rtf", "point_time")
@@ -85,7 +94,7 @@ class SweepSpec:
     Attributes
     ----------
     topology : str
-        A topology.json path or a shipped name (``"teleop_foam"``).
+        A topology.json path or a shipped name.
     grid : tuple of (str, tuple)
         ``(("compensator.k_c1", (1000.0, 2000.0)), ...)``: the cartesian
         product of the axes is swept, the first axis varying slowest.
@@ -99,8 +108,9 @@ class SweepSpec:
         Fixed ``"comp.var=value"`` overrides of every point, applied before
         the point's grid values (a grid value wins).
     metrics : str or None
-        ``"module:function"``, ``f(run_dir, summary) -> dict[str, float]``
-        (default :func:`cosim.teleop.metrics.scenario_metrics`); ``None``: none.
+        ``"module:function"``, ``f(run_dir, summary) -> dict[str, float]``,
+        imported where the point runs (its module must be installed on the
+        workers); ``None`` (default): none.
     record : bool
         Write each point's ``results.csv``/``energy.csv`` (metrics need them).
     keep_runs : bool
@@ -110,8 +120,9 @@ class SweepSpec:
         ``0``: serial in this process, without Dask.
     scheduler : str or None
         Address of an existing Dask scheduler (``workers`` is then ignored).
-        Its workers need cosim installed and the FMUs and ``out_dir`` at the
-        same paths (a shared file system).
+        Its workers need only cosim installed, in this client's version:
+        they get the topology and the FMUs from the client, and the rows
+        (and kept runs) come back to it.
     """
 
     topology: str
@@ -121,7 +132,7 @@ class SweepSpec:
     step: float | None = None
     algorithm: str | None = None
     sets: tuple[str, ...] = ()
-    metrics: str | None = "cosim.teleop.metrics:scenario_metrics"
+    metrics: str | None = None
     record: bool = True
     keep_runs: bool = False
     workers: int | None = None
@@ -144,6 +155,9 @@ class SweepResult:
         is not ok.
     wall_time : float
         Wall time of the whole sweep (s).
+    shipped : ShipReport or None
+        The FMUs sent to the cluster's workers before the points
+        (:class:`cosim.engine.cluster.ShipReport`); None when no cluster ran.
     """
 
     rows: list[dict]
@@ -152,6 +166,7 @@ class SweepResult:
     n_skipped: int
     n_failed: int
     wall_time: float
+    shipped: object = None
 
     @property
     def ok(self) -> bool:
@@ -309,8 +324,11 @@ def _check_names(system: System, grid: Grid) -> list[Problem]:
     return problems
 
 
-def _preflight(spec: SweepSpec) -> System:
-    """Load the topology with the fixed overrides and check the grid; raises TopologyError."""
+def _preflight(spec: SweepSpec) -> tuple[dict, Path, System]:
+    """Load the topology with the fixed overrides and check the grid; raises TopologyError.
+
+    Returns the document, its file and the loaded system (:func:`_pack`'s input).
+    """
     problems = _axis_problems(spec.grid, [f"grid {name}" for name, _ in spec.grid])
     for name, _ in spec.grid:
         try:
@@ -322,12 +340,19 @@ def _preflight(spec: SweepSpec) -> System:
                                 "the points serially in this process"))
     if problems:
         raise TopologyError(problems)
-    system = load_topology(spec.topology, stop=spec.stop, step=spec.step,
-                           algorithm=spec.algorithm, sets=list(spec.sets))
+    doc, file, system = _load(spec)
     problems = _check_names(system, spec.grid)
     if problems:
         raise TopologyError(problems)
-    return system
+    return doc, file, system
+
+
+def _load(spec: SweepSpec) -> tuple[dict, Path, System]:
+    """The topology document, its file, and the system with the fixed overrides (TopologyError)."""
+    doc, file = read_topology(spec.topology)
+    system = load_document(doc, file, stop=spec.stop, step=spec.step, algorithm=spec.algorithm,
+                           sets=list(spec.sets))
+    return doc, file, system
 
 
 def _manifest(spec: SweepSpec) -> dict:
@@ -425,54 +450,136 @@ def _error_columns(error) -> dict:
     return {"error": f"{type(error).__name__}: {error}"}
 
 
+@dataclass(frozen=True)
+class _Job:
+    """What every point of a sweep sends its worker: content, no path of the client.
+
+    ``version`` is the client's ``cosim.__version__``; a worker of another
+    version refuses the point.
+    """
+
+    topology: PackedTopology
+    stop: float | None
+    step: float | None
+    algorithm: str | None
+    sets: tuple[str, ...]
+    metrics: str | None
+    record: bool
+    keep_runs: bool
+    version: str
+
+
+def _pack(spec: SweepSpec, doc: dict, file: Path, system: System) -> tuple[_Job, dict[str, Path]]:
+    """The job of ``spec`` and its FMU files on this machine (sha256 -> path)."""
+    from cosim.engine.cluster import cosim_version
+    packed, files = pack_topology(doc, file, system)
+    return _Job(packed, spec.stop, spec.step, spec.algorithm, tuple(spec.sets), spec.metrics,
+                spec.record, spec.keep_runs, cosim_version()), files
+
+
 def run_point(spec: SweepSpec, point: dict) -> dict:
     """One full co-simulation of ``point`` in this process; its sweep row.
 
     Never raises for a failure of the point: a value the loader rejects
-    gives status ``bad_input``; an FMU failure, a failing metric or any other
-    exception gives ``failed``, with the error (and, for FMU failures, the
-    component, FMI function and time) in the row.
+    (or a topology that does not load) gives status ``bad_input``; an FMU
+    failure, a failing metric or any other exception gives ``failed``, with
+    the error (and, for FMU failures, the component, FMI function and time)
+    in the row. The run folder is ``spec.out_dir/"points"/ID`` (kept when
+    ``spec.keep_runs``).
     """
-    t0 = time.perf_counter()
-    pid = point_id(point)
-    row = {"id": pid, **point}
-    run_dir = Path(spec.out_dir) / "points" / pid
+    spec = replace(spec, out_dir=Path(spec.out_dir).resolve())
     try:
-        row.update(_simulate_point(spec, point, run_dir))
+        job, files = _pack(spec, *_load(spec))
     except (TopologyError, ConfigurationError) as exc:
-        text = ("; ".join(str(p) for p in exc.problems) if isinstance(exc, TopologyError)
-                else str(exc))
-        row.update(status="bad_input", error=text)
-    except Exception as exc:  # noqa: BLE001 - a sweep records every failure of a point
-        row.update(status="failed", **_error_columns(exc))
-    finally:
-        if not spec.keep_runs:
-            shutil.rmtree(run_dir, ignore_errors=True)
-    row["point_time"] = time.perf_counter() - t0
+        return {"id": point_id(point), **point, "status": "bad_input", "error": _bad_input_text(exc)}
+    row, _ = _run_job(job, point, files, _run_dir(spec, point))
     return row
 
 
-def _simulate_point(spec: SweepSpec, point: dict, run_dir: Path) -> dict:
+def _run_dir(spec: SweepSpec, point: dict) -> Path:
+    return Path(spec.out_dir) / "points" / point_id(point)
+
+
+def _bad_input_text(exc: Exception) -> str:
+    return "; ".join(str(p) for p in exc.problems) if isinstance(exc, TopologyError) else str(exc)
+
+
+def _run_job(job: _Job, point: dict, files: dict[str, Path] | None = None,
+             run_dir: Path | None = None) -> tuple[dict, dict[str, bytes] | None]:
+    """Run ``point`` of ``job`` in this process: its row, and its run folder's files when kept.
+
+    Parameters
+    ----------
+    files : dict, optional
+        sha256 -> FMU file; default: the FMUs shipped to this worker
+        (:func:`cosim.engine.cluster.local_fmus`).
+    run_dir : Path, optional
+        The run folder (left in place when ``job.keep_runs``); default: a
+        private temporary folder, removed, whose files come back as bytes
+        (``{relative path: bytes}``) when ``job.keep_runs``.
+    """
+    t0 = time.perf_counter()
+    row = {"id": point_id(point), **point}
+    private = run_dir is None
+    if private:
+        run_dir = Path(tempfile.mkdtemp(prefix="cosim_point_"))
+    kept = None
+    try:
+        from cosim.engine.cluster import cosim_version, local_fmus
+        if cosim_version() != job.version:
+            raise RuntimeError(f"this worker runs cosim {cosim_version()}, the client cosim "
+                               f"{job.version}")
+        row.update(_simulate_point(job, point, run_dir, local_fmus() if files is None else files))
+    except (TopologyError, ConfigurationError) as exc:
+        row.update(status="bad_input", error=_bad_input_text(exc))
+    except Exception as exc:  # noqa: BLE001 - a sweep records every failure of a point
+        row.update(status="failed", **_error_columns(exc))
+    finally:
+        if private and job.keep_runs:
+            kept = {str(f.relative_to(run_dir)): f.read_bytes()
+                    for f in sorted(run_dir.rglob("*")) if f.is_file()}
+        if private or not job.keep_runs:
+            shutil.rmtree(run_dir, ignore_errors=True)
+    row["point_time"] = time.perf_counter() - t0
+    return row, kept
+
+
+def _simulate_point(job: _Job, point: dict, run_dir: Path, files: dict[str, Path]) -> dict:
     from cosim.engine.execution import RunOptions, simulate
-    system = load_topology(spec.topology, stop=spec.stop, step=spec.step, algorithm=spec.algorithm,
-                           sets=[*spec.sets, *_set_texts(point)])
+    system = unpack(job.topology, files, stop=job.stop, step=job.step, algorithm=job.algorithm,
+                    sets=[*job.sets, *_set_texts(point)])
     if run_dir.exists():
         shutil.rmtree(run_dir)
     # format_child=False: every core already runs a worker; a formatter process per file
     # would only add its start-up (about 20 ms of CPU) to each point
-    result = simulate(system, RunOptions(out_dir=run_dir, record=spec.record, format_child=False),
+    result = simulate(system, RunOptions(out_dir=run_dir, record=job.record, format_child=False),
                       slave_factory=_cached_slave)
     summary = result.summary(system)
     row = {"status": result.status, **_error_columns(result.error), **_summary_columns(summary)}
-    if result.ok and spec.metrics:
+    if result.ok and job.metrics:
         summary["parameters"] = _parameter_values(system)
         try:
-            metrics = _load_metric(spec.metrics)(run_dir, summary)
+            metrics = _load_metric(job.metrics)(run_dir, summary)
         except Exception as exc:  # noqa: BLE001
-            return {**row, "status": "failed", "error": f"metrics {spec.metrics}: "
+            return {**row, "status": "failed", "error": f"metrics {job.metrics}: "
                     f"{type(exc).__name__}: {exc}"}
         row.update({f"metric.{k}": v for k, v in metrics.items()})
     return row
+
+
+def _place_run(run_dir: Path, files: dict[str, bytes]) -> None:
+    """Write a kept run that came back as bytes to ``run_dir``; its summary.json names the files there."""
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    for rel, data in files.items():
+        target = run_dir / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if rel == "summary.json":
+            summary = json.loads(data)
+            summary["files"] = {k: str(run_dir / Path(v).name) if v else None
+                                for k, v in (summary.get("files") or {}).items()}
+            data = json.dumps(summary, indent=2).encode()
+        target.write_bytes(data)
 
 
 # --------------------------------------------------------------------------- sweep.csv
@@ -558,24 +665,33 @@ class _SweepFile:
 
 
 # --------------------------------------------------------------------------- execution
-def _serial(spec: SweepSpec, points: list[dict]) -> Iterator[dict]:
+def _serial(job: _Job, files: dict[str, Path], spec: SweepSpec,
+            points: list[dict]) -> Iterator[tuple[dict, None]]:
+    """Run each point in this process, with the client's own FMU files, in ``OUT/points/ID``."""
     for p in points:
-        yield run_point(spec, p)
+        yield _run_job(job, p, files, _run_dir(spec, p))
 
 
-def _distributed(client, spec: SweepSpec, points: list[dict]) -> Iterator[dict]:
-    """Submit every point, yield rows as they complete (a lost task becomes a failed row)."""
+def _distributed(client, job: _Job, points: list[dict]) -> Iterator[tuple[dict, dict | None]]:
+    """Submit every point, yield (row, kept files) as they complete (a lost task: a failed row)."""
     from dask.distributed import as_completed
-    futures = {client.submit(run_point, spec, p, pure=False): p for p in points}
+    futures = {client.submit(_run_job, job, p, pure=False): p for p in points}
     for fut in as_completed(futures):
         try:
-            row = fut.result()
+            row, kept = fut.result()
         except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the FMU crashed the process
             p = futures[fut]
-            row = {"id": point_id(p), **p, "status": "failed",
-                   "error": f"worker: {type(exc).__name__}: {exc}"}
+            row, kept = {"id": point_id(p), **p, "status": "failed",
+                         "error": f"worker: {type(exc).__name__}: {exc}"}, None
         fut.release()
-        yield row
+        yield row, kept
+
+
+def _prepare(client, spec: SweepSpec, files: dict[str, Path]):
+    """Refuse workers of another cosim version, then ship the FMUs they lack (a ShipReport)."""
+    from cosim.engine.cluster import check_versions, ship_fmus
+    states = check_versions(client, spec.scheduler)
+    return ship_fmus(client, files, states)
 
 
 def _local_client(workers: int | None):
@@ -632,22 +748,46 @@ def run_points(spec: SweepSpec, points: Sequence[dict], progress: bool = False,
     -------
     list of dict
         The rows (:func:`run_point`), in the order of ``points``.
+
+    Raises
+    ------
+    TopologyError
+        The topology does not load with the shared settings, or the
+        cluster is refused (see :func:`run_sweep`).
     """
     points = list(points)
-    rows = {row["id"]: row for row in _iter_rows(_absolute(spec), points, progress, client)}
+    if not points:
+        return []
+    spec = _absolute(spec)
+    job, files = _pack(spec, *_load(spec))
+    rows = {row["id"]: row for row in _iter_rows(spec, job, files, points, progress, client)}
     return [rows[point_id(p)] for p in points]
 
 
-def _iter_rows(spec: SweepSpec, points: list[dict], progress: bool, client) -> Iterator[dict]:
-    """Rows of ``points`` as they complete, with a progress bar; no client started for no points."""
+def _iter_rows(spec: SweepSpec, job: _Job, files: dict[str, Path], points: list[dict], progress: bool,
+               client, shipped: list | None = None) -> Iterator[dict]:
+    """Rows of ``points`` as they complete, kept runs placed in ``OUT/points``; a progress bar.
+
+    No client is started for no points. ``shipped`` gets the cluster's
+    :class:`~cosim.engine.cluster.ShipReport`.
+    """
     if not points:
         return
     from tqdm import tqdm
-    with _client_for(spec, client) as c, \
-            tqdm(total=len(points), unit="point", desc="sweep", disable=not progress) as bar:
-        for row in (_serial(spec, points) if c is None else _distributed(c, spec, points)):
-            yield row
-            bar.update(1)
+    with _client_for(spec, client) as c:
+        if c is None:
+            results = _serial(job, files, spec, points)
+        else:
+            report = _prepare(c, spec, files)
+            if shipped is not None:
+                shipped.append(report)
+            results = _distributed(c, job, points)
+        with tqdm(total=len(points), unit="point", desc="sweep", disable=not progress) as bar:
+            for row, kept in results:
+                if kept is not None:
+                    _place_run(Path(spec.out_dir) / "points" / row["id"], kept)
+                yield row
+                bar.update(1)
 
 
 def _absolute(spec: SweepSpec) -> SweepSpec:
@@ -684,7 +824,8 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
         Bad input, nothing run: unknown topology, a bad ``--set``, a grid
         name that is not a settable parameter (with a did-you-mean), a
         malformed grid, ``workers < 0``, an unreachable scheduler (10 s
-        timeout), an output folder holding a sweep of other settings.
+        timeout), a worker of another cosim version, an output folder
+        holding a sweep of other settings.
 
     Notes
     -----
@@ -693,7 +834,7 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
     """
     t0 = time.perf_counter()
     spec = _absolute(spec)
-    _preflight(spec)
+    doc, file, system = _preflight(spec)
     _check_manifest(spec)
     points = grid_points(spec.grid)
     ids = [point_id(p) for p in points]
@@ -702,7 +843,9 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
     todo = [p for p, i in zip(points, ids) if i not in done]
     sheet.drop({point_id(p) for p in todo})
     new: dict[str, dict] = {}
-    for row in _iter_rows(spec, todo, progress, client):
+    shipped: list = []
+    job, files = _pack(spec, doc, file, system) if todo else (None, {})
+    for row in _iter_rows(spec, job, files, todo, progress, client, shipped):
         sheet.append(row)
         new[row["id"]] = row
     if not spec.keep_runs:
@@ -713,7 +856,7 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
     rows = [new.get(i) or done[i] for i in ids]
     return SweepResult(rows=rows, path=sheet.path, n_run=len(todo), n_skipped=len(points) - len(todo),
                        n_failed=sum(r.get("status") != "ok" for r in rows),
-                       wall_time=time.perf_counter() - t0)
+                       wall_time=time.perf_counter() - t0, shipped=shipped[0] if shipped else None)
 
 
 def sweep_report(result: SweepResult) -> str:
@@ -721,6 +864,11 @@ def sweep_report(result: SweepResult) -> str:
     n = len(result.rows)
     lines = [f"{n} points: {result.n_run} run, {result.n_skipped} skipped, {result.n_failed} failed "
              f"({result.wall_time:.3g} s wall)", f"wrote {result.path}"]
+    shipped = result.shipped
+    if shipped is not None and shipped.fmus:
+        lines.append(f"shipped {shipped.fmus} FMU{'s' if shipped.fmus != 1 else ''} "
+                     f"({shipped.bytes / 1e6:.3g} MB) to {shipped.workers} "
+                     f"worker{'s' if shipped.workers != 1 else ''} in {shipped.seconds:.2g} s")
     names = dict.fromkeys(k[len("passivity."):-len(".passed")] for r in result.rows for k in r
                           if k.startswith("passivity.") and k.endswith(".passed"))
     if names:

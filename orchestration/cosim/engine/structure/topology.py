@@ -46,7 +46,8 @@ from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
 
-__all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_schema",
+__all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_document", "read_topology",
+           "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
            "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text"]
 
@@ -823,9 +824,43 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     TopologyError
         With every problem found (file, JSON path, message, suggestion).
     """
+    doc, file = read_topology(path)
+    return load_document(doc, file, stop=stop, step=step, algorithm=algorithm, sets=sets)
+
+
+def read_topology(path: str | Path) -> tuple[dict, Path]:
+    """The JSON document of a topology file (or shipped name) and the file it was read from.
+
+    Raises
+    ------
+    TopologyError
+        No such file or name, unreadable file, invalid JSON, not a JSON object.
+    """
     file = resolve_topology(path)
-    doc = _read_json(file)
-    ctx = _Context(doc, str(file), file.resolve().parent)
+    return _read_json(file), file
+
+
+def load_document(doc: dict, source: str | Path, *, base_dir: str | Path | None = None,
+                  stop: float | None = None, step: float | None = None,
+                  algorithm: str | None = None, sets: Sequence[str] = ()) -> System:
+    """:func:`load_topology` of a document already read (:func:`read_topology`).
+
+    Parameters
+    ----------
+    doc : dict
+        The topology JSON document (not modified).
+    source : str or Path
+        The file it came from: named in every problem, ``System.source``,
+        and the system's name when the document has none (its stem). It is
+        not read.
+    base_dir : str or Path, optional
+        Folder that relative ``fmu`` paths are relative to (default: the
+        folder of ``source``).
+    stop, step, algorithm, sets
+        As for :func:`load_topology`.
+    """
+    file = Path(source)
+    ctx = _Context(doc, str(file), Path(base_dir) if base_dir is not None else file.resolve().parent)
     _schema_problems(ctx)
     _components(ctx)
     params = _parameters(ctx)
