@@ -30,12 +30,12 @@ from pathlib import Path
 
 import dask
 import pytest
+from dask.distributed import Client   # also loads distributed's config defaults
 
 import cosim
 from cosim.cli import main
 from cosim.cli.sweep import DEFAULT_METRICS
-from cosim.engine.cluster import local_fmus
-from cosim.engine.packing import file_sha256
+from cosim.engine.packing import file_sha256, local_fmus
 from cosim.engine.sweep import SweepSpec, _local_client, parse_grid, read_sweep, run_sweep
 
 HERE = Path(__file__).parent
@@ -190,7 +190,6 @@ def _rows_without_timing(path: Path) -> tuple[list[str], list[list[str]]]:
 # --------------------------------------------------------------------------- the test
 def test_user_topology_with_foreign_fmus_on_workers_that_share_no_files(hidden_cluster, local_cluster, study,
                                                                        tmp_path):
-    from dask.distributed import Client
     address, hidden = hidden_cluster
     fmu_cache = os.environ["COSIM_FMU_DIR"]       # the session's built-in FMUs (hidden)
     with Client(address, timeout=20) as client:
@@ -309,3 +308,37 @@ def test_point_whose_worker_dies_is_retried_then_recorded_failed(local_cluster, 
     assert rows[1]["status"] == "failed"
     assert rows[1]["error"].startswith("worker: KilledWorker: Attempted to run task")
     assert "on 2 different workers, but all those workers died" in rows[1]["error"]
+
+
+NO_COSIM = """
+import sys
+sys.modules["cosim"] = None     # this scheduler cannot import cosim
+from distributed.cli.dask_scheduler import main
+sys.argv[0] = "dask-scheduler"
+main()
+"""
+
+
+def test_scheduler_without_cosim_is_refused(builtin_dir, tmp_path, capsys):
+    """Dask unpickles the task graph on the scheduler: one without cosim would fail every point."""
+    log_path = tmp_path / "scheduler.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-c", NO_COSIM, "--host", "127.0.0.1", "--port", "0",
+                                 "--no-dashboard"], stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    try:
+        address, deadline = None, time.monotonic() + 30
+        while address is None and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+            address = next((ln.split("Scheduler at:")[1].strip() for ln in log_path.read_text().splitlines()
+                            if "Scheduler at:" in ln), None)
+        assert address, log_path.read_text()[-3000:]
+        out = tmp_path / "sw"
+        code = main(["sweep", "teleop_foam", "--stop", "0.1", "--grid", "joint.k_t=1e4",
+                     "--scheduler", address, "-o", str(out)])
+        err = capsys.readouterr().err
+    finally:
+        _stop(proc)
+    assert code == 2
+    assert f"--scheduler {address}: the scheduler cannot run cosim: ModuleNotFoundError" in err
+    assert "install cosim" in err and not (out / "sweep.csv").exists()

@@ -8,10 +8,13 @@ Before sending, :func:`ship_fmus` asks every worker which contents it already
 has, so a warm cluster receives nothing: each FMU content goes to each
 worker once. A worker writes the bytes to its own scratch folder
 (``LOCAL_DIRECTORY/cosim-fmus/SHA256/NAME.fmu``), checks their sha256 and
-records the file in this process (:func:`local_fmus`), where a point finds it.
+records the file in this process (:func:`cosim.engine.packing.local_fmus`),
+where a point finds it.
 
-:func:`check_versions` refuses workers whose ``cosim.__version__`` differs
-from this process's (results of two versions are not one sweep).
+:func:`check_versions` refuses a scheduler or workers whose
+``cosim.__version__`` differs from this process's (results of two versions
+are not one sweep). The scheduler needs cosim too: Dask unpickles the task
+graph there.
 """
 
 from __future__ import annotations
@@ -25,25 +28,13 @@ from typing import Mapping
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
+from cosim.engine.packing import cosim_version, local_fmus
 from cosim.engine.structure.topology import Problem, TopologyError
 
-__all__ = ["FmuCache", "ShipReport", "ship_fmus", "check_versions", "local_fmus", "PLUGIN_PREFIX",
-           "cosim_version"]
+__all__ = ["FmuCache", "ShipReport", "ship_fmus", "check_versions", "PLUGIN_PREFIX"]
 
 PLUGIN_PREFIX = "cosim-fmu-"
 _FOLDER = "cosim-fmus"
-_LOCAL: dict[str, Path] = {}      # sha256 -> this process's copy (filled by FmuCache.setup)
-
-
-def cosim_version() -> str:
-    """``cosim.__version__`` of this process."""
-    import cosim
-    return cosim.__version__
-
-
-def local_fmus() -> dict[str, Path]:
-    """The FMUs shipped to this process: sha256 -> file (empty outside a worker)."""
-    return _LOCAL
 
 
 class FmuCache(WorkerPlugin):
@@ -79,12 +70,12 @@ class FmuCache(WorkerPlugin):
             tmp = target.with_suffix(".part")
             tmp.write_bytes(self.data)
             os.replace(tmp, target)
-        _LOCAL[self.sha256] = target
+        local_fmus()[self.sha256] = target
 
 
 def _worker_state() -> dict:
     """What a worker reports before a sweep: its cosim version and the FMU contents it holds."""
-    return {"version": cosim_version(), "fmus": sorted(_LOCAL)}
+    return {"version": cosim_version(), "fmus": sorted(local_fmus())}
 
 
 def _where(address: str | None) -> str:
@@ -92,7 +83,7 @@ def _where(address: str | None) -> str:
 
 
 def check_versions(client, address: str | None = None) -> dict[str, dict]:
-    """Every current worker's state; refuse workers of another cosim version.
+    """Every current worker's state; refuse a scheduler or workers of another cosim version.
 
     Parameters
     ----------
@@ -108,12 +99,24 @@ def check_versions(client, address: str | None = None) -> dict[str, dict]:
     Raises
     ------
     TopologyError
-        A worker that cannot run cosim, or runs another version: each named
-        with both versions (bad input, nothing run).
+        The scheduler or a worker cannot run cosim, or runs another version:
+        each named, with both versions (bad input, nothing run). Workers
+        that join later are checked by each point they run.
     """
     mine = cosim_version()
-    states = client.run(_worker_state, on_error="return")
     problems = []
+    try:   # the scheduler unpickles the task graph, so it runs cosim too
+        theirs = client.run_on_scheduler(cosim_version)
+    except Exception as exc:  # noqa: BLE001 - any failure to run cosim there is the message
+        problems.append(Problem(_where(address), f"the scheduler cannot run cosim: "
+                                f"{type(exc).__name__}: {exc}", None,
+                                f"install cosim {mine} where the scheduler runs (Dask unpickles "
+                                "the tasks there)"))
+    else:
+        if theirs != mine:
+            problems.append(Problem(_where(address), f"the scheduler runs cosim {theirs}, this client "
+                                    f"cosim {mine}", None, f"install cosim {mine} where the scheduler runs"))
+    states = client.run(_worker_state, on_error="return")
     for worker, state in sorted(states.items()):
         if isinstance(state, BaseException):
             problems.append(Problem(_where(address), f"worker {worker} cannot run cosim: "

@@ -24,9 +24,21 @@ from cosim.engine.errors import ConfigurationError
 from cosim.engine.structure.system import System
 from cosim.engine.structure.topology import load_document
 
-__all__ = ["PackedTopology", "pack_topology", "unpack", "file_sha256"]
+__all__ = ["PackedTopology", "pack_topology", "unpack", "file_sha256", "local_fmus", "cosim_version"]
 
 _CHUNK = 1 << 20
+_LOCAL: dict[str, Path] = {}      # sha256 -> this process's copy (filled by cluster.FmuCache.setup)
+
+
+def cosim_version() -> str:
+    """``cosim.__version__`` of this process."""
+    import cosim
+    return cosim.__version__
+
+
+def local_fmus() -> dict[str, Path]:
+    """The FMUs shipped to this process (sha256 -> file; empty outside a Dask worker)."""
+    return _LOCAL
 
 
 @dataclass(frozen=True)

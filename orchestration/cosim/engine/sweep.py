@@ -63,13 +63,16 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Sequence
 
 from cosim.engine.errors import ConfigurationError
-from cosim.engine.packing import PackedTopology, pack_topology, unpack
+from cosim.engine.packing import PackedTopology, cosim_version, local_fmus, pack_topology, unpack
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_document, model_description,
                        number_or_text, read_topology, resolve_topology)
+
+if TYPE_CHECKING:
+    from cosim.engine.cluster import ShipReport
 
 __all__ = ["SweepSpec", "SweepResult", "parse_grid", "grid_points", "point_id", "run_point",
            "run_sweep", "run_points", "read_sweep", "sweep_report", "SWEEP_CSV", "STATUSES"]
@@ -166,7 +169,7 @@ class SweepResult:
     n_skipped: int
     n_failed: int
     wall_time: float
-    shipped: object = None
+    shipped: ShipReport | None = None
 
     @property
     def ok(self) -> bool:
@@ -471,7 +474,6 @@ class _Job:
 
 def _pack(spec: SweepSpec, doc: dict, file: Path, system: System) -> tuple[_Job, dict[str, Path]]:
     """The job of ``spec`` and its FMU files on this machine (sha256 -> path)."""
-    from cosim.engine.cluster import cosim_version
     packed, files = pack_topology(doc, file, system)
     return _Job(packed, spec.stop, spec.step, spec.algorithm, tuple(spec.sets), spec.metrics,
                 spec.record, spec.keep_runs, cosim_version()), files
@@ -512,20 +514,19 @@ def _run_job(job: _Job, point: dict, files: dict[str, Path] | None = None,
     ----------
     files : dict, optional
         sha256 -> FMU file; default: the FMUs shipped to this worker
-        (:func:`cosim.engine.cluster.local_fmus`).
+        (:func:`cosim.engine.packing.local_fmus`).
     run_dir : Path, optional
         The run folder (left in place when ``job.keep_runs``); default: a
-        private temporary folder, removed, whose files come back as bytes
-        (``{relative path: bytes}``) when ``job.keep_runs``.
+        private folder in the worker's scratch space, removed, whose files
+        come back as bytes (``{relative path: bytes}``) when ``job.keep_runs``.
     """
     t0 = time.perf_counter()
     row = {"id": point_id(point), **point}
     private = run_dir is None
     if private:
-        run_dir = Path(tempfile.mkdtemp(prefix="cosim_point_"))
+        run_dir = Path(tempfile.mkdtemp(prefix="cosim_point_", dir=_scratch()))
     kept = None
     try:
-        from cosim.engine.cluster import cosim_version, local_fmus
         if cosim_version() != job.version:
             raise RuntimeError(f"this worker runs cosim {cosim_version()}, the client cosim "
                                f"{job.version}")
@@ -542,6 +543,15 @@ def _run_job(job: _Job, point: dict, files: dict[str, Path] | None = None,
             shutil.rmtree(run_dir, ignore_errors=True)
     row["point_time"] = time.perf_counter() - t0
     return row, kept
+
+
+def _scratch() -> str | None:
+    """The Dask worker's local directory (cleaned by Dask), else the temporary folder."""
+    try:
+        from distributed import get_worker
+        return get_worker().local_directory
+    except (ImportError, ValueError):
+        return None
 
 
 def _simulate_point(job: _Job, point: dict, run_dir: Path, files: dict[str, Path]) -> dict:
@@ -791,7 +801,7 @@ def _iter_rows(spec: SweepSpec, job: _Job, files: dict[str, Path], points: list[
 
 
 def _absolute(spec: SweepSpec) -> SweepSpec:
-    """Paths workers can resolve wherever they run (shipped names stay names)."""
+    """The topology file and ``out_dir`` as absolute paths (for sweep.json; shipped names stay names)."""
     topo = spec.topology
     path = Path(topo)
     if path.is_file():
