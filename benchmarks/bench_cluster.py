@@ -18,11 +18,20 @@ Usage::
    costs, cluster start, version check, shipping and shutdown included, for
    the ``--n`` x ``--n`` grid (default 64 points of ``--stop`` 0.5 s, recording
    and metrics on). Medians of ``--repeat`` and the ratio to 1 worker.
+
+``--baseline SRC`` adds the same two contenders for another version of the
+code, a source tree such as ``git archive OTHER | tar -x -C SRC`` (its
+``orchestration``, ``src`` and ``fmus`` go first on ``PYTHONPATH``, also of
+its workers). All four contenders then run in a fresh Python process each
+(the time is the sweep's own ``wall_time``, interpreter start excluded),
+alternated, so the two versions are measured side by side.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -81,23 +90,71 @@ def _shipping(args) -> None:
     print()
 
 
+_CHILD = """
+import shutil, sys, tempfile
+from pathlib import Path
+from cosim.engine.sweep import SweepSpec, parse_grid, run_sweep
+n, stop, workers, topology = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+if __name__ == "__main__":
+    import logging
+    logging.disable(logging.INFO)
+    grid = parse_grid([f"compensator.k_c1=5000:15000:{n}", f"compensator.k_c2=500:1500:{n}"])
+    out = Path(tempfile.mkdtemp(prefix="bench_cluster_"))
+    try:
+        r = run_sweep(SweepSpec(topology, grid, out, stop=stop, workers=workers,
+                                metrics="cosim.teleop.metrics:scenario_metrics"))
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    assert r.ok and r.n_run == n * n, (r.n_failed, r.n_run)
+    print(repr(r.wall_time))
+"""
+
+
+def _in_child(args, workers: int, source: Path | None):
+    """A contender: one full sweep in a fresh Python (``source`` first on its path); its wall time."""
+    env = dict(os.environ)
+    if source is not None:
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(source / d) for d in ("orchestration", "src", "fmus")] + [env.get("PYTHONPATH", "")])
+
+    def run() -> float:
+        r = subprocess.run([sys.executable, "-c", _CHILD, str(args.n), str(args.stop), str(workers),
+                            args.topology], env=env, capture_output=True, text=True, check=True)
+        return float(r.stdout.strip().splitlines()[-1])
+    return run
+
+
 def main(argv=None) -> int:
     """Measure the shipping, then the 1 vs 2 worker sweep; print both tables."""
     p = parser(__doc__.splitlines()[0], repeat=3)
     p.add_argument("--n", type=int, default=8, help="points per axis (n x n points)")
     p.add_argument("--no-shipping", action="store_true", help="skip part 1")
+    p.add_argument("--baseline", type=Path, metavar="SRC",
+                   help="also time this source tree's sweep (all contenders in fresh processes)")
     p.set_defaults(stop=0.5)
     args = p.parse_args(argv)
     import logging
     logging.disable(logging.INFO)   # the clusters' start/stop chatter
     if not args.no_shipping:
         _shipping(args)
-    contenders = {"1 worker, new cluster": _timed(args, 1), "2 workers, new cluster": _timed(args, 2)}
+    if args.baseline:
+        contenders = {"1 worker, new cluster": _in_child(args, 1, None),
+                      "2 workers, new cluster": _in_child(args, 2, None),
+                      "baseline 1 worker, new cluster": _in_child(args, 1, args.baseline.resolve()),
+                      "baseline 2 workers, new cluster": _in_child(args, 2, args.baseline.resolve())}
+    else:
+        contenders = {"1 worker, new cluster": _timed(args, 1), "2 workers, new cluster": _timed(args, 2)}
     samples = alternate(contenders, args.repeat)
     header = (f"cosim sweep, {args.topology}, {args.n}x{args.n} = {args.n ** 2} points of "
               f"{args.stop} s, recording on, FMUs shipped to the workers; median of {args.repeat}, "
               "alternated")
     print_report(header, samples, sim_time=args.n ** 2 * args.stop, floor="1 worker, new cluster")
+    print()
+    pairs = [("", "")] + ([("baseline ", f" ({args.baseline})")] if args.baseline else [])
+    for prefix, label in pairs:
+        ratio = (statistics.median(samples[f"{prefix}2 workers, new cluster"])
+                 / statistics.median(samples[f"{prefix}1 worker, new cluster"]))
+        print(f"{prefix or 'this code '}2 workers / 1 worker{label}: {ratio:.3f}x")
     return 0
 
 
