@@ -9,6 +9,11 @@ the test's folder: a hand-written C FMU (``tests/cfmu``) given by a relative
 path, a second one that fails on purpose, and a built-in FMU. Its sweep.csv
 must equal, cell for cell except the timing columns, the same sweep on a
 ``LocalCluster`` and serially in this process.
+
+Then, on a 1-worker ``LocalCluster``: a worker of another cosim version is
+refused (exit 2), and a point whose FMU ends its worker process is retried
+once (``allowed-failures = 1``) and recorded as failed with Dask's reason. A
+scheduler that cannot import cosim is refused too.
 """
 
 from __future__ import annotations
@@ -127,6 +132,17 @@ def _stop(proc: subprocess.Popen) -> None:
             continue
 
 
+def _scheduler_address(proc: subprocess.Popen, log_path: Path, timeout: float = 30) -> str:
+    """The address a ``dask scheduler`` process logs (``Scheduler at: tcp://...``); fails the test if none."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        for line in log_path.read_text().splitlines():
+            if "Scheduler at:" in line:
+                return line.split("Scheduler at:")[1].strip()
+        time.sleep(0.1)
+    pytest.fail(f"the scheduler did not start:\n{log_path.read_text()[-3000:]}")
+
+
 @pytest.fixture()
 def hidden_cluster(tmp_path, builtin_dir):
     """``(address, hidden folders)`` of a 2-worker cluster that sees none of the client's files.
@@ -152,16 +168,7 @@ def hidden_cluster(tmp_path, builtin_dir):
         proc = subprocess.Popen(["unshare", "-m", "--propagation", "private", "sh", "-c", "\n".join(lines)],
                                 stdout=log, stderr=subprocess.STDOUT, cwd="/", start_new_session=True)
     try:
-        address = None
-        deadline = time.monotonic() + 30
-        while address is None and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.1)
-            for line in log_path.read_text().splitlines():
-                if "Scheduler at:" in line:
-                    address = line.split("Scheduler at:")[1].strip()
-        if address is None:
-            pytest.fail(f"the namespace's scheduler did not start:\n{log_path.read_text()[-3000:]}")
-        yield address, hidden
+        yield _scheduler_address(proc, log_path), hidden
     finally:
         _stop(proc)
 
@@ -327,12 +334,7 @@ def test_scheduler_without_cosim_is_refused(builtin_dir, tmp_path, capsys):
                                  "--no-dashboard"], stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
     try:
-        address, deadline = None, time.monotonic() + 30
-        while address is None and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.1)
-            address = next((ln.split("Scheduler at:")[1].strip() for ln in log_path.read_text().splitlines()
-                            if "Scheduler at:" in ln), None)
-        assert address, log_path.read_text()[-3000:]
+        address = _scheduler_address(proc, log_path)
         out = tmp_path / "sw"
         code = main(["sweep", "teleop_foam", "--stop", "0.1", "--grid", "joint.k_t=1e4",
                      "--scheduler", address, "-o", str(out)])
