@@ -261,16 +261,20 @@ def test_user_topology_with_foreign_fmus_on_workers_that_share_no_files(hidden_c
 
 # --------------------------------------------------------------------------- version, dying worker
 def test_worker_of_another_cosim_version_is_refused(builtin_dir, local_cluster, tmp_path, monkeypatch, capsys):
+    """Refused before anything runs: a failed row to retry stays as it was."""
     _, address = local_cluster
+    out = tmp_path / "sw"
+    argv = ["sweep", "teleop_foam", "--stop", "0.1", "--grid", "joint.m1=-1", "-o", str(out)]
+    assert main([*argv, "--workers", "0"]) == 3           # joint.m1 = -1 kg: the FMU refuses it
+    before = (out / "sweep.csv").read_bytes()
     theirs = cosim.__version__
     monkeypatch.setattr(cosim, "__version__", "0.0.1+client")
-    out = tmp_path / "sw"
-    code = main(["sweep", "teleop_foam", "--stop", "0.1", "--grid", "joint.k_t=1e4",
-                 "--scheduler", address, "-o", str(out)])
+    capsys.readouterr()
+    assert main([*argv, "--scheduler", address]) == 2
     err = capsys.readouterr().err
-    assert code == 2
-    assert f"runs cosim {theirs}, this client cosim 0.0.1+client" in err and "worker tcp://127.0.0.1:" in err
-    assert not (out / "sweep.csv").exists()
+    assert f"--scheduler {address}: worker tcp://127.0.0.1:" in err
+    assert f"runs cosim {theirs}, this client cosim 0.0.1+client" in err
+    assert (out / "sweep.csv").read_bytes() == before
 
 
 CRASH = '''

@@ -71,6 +71,7 @@ class FmuCache(WorkerPlugin):
             tmp.write_bytes(self.data)
             os.replace(tmp, target)
         local_fmus()[self.sha256] = target
+        self.data = b""      # this worker's copy is on disk; the scheduler keeps the bytes for others
 
 
 def _worker_state() -> dict:

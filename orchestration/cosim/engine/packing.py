@@ -20,11 +20,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from cosim.engine.errors import ConfigurationError
+from cosim.engine.errors import CosimError
 from cosim.engine.structure.system import System
 from cosim.engine.structure.topology import load_document
 
-__all__ = ["PackedTopology", "pack_topology", "unpack", "file_sha256", "local_fmus", "cosim_version"]
+__all__ = ["PackedTopology", "pack_topology", "unpack", "file_sha256", "local_fmus", "cosim_version",
+           "NotShipped"]
 
 _CHUNK = 1 << 20
 _LOCAL: dict[str, Path] = {}      # sha256 -> this process's copy (filled by cluster.FmuCache.setup)
@@ -39,6 +40,10 @@ def cosim_version() -> str:
 def local_fmus() -> dict[str, Path]:
     """The FMUs shipped to this process (sha256 -> file; empty outside a Dask worker)."""
     return _LOCAL
+
+
+class NotShipped(CosimError):
+    """An FMU of a packed topology is not in this process (not shipped here): a failure, not bad input."""
 
 
 @dataclass(frozen=True)
@@ -113,7 +118,7 @@ def unpack(packed: PackedTopology, files: Mapping[str, Path], *, stop: float | N
 
     Raises
     ------
-    ConfigurationError
+    NotShipped
         An FMU of the topology is not in ``files`` (not shipped to this process).
     TopologyError
         As :func:`~cosim.engine.structure.topology.load_document` (e.g. a bad
@@ -124,8 +129,8 @@ def unpack(packed: PackedTopology, files: Mapping[str, Path], *, stop: float | N
     for comp, sha, name in packed.fmus:
         path = files.get(sha)
         if path is None:
-            raise ConfigurationError(f"component {comp!r}: its FMU {name} (sha256 {sha[:12]}...) "
-                                     "was not shipped to this process")
+            raise NotShipped(f"component {comp!r}: its FMU {name} (sha256 {sha[:12]}...) "
+                             "was not shipped to this process")
         doc["components"][comp]["fmu"] = str(path)
         folder = folder or Path(path).parent
     return load_document(doc, packed.source, base_dir=folder or Path.cwd(), stop=stop, step=step,

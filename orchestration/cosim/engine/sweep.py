@@ -851,11 +851,12 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
     sheet = _SweepFile(Path(spec.out_dir) / SWEEP_CSV, [n for n, _ in spec.grid])
     done = {r["id"]: r for r in sheet.rows if r.get("status") == "ok"}
     todo = [p for p, i in zip(points, ids) if i not in done]
-    sheet.drop({point_id(p) for p in todo})
     new: dict[str, dict] = {}
     shipped: list = []
     job, files = _pack(spec, doc, file, system) if todo else (None, {})
     for row in _iter_rows(spec, job, files, todo, progress, client, shipped):
+        if not new:   # the old rows of points run again go once a point is done (not on refusal)
+            sheet.drop({point_id(p) for p in todo})
         sheet.append(row)
         new[row["id"]] = row
     if not spec.keep_runs:
