@@ -54,7 +54,8 @@ from cosim.engine.structure.system import (Bond, Component, Connection, Experime
                      Port, System, VarRef)
 from cosim.engine.structure.timegrid import REL_TOL, integer_multiple
 
-__all__ = ["Problem", "TopologyError", "load_topology", "load_schema",
+__all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_document", "read_topology",
+           "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
            "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text", "MAX_STEPS", "MAX_JSON_DEPTH",
            "parse_json"]
@@ -955,9 +956,45 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     TopologyError
         With every problem found (file, JSON path, message, suggestion).
     """
+    doc, file = read_topology(path)
+    return load_document(doc, file, stop=stop, step=step, algorithm=algorithm, sets=sets,
+                         max_steps=max_steps)
+
+
+def read_topology(path: str | Path) -> tuple[dict, Path]:
+    """The JSON document of a topology file (or shipped name) and the file it was read from.
+
+    Raises
+    ------
+    TopologyError
+        No such file or name, unreadable file, invalid JSON, not a JSON object.
+    """
     file = resolve_topology(path)
-    doc = _read_json(file)
-    ctx = _Context(doc, str(file), file.resolve().parent)
+    return _read_json(file), file
+
+
+def load_document(doc: dict, source: str | Path, *, base_dir: str | Path | None = None,
+                  stop: float | None = None, step: float | None = None,
+                  algorithm: str | None = None, sets: Sequence[str] = (),
+                  max_steps: int | None = None) -> System:
+    """:func:`load_topology` of a document already read (:func:`read_topology`).
+
+    Parameters
+    ----------
+    doc : dict
+        The topology JSON document (not modified).
+    source : str or Path
+        The file it came from: named in every problem, ``System.source``,
+        and the system's name when the document has none (its stem). It is
+        not read.
+    base_dir : str or Path, optional
+        Folder that relative ``fmu`` paths are relative to (default: the
+        folder of ``source``).
+    stop, step, algorithm, sets, max_steps
+        As for :func:`load_topology`.
+    """
+    file = Path(source)
+    ctx = _Context(doc, str(file), Path(base_dir) if base_dir is not None else file.resolve().parent)
     _schema_problems(ctx)
     _components(ctx)
     params = _parameters(ctx)
