@@ -43,7 +43,6 @@ __all__ = ["run", "check", "load", "sweep", "load_system", "simulate", "Result",
 
 #: Verdicts of a passivity entry (``Result.verdicts``); ``Check.verdicts`` adds ``"failed"``.
 VERDICTS = ("passive", "active", "inconclusive")
-_DEFAULT_METRICS = "default"
 
 
 # --------------------------------------------------------------------------- input
@@ -135,7 +134,7 @@ def load(topology: str | os.PathLike | Mapping, *, base_dir: str | os.PathLike |
     if isinstance(topology, Mapping):
         doc, folder = _document(topology), Path(base_dir) if base_dir is not None else Path.cwd()
     else:
-        file, doc = read_topology(topology)
+        doc, file = read_topology(topology)
         folder = file.resolve().parent
         doc.setdefault("name", file.stem)
     builtin = set(catalog().fmu_names)
@@ -150,7 +149,8 @@ def load(topology: str | os.PathLike | Mapping, *, base_dir: str | os.PathLike |
 def load_system(topology, *, stop: float | None = None, step: float | None = None,
                 algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
                 energy: str | os.PathLike | None = None,
-                base_dir: str | os.PathLike | None = None) -> System:
+                base_dir: str | os.PathLike | None = None,
+                max_steps: int | None = None) -> System:
     """Validate a topology with its overrides: the :class:`~cosim.engine.structure.system.System` to run.
 
     Parameters
@@ -171,6 +171,9 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
     base_dir : path-like, optional
         For a dict: the folder its relative FMU paths resolve against
         (default: the current directory).
+    max_steps : int, optional
+        Most base steps the run may take (``--max-steps``; default
+        :data:`cosim.engine.structure.topology.MAX_STEPS`).
 
     Raises
     ------
@@ -180,11 +183,11 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
     """
     from cosim.engine.formats.import_osp import is_osp, load_osp
     from cosim.engine.formats.import_ssp import is_ssp, load_ssp
-    from cosim.engine.structure.topology import Problem, TopologyError, load_topology
-    kw = dict(stop=stop, step=step, algorithm=algorithm, sets=_overrides(set))
+    from cosim.engine.structure.topology import Problem, TopologyError, load_document, load_topology
+    kw = dict(stop=stop, step=step, algorithm=algorithm, sets=_overrides(set), max_steps=max_steps)
     if isinstance(topology, Mapping):
         if energy is None:
-            return load_topology(_document(topology), base_dir=base_dir, **kw)
+            return load_document(_document(topology), None, base_dir=base_dir, **kw)
     elif is_ssp(topology):
         return load_ssp(topology, energy=energy, **kw)
     elif is_osp(topology):
@@ -256,7 +259,8 @@ class Result:
 
     @property
     def status(self) -> str:
-        """``"ok"`` or ``"failed"`` (an FMU failed once stepping; see :attr:`error`)."""
+        """``"ok"``, ``"failed"`` (an FMU failed once stepping, or a file could not be
+        written; see :attr:`error`) or ``"interrupted"`` (SIGINT or SIGTERM arrived)."""
         return self.run_result.status
 
     @property
@@ -376,12 +380,15 @@ def simulate(system: System, *, out: str | os.PathLike | None = None, progress: 
     record : bool
         Record the outputs and energies at all (False: only the summary).
     plots : bool
-        With ``out``: draw the plots ``cosim run`` draws.
+        With ``out``: draw the plots ``cosim run`` draws (not after a stop signal,
+        nor when a file could not be written).
 
     Raises
     ------
     ConfigurationError
-        The engine found the system cannot run as described (nothing simulated).
+        The engine found the system cannot run as described (nothing simulated);
+        a :class:`~cosim.engine.outlock.FolderBusyError` when another live run
+        writes ``out``.
     """
     from cosim.engine.errors import ConfigurationError, CosimError
     from cosim.engine.execution import RunOptions, RunResult, simulate as engine_simulate
@@ -394,16 +401,24 @@ def simulate(system: System, *, out: str | os.PathLike | None = None, progress: 
         raise
     except CosimError as exc:       # an engine that raises instead of returning "failed"
         result = RunResult("failed", exc, system.experiment.start, 0.0, 0.0, 0.0)
-    if folder is not None and record and plots:
+    if folder is not None and record and plots and _plottable(result):
         _plots(system, folder)
     return Result(system, result, folder)
+
+
+def _plottable(result) -> bool:
+    """Plot a finished or failed run, not an interrupted one (stop now) nor one whose
+    files could not be written (a full disk)."""
+    from cosim.engine.errors import RecordingError
+    return result.status == "ok" or (result.status == "failed"
+                                     and not isinstance(result.error, RecordingError))
 
 
 def run(topology, *, stop: float | None = None, step: float | None = None,
         algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
         out: str | os.PathLike | None = None, progress: bool = False,
         energy: str | os.PathLike | None = None,
-        base_dir: str | os.PathLike | None = None) -> Result:
+        base_dir: str | os.PathLike | None = None, max_steps: int | None = None) -> Result:
     """Run a topology; the rows in memory, files only with ``out``.
 
     Parameters
@@ -413,7 +428,7 @@ def run(topology, *, stop: float | None = None, step: float | None = None,
         schema (relative FMU paths against ``base_dir``, default the current
         directory), an SSP or OSP input; or a System from :func:`load_system`
         (then no overrides).
-    stop, step, algorithm, set, energy, base_dir
+    stop, step, algorithm, set, energy, base_dir, max_steps
         As :func:`load_system`: ``set={"compensator.delta_c1": 2e-4}``.
     out : path-like, optional
         Write the files of ``cosim run -o OUT`` there; default: no file.
@@ -432,7 +447,7 @@ def run(topology, *, stop: float | None = None, step: float | None = None,
         The engine refused the system (nothing simulated).
     """
     system = _system(topology, dict(stop=stop, step=step, algorithm=algorithm, set=set,
-                                    energy=energy, base_dir=base_dir))
+                                    energy=energy, base_dir=base_dir, max_steps=max_steps))
     return simulate(system, out=out, progress=progress)
 
 
@@ -445,10 +460,12 @@ class Check:
     ----------
     name : str
     status : str
-        ``"ok"`` or ``"failed"`` (the run failed; :attr:`error`).
+        ``"ok"``, ``"failed"`` (the run failed; :attr:`error`) or ``"interrupted"``
+        (SIGINT or SIGTERM arrived; :attr:`signal`).
     verdicts : dict
-        Passivity entry -> ``"passive"``, ``"active"``, ``"inconclusive"``, or
-        ``"failed"`` for every entry of a failed run.
+        Passivity entry -> ``"passive"``, ``"active"``, ``"inconclusive"``; for
+        every entry of a run that did not finish, its status (``"failed"``,
+        ``"interrupted"``).
     passivity : dict
         Entry -> the engine's numbers (``min_margin``, ``t_min``, ``e0`` in J
         and s, ...), floats as they are (inf, nan).
@@ -457,6 +474,10 @@ class Check:
         Stepping time (s).
     t_end : float
         Last communication point reached (s).
+    steps : int
+        Base steps made.
+    signal : int or None
+        The stop signal of an interrupted run.
     summary : dict
         The ``summary.json`` content.
     """
@@ -468,11 +489,17 @@ class Check:
     error: Any = None
     wall_time: float = 0.0
     t_end: float = 0.0
+    steps: int = 0
+    signal: int | None = None
     summary: dict = field(default_factory=dict, repr=False)
 
     @property
     def exit_code(self) -> int:
-        """``cosim check``'s exit code of this topology (:mod:`cosim.exit_codes`)."""
+        """``cosim check``'s exit code of this topology (:mod:`cosim.exit_codes`; an
+        interrupted run: the signal's, :func:`cosim.engine.interrupt.exit_code`)."""
+        if self.status == "interrupted":
+            from cosim.engine.interrupt import exit_code
+            return exit_code(self.signal)
         if self.status != "ok":
             return EXIT_FAILED
         return EXIT_ACTIVE if "active" in self.verdicts.values() else EXIT_OK
@@ -487,7 +514,7 @@ def check(topology, *, stop: float | None = None, step: float | None = None,
           algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
           out: str | os.PathLike | None = None, progress: bool = False,
           energy: str | os.PathLike | None = None,
-          base_dir: str | os.PathLike | None = None) -> Check:
+          base_dir: str | os.PathLike | None = None, max_steps: int | None = None) -> Check:
     """Run a topology and judge every passivity entry (``cosim check``, one topology).
 
     Parameters are those of :func:`run`; without ``out`` nothing is recorded
@@ -500,14 +527,14 @@ def check(topology, *, stop: float | None = None, step: float | None = None,
         As :func:`run`.
     """
     system = _system(topology, dict(stop=stop, step=step, algorithm=algorithm, set=set,
-                                    energy=energy, base_dir=base_dir))
+                                    energy=energy, base_dir=base_dir, max_steps=max_steps))
     result = simulate(system, out=out, progress=progress, memory=False, record=out is not None,
                       plots=False)
     engine = result.run_result
     passivity = dict(engine.passivity)
-    verdicts = {name: verdict_of(p) if engine.ok else "failed" for name, p in passivity.items()}
+    verdicts = {name: verdict_of(p) if engine.ok else engine.status for name, p in passivity.items()}
     return Check(system.name, engine.status, verdicts, passivity, engine.error, engine.wall_time,
-                 engine.t_end, result.summary)
+                 engine.t_end, engine.steps, engine.signal, result.summary)
 
 
 # --------------------------------------------------------------------------- sweep
@@ -548,9 +575,9 @@ def _sweep_array(rows: list[dict], columns: Sequence[str]):
 def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
           step: float | None = None, algorithm: str | None = None,
           set: Mapping | Sequence[str] | None = None, workers: int | None = None,
-          scheduler: str | None = None, metrics: str | None = _DEFAULT_METRICS,
+          scheduler: str | None = None, metrics: str | None = None,
           record: bool = True, out: str | os.PathLike | None = None, progress: bool = False,
-          base_dir: str | os.PathLike | None = None):
+          base_dir: str | os.PathLike | None = None, max_steps: int | None = None):
     """Run every point of a parameter grid (``cosim sweep``, :mod:`cosim.engine.sweep`).
 
     Parameters
@@ -561,7 +588,7 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
     grid : mapping
         ``{"comp.var": values}``: the cartesian product is swept, the first
         axis varying slowest.
-    stop, step, algorithm, set, base_dir
+    stop, step, algorithm, set, base_dir, max_steps
         As :func:`run`; ``set`` values are fixed for every point (a grid value wins).
     workers : int, optional
         ``LocalCluster`` worker processes (default: the CPU count); 0 runs the
@@ -569,8 +596,8 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
     scheduler : str, optional
         The address of an existing Dask scheduler.
     metrics : str or None
-        ``"module:function"``; ``"default"``: ``cosim sweep``'s default
-        (``cosim.metrics:scenario_metrics``); None: no metrics.
+        ``"module:function"``, ``f(run_dir, summary) -> dict`` per point (``cosim
+        sweep``'s default is ``"cosim.metrics:scenario_metrics"``); None: none.
     record : bool
         Record each point's rows (the metrics read them).
     out : path-like, optional
@@ -599,9 +626,9 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
     with tempfile.TemporaryDirectory(prefix="cosim_sweep_") as tmp:
         folder = Path(out) if out is not None else Path(tmp)
         spec = SweepSpec(_topology_file(topology, folder, base_dir), axes, folder, stop=stop,
-                         step=step, algorithm=algorithm, sets=tuple(texts),
+                         step=step, algorithm=algorithm, sets=tuple(texts), metrics=metrics,
                          record=record, workers=workers, scheduler=scheduler,
-                         **({} if metrics == _DEFAULT_METRICS else {"metrics": metrics}))
+                         max_steps=max_steps)
         result = run_sweep(spec, progress=progress)
         with open(result.path, newline="") as f:
             columns = next(csv.reader(f), [])

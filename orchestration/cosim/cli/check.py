@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.cli.common import add_overrides, err, fmt, load_system, progress_wanted, report_problems
+from cosim.cli.common import (add_overrides, check_outputs, err, fmt, load_system, progress_wanted,
+                              report_problems)
 from cosim.exit_codes import EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, most_severe
-from cosim.cli.run import failure_text
+from cosim.cli.run import failure_text, interrupted_text
 
 __all__ = ["add_parser", "command"]
 
@@ -33,6 +34,10 @@ def _check_one(args, topology: str, out_root: Path | None):
         err(f"{system.name}: error: {exc}")
         return EXIT_BAD_INPUT, Suite(system.name, [Case("load", classname, error=str(exc))])
     suite = Suite(system.name, time=result.wall_time)
+    if result.status == "interrupted":
+        from cosim.engine.interrupt import exit_code
+        err(f"{system.name}: {interrupted_text(result)}")
+        return exit_code(result.signal), suite
     if result.status != "ok":
         err(f"{system.name}: {failure_text(result)}")
         names = [p.name for p in system.passivity] or ["run"]
@@ -65,12 +70,18 @@ def _passivity_case(system, name: str, result, classname: str):
 def command(args) -> int:
     """Run ``cosim check``; the most severe outcome's exit code."""
     from cosim.engine.formats.junit import write_junit
+    from cosim.engine.interrupt import requested
+    bad = check_outputs((args.output, "--output", True), (args.junit, "--junit", False))
+    if bad is not None:                 # before any FMU loads
+        return bad
     suites, codes = [], []
     out_root = Path(args.output) if args.output else None     # None: no file is written
     for topology in args.topologies:
         code, suite = _check_one(args, topology, out_root)
         suites.append(suite)
         codes.append(code)
+        if requested() is not None:
+            return code             # a stop signal: no report, the signal's exit code
     if args.junit:
         write_junit(args.junit, suites)
     return most_severe(codes)
