@@ -3,14 +3,20 @@
 A built-in FMU is made by ``pythonfmu build`` (run in a subprocess with this
 interpreter) from the script ``<teleop_fmus>/<Name>.py``, bundling the
 ``teleop_fmus`` and ``teleop_models`` packages into the FMU's resources so it
-runs in a Python that has only numpy.
+runs in a Python that has only its standard library. On Linux x86-64 the
+FMU's ``binaries/linux64/<Name>.so`` is then the self-starting loader
+(:mod:`cosim.fmu_loader`, compiled with the system C compiler), so the FMU
+also loads into hosts that are not Python processes; without a compiler it
+keeps pythonfmu's binary (a :class:`~cosim.fmu_loader.LoaderWarning` says so).
 
 ``cosim`` never imports those packages: it only *locates* their folders with
 :func:`importlib.util.find_spec` (which does not execute them).
 
 Caching: ``<build_dir>/<Name>.fmu`` carries, in ``resources/cosim_build.json``,
 a SHA-256 of everything it was made from (the script, both packages' sources,
-the pythonfmu version and the build options). :func:`fmu_path` rebuilds when
+the pythonfmu version, the build options and the loader's
+:func:`~cosim.fmu_loader.fingerprint`: its source, the C compiler found and
+the recorded Python). :func:`fmu_path` rebuilds when
 the FMU is missing or that hash differs from the current sources (stale).
 Builds happen in a private temporary folder inside ``build_dir`` and end with
 an atomic :func:`os.replace`, under an advisory per-FMU lock, so two
@@ -31,6 +37,8 @@ import tempfile
 import zipfile
 from pathlib import Path
 from typing import Iterator
+
+from . import fmu_loader
 
 __all__ = ["BUILTIN_FMUS", "BuildError", "default_build_dir", "fmu_path", "build_all",
            "is_builtin", "source_hash"]
@@ -130,6 +138,7 @@ def source_hash(name: str) -> str:
         raise BuildError("pythonfmu is needed to build the built-in FMUs: pip install 'pythonfmu>=0.7,<0.8'") from None
     h = hashlib.sha256()
     h.update(f"{tool} {' '.join(BUILD_OPTIONS)}\n".encode())
+    h.update(f"loader {fmu_loader.fingerprint(_package_dir(_SCRIPTS_PACKAGE))}\n".encode())
     models_root = _package_dir(_MODELS_PACKAGE)
     named = [(f"{_SCRIPTS_PACKAGE}/{f.name}", f) for f in (script, *support)]
     named += [(f"{_MODELS_PACKAGE}/{f.relative_to(models_root).as_posix()}", f) for f in models]
@@ -162,8 +171,12 @@ def _lock(path: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _stage(name: str, stage: Path, digest: str) -> list[Path]:
-    """Copy the script and both packages into ``stage``; return pythonfmu's arguments."""
+def _stage(name: str, stage: Path, digest: str, loader: bool) -> list[Path]:
+    """Copy the script and both packages into ``stage``; return pythonfmu's arguments.
+
+    Also writes the two resources ``cosim_build.json`` (hash, whether the
+    loader is installed) and ``cosim_python.json`` (the Python the loader starts).
+    """
     script, support, _ = _package_files(name)
     shutil.copy2(script, stage / script.name)
     pkg = stage / _SCRIPTS_PACKAGE
@@ -173,15 +186,16 @@ def _stage(name: str, stage: Path, digest: str) -> list[Path]:
     shutil.copytree(_package_dir(_MODELS_PACKAGE), stage / _MODELS_PACKAGE,
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     stamp = stage / _STAMP
-    stamp.write_text(json.dumps({"fmu": name, "source_hash": digest}))
-    return [stage / script.name, pkg, stage / _MODELS_PACKAGE, stamp]
+    stamp.write_text(json.dumps({"fmu": name, "source_hash": digest, "loader": loader}))
+    return [stage / script.name, pkg, stage / _MODELS_PACKAGE, stamp, fmu_loader.record(stage)]
 
 
 def _build(name: str, out: Path, digest: str) -> Path:
+    loader = fmu_loader.compile_loader(_package_dir(_SCRIPTS_PACKAGE), out)
     with tempfile.TemporaryDirectory(prefix=f".{name}-", dir=out) as tmp:
         stage = Path(tmp) / "src"
         stage.mkdir()
-        script, *files = _stage(name, stage, digest)
+        script, *files = _stage(name, stage, digest, loader is not None)
         dest = Path(tmp) / "out"
         cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(script),
                *map(str, files), "-d", str(dest), *BUILD_OPTIONS]
@@ -191,6 +205,8 @@ def _build(name: str, out: Path, digest: str) -> Path:
         if proc.returncode != 0 or not built.is_file():
             raise BuildError(f"building FMU {name} failed (exit {proc.returncode}):\n"
                              f"$ {' '.join(cmd)}\n{proc.stdout[-4000:]}{proc.stderr[-4000:]}")
+        if loader is not None:
+            fmu_loader.install_loader(built, name, loader)
         target = out / f"{name}.fmu"
         os.replace(built, target)
         return target
