@@ -40,8 +40,10 @@ Life cycle (FMI 2.0 co-simulation, as pythonfmu 0.7 drives it):
   private state (``Block.get_state``/``set_state``) with the held inputs;
   serialisation uses pickle (the bytes stay with the master that made them).
 
-Only ``teleop_models``, ``pythonfmu``, numpy and the standard library are
-imported, so the FMU runs from its bundled resources.
+Only ``teleop_models``, ``pythonfmu`` and the standard library are imported
+(no numpy, no other package), so the FMU runs from its bundled resources in
+any CPython 3.10+ (the interpreter the FMU's loader starts has no
+site-packages; ``docs/fmus.md``).
 """
 
 from __future__ import annotations

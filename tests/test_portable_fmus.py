@@ -50,14 +50,12 @@ from cosim.builtin import BUILTIN_FMUS, fmu_path
 from cosim.execution import RunOptions, simulate
 from cosim.topology import load_topology
 
-pytestmark = [
-    pytest.mark.fmu,
-    pytest.mark.skipif(not sys.platform.startswith("linux"),
-                       reason="the self-starting FMU binary is built for Linux x86-64 only"),
-    pytest.mark.skipif(fmu_loader.find_compiler() is None,
-                       reason="no C compiler (cc, gcc, clang) on PATH: the FMUs keep pythonfmu's "
-                              "binary and the C hosts cannot be built"),
-]
+pytestmark = pytest.mark.fmu
+#: Tests of the loader and the C hosts.
+needs_cc = pytest.mark.skipif(
+    not sys.platform.startswith("linux") or fmu_loader.find_compiler() is None,
+    reason="needs Linux and a C compiler (cc, gcc or clang on PATH): without one the FMUs keep "
+           "pythonfmu's binary and the C hosts cannot be built")
 
 CHOST = Path(__file__).parent / "chost"
 H = 1e-3                 # s, communication step
@@ -177,6 +175,7 @@ def extracted(builtin_fmus, tmp_path_factory) -> dict[str, Path]:
 
 
 # --------------------------------------------------------------------------- the binary
+@needs_cc
 def test_built_fmus_carry_the_loader_and_the_recorded_python(builtin_fmus):
     """binaries/linux64/<id>.so is the loader, pythonfmu's library sits next to it, and
     resources/cosim_python.json names this interpreter's shared libpython."""
@@ -192,6 +191,7 @@ def test_built_fmus_carry_the_loader_and_the_recorded_python(builtin_fmus):
         assert record == fmu_loader.python_runtime()
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the loader is built on Linux only")
 def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_with_a_warning(tmp_path, monkeypatch):
     """No C compiler: a LoaderWarning names what is missing; the FMU is pythonfmu's as before."""
     empty = tmp_path / "empty"
@@ -209,6 +209,7 @@ def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_with_a_warning(tmp_p
     assert stamp["loader"] is False
 
 
+@needs_cc
 def test_in_a_python_host_the_loader_uses_the_running_interpreter(extracted):
     """In this process (Python already running) the loader loads no second libpython."""
     import ctypes
@@ -232,7 +233,45 @@ def test_in_a_python_host_the_loader_uses_the_running_interpreter(extracted):
     assert len(libs) <= 1, libs              # none (static python) or the interpreter's own
 
 
+NO_NUMPY = """
+import importlib.abc, sys, xml.etree.ElementTree as ET
+class NoNumpy(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("numpy", "scipy"):
+            raise ImportError(f"{name} is blocked: FMU code must use the standard library only")
+sys.meta_path.insert(0, NoNumpy())
+folder = sys.argv[1]
+sys.path.insert(0, folder + "/resources")
+md = ET.parse(folder + "/modelDescription.xml").getroot()
+real = [v for v in md.iter("ScalarVariable") if v.find("Real") is not None]
+ins = [int(v.get("valueReference")) for v in real if v.get("causality") == "input"]
+outs = [int(v.get("valueReference")) for v in real if v.get("causality") == "output"]
+name = open(folder + "/resources/slavemodule.txt").read().strip()
+slave = getattr(__import__(name), name)(instance_name="t", resources=folder + "/resources")
+slave.enter_initialization_mode()
+slave.exit_initialization_mode()
+for k in range(10):
+    slave.set_real(ins, [1e-4 * (k + 1)] * len(ins))
+    assert slave.do_step(k * 1e-3, 1e-3)
+    slave.get_real(outs)
+print(sorted(m for m in sys.modules if m.split(".")[0] in ("numpy", "scipy")))
+"""
+
+
+def test_fmu_code_runs_where_numpy_cannot_be_imported(extracted, tmp_path):
+    """Every FMU's bundled code (script, teleop_fmus, teleop_models, pythonfmu) imports,
+    initialises and steps in an isolated interpreter in which importing numpy or scipy raises
+    (no compiler needed: this holds for the FMUs with pythonfmu's binary too)."""
+    script = tmp_path / "no_numpy.py"
+    script.write_text(NO_NUMPY)
+    for name, folder in extracted.items():
+        proc = subprocess.run([sys.executable, "-I", "-S", str(script), str(folder)],
+                              capture_output=True, text=True, cwd=tmp_path)
+        assert proc.returncode == 0 and proc.stdout.strip() == "[]", (name, proc.stderr[-2000:])
+
+
 # --------------------------------------------------------------------------- bit for bit
+@needs_cc
 @pytest.mark.parametrize("name", BUILTIN_FMUS)
 def test_c_host_in_a_clean_environment_equals_fmpy_bit_for_bit(name, extracted, hosts, tmp_path):
     params = [(9, 2.0), (17, -0.25)] if name == "SignalSum" else []   # k1, offset
@@ -251,6 +290,7 @@ def test_c_host_in_a_clean_environment_equals_fmpy_bit_for_bit(name, extracted, 
 
 
 # --------------------------------------------------------------------------- exit
+@needs_cc
 @pytest.mark.parametrize("free", [True, False], ids=["freed", "never-freed"])
 def test_c_host_that_never_calls_finalize_exits_cleanly(free, extracted, hosts, tmp_path):
     """pythonfmu's exit-time double release does not abort a host that knows nothing of it:
@@ -260,6 +300,22 @@ def test_c_host_that_never_calls_finalize_exits_cleanly(free, extracted, hosts, 
     args = () if free else ("--no-free",)
     codes = [run_host(hosts, case.folder, spec, clean_env(tmp_path), *args) for _ in range(5)]
     assert [p.returncode for p in codes] == [0] * 5, [p.stderr[-500:] for p in codes]
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
+def test_c_host_exit_has_no_invalid_access_under_valgrind(extracted, hosts, tmp_path):
+    """Under valgrind, a C host that never frees its instance nor calls finalizePythonInterpreter:
+    no invalid read, write or free (pythonfmu's binary alone shows one in
+    finalizePythonInterpreter at exit, test_pythonfmu_runtime.py). Measured: 0 errors."""
+    case = Case("FrictionCompensator", extracted["FrictionCompensator"], steps=3)
+    spec = case.write_spec(tmp_path / "spec.txt")
+    proc = subprocess.run([shutil.which("valgrind"), "--error-limit=no", str(hosts["fmi2_host"]),
+                           str(case.folder), str(spec), "--no-free"], capture_output=True,
+                          text=True, env=clean_env(tmp_path), timeout=900)
+    assert proc.returncode == 0 and len(parse_rows(proc.stdout)) == 4, proc.stderr[-3000:]
+    for error in ("Invalid read", "Invalid write", "Invalid free", "finalizePythonInterpreter"):
+        assert error not in proc.stderr, proc.stderr[-3000:]
 
 
 # --------------------------------------------------------------------------- clean failures
@@ -276,6 +332,7 @@ def signal_sum(builtin_fmus, tmp_path) -> tuple[Path, Path]:
     return folder, Case("SignalSum", folder, steps=2).write_spec(tmp_path / "spec.txt")
 
 
+@needs_cc
 def test_override_naming_no_python_fails_cleanly(signal_sum, hosts, tmp_path):
     folder, spec = signal_sum
     err = _fail(hosts, folder, spec, clean_env(tmp_path, COSIM_FMU_PYTHON="/nowhere/python3"))
@@ -283,6 +340,7 @@ def test_override_naming_no_python_fails_cleanly(signal_sum, hosts, tmp_path):
     assert "only it was tried" in err and "docs/fmus.md" in err
 
 
+@needs_cc
 def test_python_too_old_fails_cleanly(signal_sum, hosts, tmp_path):
     folder, spec = signal_sum
     lib = tmp_path / "libpython3.9.so.1.0"
@@ -292,6 +350,7 @@ def test_python_too_old_fails_cleanly(signal_sum, hosts, tmp_path):
     assert "COSIM_FMU_PYTHON" in err
 
 
+@needs_cc
 def test_missing_pythonfmu_library_fails_cleanly(signal_sum, hosts, tmp_path):
     folder, spec = signal_sum
     (folder / "binaries/linux64/SignalSum.pythonfmu.so").unlink()
@@ -299,6 +358,7 @@ def test_missing_pythonfmu_library_fails_cleanly(signal_sum, hosts, tmp_path):
     assert "broken FMU: pythonfmu's library" in err and "SignalSum.pythonfmu.so is missing" in err
 
 
+@needs_cc
 def test_missing_resources_fail_cleanly(signal_sum, hosts, tmp_path):
     folder, spec = signal_sum
     shutil.rmtree(folder / "resources")
@@ -306,6 +366,7 @@ def test_missing_resources_fail_cleanly(signal_sum, hosts, tmp_path):
     assert "broken FMU:" in err and "slavemodule.txt is missing" in err
 
 
+@needs_cc
 def test_an_fmu_importing_numpy_fails_naming_it(builtin_fmus, hosts, tmp_path):
     """The FMUs' interpreter cannot import numpy (no site-packages, PYTHONPATH ignored), so the
     bit-for-bit runs above prove that no FMU imports it; with numpy on PYTHONPATH too."""
@@ -335,6 +396,7 @@ def _path_python_has_libpython() -> bool:
     return out.stdout.strip() == "True"
 
 
+@needs_cc
 def test_recorded_python_gone_falls_back_to_python3_on_path(signal_sum, hosts, tmp_path):
     """The recorded libpython removed: the loader asks python3 on PATH (or standard places);
     where none of them has a shared libpython, it fails cleanly listing what it tried."""
@@ -377,6 +439,7 @@ def _osp_host(hosts, config: Path, names: list[str], n: int, home: Path) -> np.n
                      for line in proc.stdout.splitlines() if line])
 
 
+@needs_cc
 def test_exported_osp_system_runs_in_libcosims_c_api_like_cosim_jacobi(hosts, tmp_path):
     from cosim.export_osp import export_osp
     system = load_topology("teleop_foam", stop=0.5, algorithm="jacobi")
@@ -393,6 +456,7 @@ def test_exported_osp_system_runs_in_libcosims_c_api_like_cosim_jacobi(hosts, tm
     assert max(worst.values()) <= REL_TOL, worst
 
 
+@needs_cc
 def test_exported_ssp_runs_in_libcosims_c_api_as_in_libcosimpy(hosts, tmp_path):
     """The SSP archive (SignalSum members for the sums) in a process without Python gives
     libcosimpy's numbers bit for bit."""
@@ -423,6 +487,7 @@ def test_exported_ssp_runs_in_libcosims_c_api_as_in_libcosimpy(hosts, tmp_path):
     assert np.array_equal(c, np.array(rows))
 
 
+@needs_cc
 def test_network_fmu_runs_in_the_c_host_as_in_fmpy(hosts, tmp_path):
     """fmpy's container binary with our FMUs inside loads in a process without Python."""
     from cosim.export_fmu import export_fmu

@@ -3,13 +3,18 @@
 At exit, pythonfmu's library releases its static ``shared_ptr<PyState>`` twice
 (the C++ static destructor, then ``onLibraryUnload`` -> ``finalizePythonInterpreter``);
 the second release reads freed memory and now and then corrupts the heap so that
-the process aborts after finishing its work (exit status 134). The engine calls
-``finalizePythonInterpreter`` itself when it frees a PythonFMU instance, and an
-``atexit`` hook does it for every loaded FMU binary.
+the process aborts after finishing its work (exit status 134). Two remedies, each
+enough alone: the FMU's own binary (the loader, ``cosim.fmu_loader``) calls
+``finalizePythonInterpreter`` once from an exit handler that runs before the
+static destructor; and the engine calls it when it frees a PythonFMU instance,
+with an ``atexit`` hook for every loaded FMU binary (for FMUs that carry
+pythonfmu's binary only: built without a C compiler, or made elsewhere).
 
 * valgrind (skipped where it is not installed) on a short co-simulation in a
-  child process: no invalid access inside ``finalizePythonInterpreter``; and the
-  same child with the engine's release switched off shows it, so the check can fail;
+  child process with the FMUs as built without a C compiler (pythonfmu's
+  binary): an invalid access inside ``finalizePythonInterpreter`` with the
+  engine's release switched off (so the check can fail), none with it (the
+  loader's own fix is checked under valgrind in a C host, test_portable_fmus.py);
 * after a release, the same FMUs instantiate again (pythonfmu makes a new
   ``PyState``) and the run gives the same results.
 """
@@ -25,6 +30,8 @@ from pathlib import Path
 import pytest
 
 from cosim import pythonfmu_runtime
+from cosim.builtin import build_all
+from cosim.fmu_loader import LoaderWarning
 from cosim.execution import RunOptions, simulate
 from cosim.topology import load_topology
 
@@ -34,7 +41,7 @@ CHILD = """
 import sys
 from pathlib import Path
 import cosim.pythonfmu_runtime as rt
-if sys.argv[1] == "off":                    # the bug as pythonfmu ships it
+if sys.argv[1] == "off":                    # the engine's release switched off
     import atexit
     atexit.unregister(rt.release_all_loaded)
     rt.release = lambda dll: False
@@ -45,23 +52,43 @@ print(r.status)
 """
 
 
-def _valgrind(tmp_path: Path, mode: str) -> str:
+def _valgrind(tmp_path: Path, release: str, fmu_dir: Path, path: str) -> str:
+    """stderr of valgrind on CHILD, with the FMUs of ``fmu_dir`` and ``PATH=path``."""
     script = tmp_path / "child.py"
     script.write_text(CHILD)
-    proc = subprocess.run(["valgrind", "--error-limit=no", sys.executable, str(script), mode,
-                           str(tmp_path / mode)], capture_output=True, text=True, timeout=600,
-                          env={**os.environ, "PYTHONMALLOC": "malloc"})
+    out = tmp_path / f"{fmu_dir.name}-{release}"
+    env = {**os.environ, "PYTHONMALLOC": "malloc", "COSIM_FMU_DIR": str(fmu_dir), "PATH": path}
+    env.pop("CC", None)
+    proc = subprocess.run([shutil.which("valgrind"), "--error-limit=no", sys.executable,
+                           str(script), release, str(out)], capture_output=True, text=True,
+                          timeout=900, env=env)
     assert proc.stdout.strip().endswith("ok"), proc.stdout + proc.stderr[-2000:]
     return proc.stderr
 
 
+@pytest.fixture(scope="module")
+def pythonfmu_binaries(tmp_path_factory) -> tuple[Path, str]:
+    """The built-in FMUs as built without a C compiler (pythonfmu's binary), and the PATH
+    (no compiler on it) under which their stamps are current."""
+    root = tmp_path_factory.mktemp("plain")
+    empty = root / "bin"
+    empty.mkdir()
+    with pytest.MonkeyPatch.context() as mp, pytest.warns(LoaderWarning):
+        mp.setenv("PATH", str(empty))
+        mp.delenv("CC", raising=False)
+        build_all(root / "fmus")
+    return root / "fmus", str(empty)
+
+
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
-def test_no_use_after_free_at_exit_under_valgrind(builtin_fmus, tmp_path):
-    """The exit-time read of freed memory in finalizePythonInterpreter: present with the
-    work-around off, absent with it on."""
-    off, on = _valgrind(tmp_path, "off"), _valgrind(tmp_path, "on")
-    assert "finalizePythonInterpreter" in off        # valgrind sees the bug: the test can fail
-    assert "finalizePythonInterpreter" not in on, on[-3000:]
+def test_no_use_after_free_at_exit_under_valgrind(pythonfmu_binaries, tmp_path):
+    """The exit-time read of freed memory in finalizePythonInterpreter of pythonfmu's binary:
+    present without a work-around, absent with the engine's release."""
+    plain, no_cc = pythonfmu_binaries
+    bug = _valgrind(tmp_path, "off", plain, no_cc)
+    assert "finalizePythonInterpreter" in bug        # valgrind sees the bug: the test can fail
+    engine = _valgrind(tmp_path, "on", plain, no_cc)
+    assert "finalizePythonInterpreter" not in engine, engine[-3000:]
 
 
 def test_released_library_instantiates_again_with_the_same_results(builtin_fmus, tmp_path):

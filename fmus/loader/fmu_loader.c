@@ -48,6 +48,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -629,7 +630,17 @@ static int ensure_python(Ctx *ctx, const char *resources) {
     } else if (!from_record(ctx, resources) && !from_path(ctx) && !from_standard_locations(ctx)) {
         goto none;
     }
-    if (!start_python(ctx, &g_used)) return 0;
+    {   /* two of our FMUs (two loader copies) may get here at once from two threads: an
+         * advisory lock on the library file makes "started yet? else start it" one step */
+        int fd = open(g_used.library, O_RDONLY | O_CLOEXEC), ok;
+        if (fd >= 0) flock(fd, LOCK_EX);
+        ok = start_python(ctx, &g_used);
+        if (fd >= 0) {
+            flock(fd, LOCK_UN);
+            close(fd);
+        }
+        if (!ok) return 0;
+    }
     say(ctx, fmi2OK, "started Python %s (home %s; from %s)", g_used.library, g_used.home, g_used.source);
     g_python_ready = 1;
     return 1;

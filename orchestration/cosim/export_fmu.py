@@ -5,8 +5,12 @@ co-simulation FMU that holds the member FMUs (in ``resources/``) and fmpy's
 container runtime (``binaries/<platform>/container_fmu``, shipped with fmpy
 0.3.x for linux64, win64 and darwin64), configured by
 ``resources/container.json``. Another tool steps the whole network as a single
-component; the importing machine needs whatever the member FMUs need (ours:
-a Python 3 with numpy, as for the FMUs alone), not fmpy and not cosim.
+component; the importing machine needs whatever the member FMUs need (ours,
+on Linux x86-64: a CPython 3.10+ shared library and no Python packages, as for
+the FMUs alone; ``docs/fmus.md``), not fmpy and not cosim. When a member fails
+to instantiate, fmpy 0.3's container passes on the member's log message and
+then aborts the host process (a Rust ``todo!()`` in its instantiation error
+path): our members fail cleanly, the container does not.
 
 How fmpy's container steps (read from its source, ``native/container-fmu``)
 --------------------------------------------------------------------------

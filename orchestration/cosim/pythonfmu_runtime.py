@@ -23,6 +23,14 @@ this module is imported, does it for every loaded FMU binary that exports
 the function, including FMUs that other importers in this process (fmpy's
 ``simulate_fmu``, libcosim) loaded. Valgrind on ``teleop_foam``: the
 invalid read in ``finalizePythonInterpreter`` is gone with the fix.
+
+The FMUs ``cosim build`` makes on Linux carry the same fix in their own
+binary (the loader of :mod:`cosim.fmu_loader`: an exit handler registered
+after pythonfmu's static destructor calls ``finalizePythonInterpreter``
+once), so they exit cleanly in any host, Python or not; the loader forwards
+``finalizePythonInterpreter``, so this module's calls reach pythonfmu's
+library through it. This module remains for FMUs with pythonfmu's binary
+only (built without a C compiler, or made elsewhere).
 """
 
 from __future__ import annotations
