@@ -499,3 +499,19 @@ def test_network_fmu_runs_in_the_c_host_as_in_fmpy(hosts, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     c_rows = parse_rows(proc.stdout)
     assert [c_rows[k] for k in sorted(c_rows)] == case.run_fmpy()
+
+
+@needs_cc
+def test_network_fmu_passes_on_a_member_that_cannot_start(hosts, tmp_path):
+    """A member that cannot start Python fails cleanly (NULL and its reason in the host's log,
+    through the container's logger); fmpy 0.3's container then aborts the host (a Rust panic
+    in its member-instantiation error path, exit status 134): documented in docs/fmus.md."""
+    from cosim.export_fmu import export_fmu
+    system = load_topology("teleop_foam", stop=0.01, algorithm="jacobi")
+    fmu = export_fmu(system, tmp_path / "Network.fmu")
+    case = Case("Network", unzip(fmu, tmp_path / "net"), steps=2)
+    spec = case.write_spec(tmp_path / "spec.txt")
+    proc = run_host(hosts, case.folder, spec, clean_env(tmp_path, COSIM_FMU_PYTHON="/nowhere/python3"))
+    assert "cannot start Python for this FMU" in proc.stderr, proc.stderr[-3000:]
+    assert "COSIM_FMU_PYTHON=/nowhere/python3: no such executable file" in proc.stderr
+    assert proc.returncode in (3, -6, 134), proc.returncode      # NULL instance, or fmpy's abort

@@ -19,6 +19,7 @@ naming what is missing.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -99,12 +100,23 @@ def fingerprint(scripts_dir: Path) -> str:
 
     Part of :func:`cosim.builtin.source_hash`, so a new compiler (or a first
     one), an edited loader or another building Python rebuilds the FMUs.
+    Computed once per process for the same source file, ``PATH`` and ``CC``.
     """
     src = loader_source(scripts_dir)
+    try:
+        st = src.stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = None
+    return _fingerprint(str(src), stamp, os.environ.get("PATH", ""), os.environ.get("CC", ""))
+
+
+@functools.lru_cache(maxsize=16)
+def _fingerprint(src: str, stamp, path_var: str, cc_var: str) -> str:
     h = hashlib.sha256()
     h.update(f"{_supported_platform()} {find_compiler()} {' '.join(CFLAGS + LIBS)}\n".encode())
     h.update(json.dumps(python_runtime(), sort_keys=True).encode())
-    h.update(src.read_bytes() if src.is_file() else b"<no loader source>")
+    h.update(Path(src).read_bytes() if stamp is not None else b"<no loader source>")
     return h.hexdigest()
 
 
