@@ -14,8 +14,8 @@ model) appears by name; time in C (pythonfmu's C++ layer, ctypes) is
 charged to the Python frame that called it, mostly the generated ``step``
 itself. The line ``any frame of <name>`` (``--focus``, default
 ``TendonJoint``) is the share of samples with that class anywhere on the
-stack: issue 8's "tendon joint's internal integration" is its
-``_advance_linear_coulomb`` leaf.
+stack; the tendon joint's internal integration is its ``TendonJoint._advance``
+leaf.
 """
 
 from __future__ import annotations

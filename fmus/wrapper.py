@@ -26,7 +26,7 @@ Life cycle (FMI 2.0 co-simulation, as pythonfmu 0.7 drives it):
   naming the input, so no NaN ever reaches an output;
 * ``fmi2DoStep`` steps the model over the communication interval (inputs
   held, zero-order hold) and checks that the outputs are finite;
-* ``fmi2GetReal``/``fmi2SetReal`` take a fast path (issue 8; pythonfmu's
+* ``fmi2GetReal``/``fmi2SetReal`` take a fast path (pythonfmu's
   default looks every value reference up, type-checks it and calls one
   lambda per variable): each distinct list of value references a master
   uses (usually one per direction) is compiled once and reused. A set of
@@ -219,10 +219,6 @@ def _declare_dependencies(root: Element, feedthrough: Mapping[str, tuple[str, ..
             unknown.set("dependenciesKind", " ".join("dependent" for _ in inputs))
 
 
-def _finite(value: float) -> bool:
-    return value == value and value not in (math.inf, -math.inf)
-
-
 class BlockSlave(Fmi2Slave):
     """pythonfmu slave wrapping one :class:`teleop_models.block.Block`.
 
@@ -317,10 +313,10 @@ class BlockSlave(Fmi2Slave):
         bad = self._bad_inputs
 
         def setter(value: float) -> None:
-            if _finite(value):
-                self._model.set_input(name, value)
+            try:
+                self._model.set_input(name, value)     # refuses a non-finite value
                 bad.pop(name, None)
-            else:
+            except ValueError:
                 bad[name] = value
             self._out_cache = None
         self._input_setters[name] = setter
@@ -494,7 +490,7 @@ class BlockSlave(Fmi2Slave):
         if total - total == 0.0:   # all finite; nan/inf (or an overflow) -> check one by one
             return True
         for name, value in zip(self.model_class.output_names, values):
-            if not _finite(value):
+            if not math.isfinite(value):
                 self.log(f"{self.modelName} instance {self.instance_name!r}: output {name} = {value} "
                          f"after the step at t = {current_time} s", Fmi2Status.error)
                 return False

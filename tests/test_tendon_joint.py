@@ -9,7 +9,7 @@ import pytest
 
 from teleop_models.friction import CoulombViscous, LuGre
 from teleop_models.tendon_joint import (CallableTendon, LinearTendon, TableTendon, TendonJoint,
-                                        TendonJointParams, _solve_linear, _Step)
+                                        TendonJointParams)
 
 DT = 5e-4   # s, the joint's communication step in the reference topology
 P = TendonJointParams()
@@ -181,29 +181,35 @@ def test_table_tendon_equal_to_linear_matches_exact_linear_solver():
     assert abs(a.E_diss - b.E_diss) <= 1e-12
 
 
-def test_linear_solver_satisfies_the_inclusion_from_any_warm_start():
-    """Random sub-step data, every one of the 9 warm-start active sets: the returned tendon
-    force satisfies F = k(xi + h(v1 - v2)) and each surface's Coulomb inclusion
-    a_i v_i + h r_i Sign(v_i) = y_i (relative 1e-12)."""
-    rng = random.Random(8)
-    k, h = 1e4, 5e-5
-    for _ in range(300):
-        st = _Step(h, rng.uniform(-1e-4, 1e-4), 0.1, rng.uniform(-1e-4, 1e-4),
-                   h * rng.choice((0.0, 0.55, 2.0)), 0.3, rng.uniform(-1e-4, 1e-4),
-                   h * rng.choice((0.0, 0.45, 2.0)))
-        forces = []
-        for guess in [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)]:
-            F, _ = _solve_linear(st, k, guess)
-            v1, v2 = st.velocities(F)
-            assert F == pytest.approx(k * (st.xi + h * (v1 - v2)), rel=1e-12, abs=1e-12)
-            for a, v, y, hr in ((st.a1, v1, st.p1 - h * F, st.hr1),
-                                (st.a2, v2, st.p2 + h * F, st.hr2)):
-                if v == 0.0:
-                    assert abs(y) <= hr * (1 + 1e-12) + 1e-20
-                else:
-                    assert a * v + math.copysign(hr, v) == pytest.approx(y, rel=1e-12, abs=1e-20)
-            forces.append(F)
-        assert max(forces) - min(forces) <= 1e-12 * (1 + abs(forces[0]))   # unique root
+def test_every_substep_solves_the_implicit_equations_from_any_previous_regime():
+    """One sub-step per step (h = 0.1 ms): after every step the new state satisfies
+    backward Euler's eq. 6 with exact Coulomb inclusions, relative 1e-9 (the tendon force
+    F = k_t(q1+ - q2+), each mass m (v+ - v) + h (c v+ + f_c sgn v+) = h f_net, a stuck
+    mass |m v + h f_net| <= h f_c with v+ = 0.0 exactly, q+ = q + h v+ to the bit); the
+    random forces make all 9 combinations of the previous velocities' signs (the regimes
+    the linear solver warm-starts from) occur, and changes of regime (a missed warm start)."""
+    p = TendonJointParams(f_c1=0.3, f_c2=0.2)
+    joint, h = TendonJoint(p), 1e-4
+    assert joint.substeps(h) == 1
+    sign = lambda v: (v > 0.0) - (v < 0.0)   # noqa: E731
+    seen, changes = set(), 0
+    for f_a, f_e in _random_inputs(8, 8000, f_a_max=1.0, f_e_max=0.6, hold=20):
+        q1, q2, v1, v2 = joint.q1, joint.q2, joint.v1, joint.v2
+        joint.step(h, f_a=f_a, f_e=f_e)
+        F = joint.f_t
+        assert F == p.k_t * (joint.q1 - joint.q2)
+        assert joint.q1 == q1 + h * joint.v1 and joint.q2 == q2 + h * joint.v2
+        for m, c, f_c, v, v_new, f_net in ((p.m1, p.c1, p.f_c1, v1, joint.v1, f_a - F),
+                                           (p.m2, p.c2, p.f_c2, v2, joint.v2, F - f_e)):
+            y = m * v + h * f_net
+            if v_new == 0.0:
+                assert abs(y) <= h * f_c * (1 + 1e-9)
+            else:
+                lhs = (m + h * c) * v_new + h * f_c * sign(v_new)
+                assert abs(lhs - y) <= 1e-9 * (abs(y) + h * f_c)
+        seen.add((sign(v1), sign(v2)))
+        changes += (sign(v1), sign(v2)) != (sign(joint.v1), sign(joint.v2))
+    assert len(seen) == 9 and changes > 300
 
 
 def test_substeps_follow_tendon_frequency():

@@ -11,9 +11,14 @@ Each model of :mod:`teleop_models` is a plain Python object with
   attributes of the same name. An output is a function of the state and of
   the *current* inputs, so a block with direct feed-through (the controller,
   the environment, the compensator) answers a new input at once, as an FMI
-  co-simulation slave must,
+  co-simulation slave must. A model defines its outputs once, in
+  ``_output_values()`` (all of them, in ``output_names`` order); the bulk
+  reader returns that method and every output the class does not define as
+  an attribute of its own (typically a bare state variable) is a property
+  reading it,
 * ``step(dt)``: advance the state over one communication interval of ``dt``
-  seconds with the inputs held constant (zero-order hold).
+  seconds with the inputs held constant (zero-order hold), through the
+  model's one step implementation ``_advance(dt)``.
 
 The FMU wrappers in ``fmus/`` and the monolithic reference simulation both
 drive models only through this interface (drake's systems framework, in
@@ -24,7 +29,7 @@ from __future__ import annotations
 
 import copy
 import math
-from operator import attrgetter
+from operator import itemgetter
 from typing import Any, Callable, ClassVar, Sequence
 
 __all__ = ["Block"]
@@ -34,7 +39,10 @@ class Block:
     """Base class of a model with named input and output ports.
 
     Subclasses declare ``input_names`` and ``output_names`` and implement
-    :meth:`_advance` and one property (or attribute) per output name.
+    :meth:`_advance` (the step) and :meth:`_output_values` (the outputs). An
+    output name the subclass does not define as an attribute becomes a
+    property returning its entry of :meth:`_output_values` (documented from
+    ``port_info``), so each output is written once.
     """
 
     input_names: ClassVar[tuple[str, ...]] = ()
@@ -44,6 +52,17 @@ class Block:
     #: ``None``: not declared (a master must assume every output depends on
     #: every input).
     feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls._output_values is Block._output_values:
+            return                                   # outputs are the class's own attributes
+        info = getattr(cls, "port_info", {})
+        for i, name in enumerate(cls.output_names):
+            if not hasattr(cls, name):
+                unit, text = info.get(name, ("", ""))
+                setattr(cls, name, property(lambda self, i=i: self._output_values()[i],
+                                            doc=f"{text} ({unit})" if unit else text))
 
     def __init__(self) -> None:
         self._u: dict[str, float] = dict.fromkeys(self.input_names, 0.0)
@@ -72,7 +91,15 @@ class Block:
 
     def outputs(self) -> dict[str, float]:
         """All outputs as a dict (convenient, not fast)."""
-        return {name: float(getattr(self, name)) for name in self.output_names}
+        return {name: float(v) for name, v in zip(self.output_names, self._output_values())}
+
+    def _output_values(self) -> tuple:
+        """Every output, in ``output_names`` order: the definition of the outputs.
+
+        Models override it (computing shared terms once); this default reads
+        the attributes of the same names.
+        """
+        return tuple(getattr(self, name) for name in self.output_names)
 
     # -- bulk access (a master's hot path) -------------------------------
     def input_writer(self, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
@@ -122,18 +149,23 @@ class Block:
     def output_reader(self, names: Sequence[str]) -> Callable[[], tuple]:
         """A callable returning the current values of the outputs ``names`` as a tuple.
 
-        Subclasses may override it to compute outputs that share work
-        together; the values must equal ``getattr(self, name)``.
+        For ``output_names`` (all, in order) it is :meth:`_output_values`
+        itself; for other lists, the entries picked from it. The values are
+        those of the output attributes.
         """
         names = tuple(names)
         for name in names:
             if name not in self.output_names:
                 self.output(name)                  # raises the KeyError naming the outputs
-        if len(names) == 1:
-            name = names[0]
-            return lambda: (getattr(self, name),)
-        get = attrgetter(*names)
-        return lambda: get(self)
+        values = self._output_values
+        if names == self.output_names:
+            return values
+        index = [self.output_names.index(name) for name in names]
+        if len(index) == 1:
+            i = index[0]
+            return lambda: (values()[i],)
+        pick = itemgetter(*index)
+        return lambda: pick(values())
 
     # -- time ------------------------------------------------------------
     def step(self, dt: float, **inputs: float) -> None:

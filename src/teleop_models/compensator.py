@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import bisect
 import math
-import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Protocol, Sequence, runtime_checkable
 
@@ -411,24 +410,6 @@ def eq28_compensator(initial_extension: float = -1.0, q0: float = 0.0) -> Fricti
 # ----------------------------------------------------------------------------
 # the block
 # ----------------------------------------------------------------------------
-def _update(el: CompensatorElement, q: float, q_prev: float, p: float, e: float) -> tuple[float, float]:
-    """Discrete eq. 10 for one element: (p_k, e_k) from input ``q`` and committed ``p``, ``e``.
-
-    When the slider is dragged the extension is set to exactly ``+-Delta/2``
-    (so the force is exactly ``+-f_CC``, free of rounding in ``q - p``); an
-    unchanged input keeps the committed extension bit for bit.
-    """
-    if q == q_prev:
-        return p, e
-    half = 0.5 * el.delta
-    x = q - p
-    if x >= half:
-        return q - half, half
-    if x <= -half:
-        return q + half, -half
-    return p, x
-
-
 class FrictionCompensator(Block):
     """Multiple single-state elastic friction compensator (eq. 10, 26), discrete form.
 
@@ -457,14 +438,13 @@ class FrictionCompensator(Block):
     (It is not the ZOH work ``f_{k-1} (q_k - q_{k-1})`` a master computes
     from held samples; the difference is the coupling's own energy.)
 
-    Linear springs (eq. 28's two elements; any :class:`LinearCompensatorParams`
-    on Python 3.11) take a fast path chosen at construction
-    (:func:`_fast_path_applies`):
-    :meth:`_evaluate_linear` does the preview and both outputs in one pass,
-    :meth:`output_reader` returns ``(f_comp, E)`` in one frame and
-    :meth:`stepper` commits with :meth:`_advance_linear`. It performs the
-    general path's floating-point operations in the same order, so both give
-    the same results to the bit (``tests/test_fast_feedthrough_models.py``).
+    One evaluation serves the outputs, the step and the inspection
+    properties (:meth:`_evaluate`: eq. 10's update of every element, the
+    slide work, ``f_comp`` and ``E`` in one pass), memoised for the current
+    input and committed state. A :class:`LinearSpring`'s ``k x`` and
+    ``k x^2 / 2`` are evaluated there with its stiffness as a plain float,
+    any other spring through its ``force`` and ``energy``; the element sums
+    are left-to-right additions from 0.0, on every Python version.
 
     Parameters
     ----------
@@ -488,10 +468,7 @@ class FrictionCompensator(Block):
             raise ValueError(f"FrictionCompensator: params = {self.params!r} must be "
                              f"FrictionCompensatorParams or LinearCompensatorParams")
         self._elements = tuple(el for el in self.params.to_params().elements if el.active)
-        self._linear = _fast_path_applies(self)
-        # per active element (Delta_i/2, f_CCi, k_ci, k_ci/2) as plain floats, for _evaluate_linear
-        self._linear_consts = tuple((0.5 * el.delta, el.f_cc, el.spring.k, 0.5 * el.spring.k)
-                                    for el in self._elements) if self._linear else ()
+        self._consts = tuple(_element_constants(el) for el in self._elements)
         self.reset(self.params.q0)
 
     # -- state -------------------------------------------------------------
@@ -509,8 +486,10 @@ class FrictionCompensator(Block):
         self._e = [s * 0.5 * el.delta for el in self._elements]
         self._p = [q0 - e for e in self._e]
         self._W = 0.0
-        self._U0 = sum(el.spring.energy(e) for el, e in zip(self._elements, self._e))
-        self._memo: list | None = None   # [input q, preview, f_comp, E] (see _preview)
+        self._U0 = 0.0
+        self._memo: list | None = None   # see _evaluate
+        self._U0 = self._evaluate()[6]   # the springs' energy at the initial extensions
+        self._memo = None
 
     def _state_attrs(self) -> tuple[str, ...]:
         return ("_u", "_q", "_p", "_e", "_W", "_U0")
@@ -521,92 +500,30 @@ class FrictionCompensator(Block):
         return self._elements
 
     # -- feed-through evaluation -----------------------------------------
-    def _preview(self) -> tuple[list[float], list[float], float]:
-        """Sliders, extensions and slide work for the current input (not committed).
+    def _evaluate(self) -> list:
+        """Eq. 10 and eq. 26 at the current input ``q``, from the committed state.
 
+        Returns ``[q, p', e', W', f_comp, E, U]``: the input (the float object
+        itself), the slider positions ``p_i'`` and extensions ``e_i'`` (m)
+        after the discrete update of every element (a dragged slider puts the
+        extension at exactly ``+-Delta_i/2``; an unchanged input keeps the
+        committed extensions bit for bit), the slide work ``W' = W + sum_i
+        f_CCi |p_i' - p_i|``, ``f_comp = sum_i k_ci(e_i')`` (N), ``E = W' + U
+        - U_0`` (J) and the springs' energy ``U = sum_i U_i(e_i')`` (J).
         Memoised for the current input object and committed state (a master
-        reads ``f_comp`` and ``E`` several times per sample); every change of
-        the committed state (:meth:`_advance`, :meth:`reset`,
-        :meth:`set_state`) drops the memo.
+        reads the outputs several times per sample); every change of the
+        committed state (:meth:`_advance`, :meth:`reset`, :meth:`set_state`)
+        drops the memo.
         """
         q = self._u["q"]
         memo = self._memo
         if memo is not None and memo[0] is q:
-            return memo[1]
-        q_prev = self._q
-        ps, es, w = [], [], self._W
-        for el, p, e in zip(self._elements, self._p, self._e):
-            p1, e1 = _update(el, q, q_prev, p, e)
-            w += el.f_cc * abs(p1 - p)
-            ps.append(p1)
-            es.append(e1)
-        result = (ps, es, w)
-        self._memo = [q, result, None, None]
-        return result
-
-    _general_preview = _preview    # what the linear fast path inlines (see _fast_path_applies)
-
-    @property
-    def f_comp(self) -> float:
-        """Compensator force ``sum_i k_ci(q - p_i')`` (N) at the current input."""
-        _, es, _ = self._preview()
-        memo = self._memo
-        if memo[2] is None:
-            memo[2] = float(sum(el.spring.force(e) for el, e in zip(self._elements, es)))
-        return memo[2]
-
-    @property
-    def E(self) -> float:
-        """Work ``int f_comp dq`` (J) up to the current input (exact along straight segments)."""
-        _, es, w = self._preview()
-        memo = self._memo
-        if memo[3] is None:
-            memo[3] = w + sum(el.spring.energy(e) for el, e in zip(self._elements, es)) - self._U0
-        return memo[3]
-
-    @property
-    def slider_positions(self) -> tuple[float, ...]:
-        """Slider positions ``p_i'`` (m) of the active elements at the current input."""
-        return tuple(self._preview()[0])
-
-    @property
-    def extensions(self) -> tuple[float, ...]:
-        """Spring extensions ``q - p_i'`` (m) of the active elements."""
-        return tuple(self._preview()[1])
-
-    @property
-    def slide_work(self) -> float:
-        """Slider part of ``E``: ``sum_i f_CCi D(p_i)`` (J), never decreasing."""
-        return self._preview()[2]
-
-    @property
-    def spring_energy(self) -> float:
-        """Energy stored in the springs, ``sum_i U_i(q - p_i')`` (J)."""
-        _, es, _ = self._preview()
-        return sum(el.spring.energy(e) for el, e in zip(self._elements, es))
-
-    @property
-    def f_cc_total(self) -> float:
-        """``sum_i f_CCi`` (N): the bound on ``|f_comp|``."""
-        return sum(el.f_cc for el in self._elements)
-
-    # -- linear fast path (the eq. 28 case) ------------------------------
-    def _evaluate_linear(self, q: float) -> list:
-        """:meth:`_preview`, :attr:`f_comp` and :attr:`E` at input ``q`` in one pass,
-        specialised to linear springs (``k_c(x) = k x``, ``U(x) = k x^2 / 2``).
-
-        The same floating-point operations in the same order as the general
-        path: :func:`_update` per element, ``w += f_CCi |p_i' - p_i|``, and
-        the element forces ``k_ci e_i'`` and energies ``(k_ci/2) e_i' e_i'``
-        added from ``0.0`` left to right, which is what ``sum`` does (see
-        :func:`_fast_path_applies`); so the results are equal to the bit.
-        Stores and returns the complete memo ``[q, (p', e', w), f_comp, E]``.
-        """
+            return memo
         moved = q != self._q
         ps, es = [], []
         w, f, U = self._W, 0.0, 0.0
-        for (half, f_cc, k, half_k), p, e in zip(self._linear_consts, self._p, self._e):
-            if moved:                       # _update: drag the slider at +-Delta/2
+        for (half, f_cc, k, half_k, spring), p, e in zip(self._consts, self._p, self._e):
+            if moved:                       # drag the slider to keep |e| <= Delta/2
                 x = q - p
                 if x >= half:
                     p1, e1 = q - half, half
@@ -619,66 +536,59 @@ class FrictionCompensator(Block):
             w += f_cc * abs(p1 - p)
             ps.append(p1)
             es.append(e1)
-            f += k * e1
-            U += half_k * e1 * e1
-        memo = [q, (ps, es, w), f, w + U - self._U0]
+            if spring is None:              # LinearSpring: k x, k x^2 / 2
+                f += k * e1
+                U += half_k * e1 * e1
+            else:
+                f += spring.force(e1)
+                U += spring.energy(e1)
+        memo = [q, ps, es, w, f, w + U - self._U0, U]
         self._memo = memo
         return memo
 
-    def output_reader(self, names):
-        """``(f_comp, E)`` in one frame on the linear fast path (see :meth:`Block.output_reader`).
+    def _output_values(self) -> tuple[float, float]:
+        """``(f_comp, E)`` at the current input (:meth:`_evaluate`)."""
+        memo = self._evaluate()
+        return memo[4], memo[5]
 
-        Equal to the properties to the bit (:meth:`_evaluate_linear`); other
-        name lists, or a compensator off the fast path, use the default.
-        """
-        if not self._linear or tuple(names) != self.output_names:
-            return super().output_reader(names)
+    @property
+    def slider_positions(self) -> tuple[float, ...]:
+        """Slider positions ``p_i'`` (m) of the active elements at the current input."""
+        return tuple(self._evaluate()[1])
 
-        def read() -> tuple[float, float]:
-            q, memo = self._u["q"], self._memo
-            if memo is None or memo[0] is not q or memo[2] is None or memo[3] is None:
-                memo = self._evaluate_linear(q)
-            return (memo[2], memo[3])
-        return read
+    @property
+    def extensions(self) -> tuple[float, ...]:
+        """Spring extensions ``q - p_i'`` (m) of the active elements."""
+        return tuple(self._evaluate()[2])
+
+    @property
+    def slide_work(self) -> float:
+        """Slider part of ``E``: ``sum_i f_CCi D(p_i)`` (J), never decreasing."""
+        return self._evaluate()[3]
+
+    @property
+    def spring_energy(self) -> float:
+        """Energy stored in the springs, ``sum_i U_i(q - p_i')`` (J)."""
+        return self._evaluate()[6]
+
+    @property
+    def f_cc_total(self) -> float:
+        """``sum_i f_CCi`` (N): the bound on ``|f_comp|``."""
+        return sum(el.f_cc for el in self._elements)
 
     # -- time --------------------------------------------------------------
-    def stepper(self):
-        """:meth:`Block.stepper`: the linear or the general advance, chosen once."""
-        return self._advance_linear if self._linear else self._advance_general
-
     def _advance(self, dt: float) -> None:
-        if self._linear:
-            self._advance_linear(dt)
-        else:
-            self._advance_general(dt)
+        """Commit the evaluation of the current input (:meth:`_evaluate`).
 
-    def _advance_linear(self, dt: float) -> None:
-        """:meth:`_advance_general` with the preview of :meth:`_evaluate_linear`.
-
-        The memo of the current input (either path's) is committed; it then
-        is the evaluation of the committed state too (kept under the same
-        ``-0.0`` rule as the general path) and, made by the fast path, holds
-        ``f_comp`` and ``E``, so the reads that follow cost nothing.
+        At the committed input every slider stays (``q == q_prev``) and the
+        slide work gains ``f_CC |p - p| = +0.0`` per element, which leaves
+        ``W`` unchanged unless it is ``-0.0``: so the memo, the evaluation of
+        the input just committed, is also that of the new committed state and
+        is kept (dropped when ``W`` is ``-0.0``).
         """
-        q, memo = self._u["q"], self._memo
-        if memo is None or memo[0] is not q:
-            memo = self._evaluate_linear(q)
-        self._p, self._e, self._W = memo[1]
-        self._q = q
+        memo = self._evaluate()
+        self._q, self._p, self._e, self._W = memo[0], memo[1], memo[2], memo[3]
         if not (self._W != 0.0 or math.copysign(1.0, self._W) > 0.0):
-            self._memo = None
-
-    def _advance_general(self, dt: float) -> None:
-        """Commit the sliders of :meth:`_preview` (any spring laws)."""
-        self._p, self._e, self._W = self._preview()
-        self._q = self._u["q"]
-        # At the committed input every slider stays (q == q_prev) and the slide work
-        # gains f_CC |p - p| = +0.0 per element, which leaves W unchanged unless W is
-        # -0.0: the preview (and f_comp, E) of the committed state is the one just made.
-        memo = self._memo
-        if self._W != 0.0 or math.copysign(1.0, self._W) > 0.0:
-            memo[1] = (self._p, self._e, self._W)
-        else:
             self._memo = None
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -687,18 +597,10 @@ class FrictionCompensator(Block):
         self._memo = None
 
 
-def _fast_path_applies(comp: FrictionCompensator) -> bool:
-    """True when :meth:`FrictionCompensator._evaluate_linear` gives the general result.
-
-    * every active element has a :class:`LinearSpring` (exact type: a subclass
-      may override ``force``/``energy``, which the fast path inlines);
-    * ``_preview`` is the general one (a subclass or a patch replacing it takes
-      the general path, which calls it);
-    * the element sums are plain left-to-right additions: ``sum`` of floats is
-      that before Python 3.12; from 3.12 on it is compensated (Neumaier), which
-      still rounds like the plain sum for up to two terms (one compensated step
-      adds back its own exact rounding error, giving the same nearest float).
-    """
-    return (all(type(el.spring) is LinearSpring for el in comp.elements)
-            and type(comp)._preview is FrictionCompensator._general_preview
-            and (len(comp.elements) <= 2 or sys.version_info < (3, 12)))
+def _element_constants(el: CompensatorElement) -> tuple:
+    """``(Delta/2, f_CC, k, k/2, spring)`` of an element for :meth:`FrictionCompensator._evaluate`:
+    a :class:`LinearSpring` (exact type: a subclass may redefine its law) as the plain
+    floats ``k``, ``k/2`` (N/m) with ``spring`` None; any other spring as itself."""
+    if type(el.spring) is LinearSpring:
+        return 0.5 * el.delta, el.f_cc, el.spring.k, 0.5 * el.spring.k, None
+    return 0.5 * el.delta, el.f_cc, 0.0, 0.0, el.spring

@@ -67,52 +67,23 @@ class TeleopController(Block):
     def _state_attrs(self) -> tuple[str, ...]:
         return ("_u", "_E_m", "_E_s")
 
-    @property
-    def f_m(self) -> float:
-        """Force on the master (N), ``-K (x_m - x_s) - B (v_m - v_s)`` (eq. 2)."""
+    E_m = property(lambda self: self._E_m, doc="energy delivered to the master, int f_m v_m dt (J)")
+    E_s = property(lambda self: self._E_s, doc="energy delivered to the slave actuator, int f_s v_s dt (J)")
+
+    def _force(self) -> float:
+        """Force on the master (N), ``f_m = -K (x_m - x_s) - B (v_m - v_s)`` (eq. 2)."""
         u = self._u
         return self._neg_K * (u["x_m"] - u["x_s"]) - self._B * (u["v_m"] - u["v_s"])
 
-    @property
-    def f_s(self) -> float:
-        """Force on the slave actuator (N), ``-f_m`` (eq. 2)."""
-        return -self.f_m
-
-    @property
-    def E_m(self) -> float:
-        """Energy delivered to the master (J), ``int f_m v_m dt``."""
-        return self._E_m
-
-    @property
-    def E_s(self) -> float:
-        """Energy delivered to the slave actuator (J), ``int f_s v_s dt``."""
-        return self._E_s
-
-    @property
-    def E_spring(self) -> float:
-        """Virtual spring energy (J), ``K (x_m - x_s)^2 / 2``."""
-        e = self._u["x_m"] - self._u["x_s"]
-        return self._half_K * e * e
-
-    def output_reader(self, names):
-        """``(f_m, f_s, E_m, E_s, E_spring)`` in one frame (see :meth:`Block.output_reader`).
-
-        The properties inlined (``f_m`` computed once): the same operations,
-        so equal to the bit; other name lists use the default.
-        """
-        if tuple(names) != self.output_names:
-            return super().output_reader(names)
-        neg_K, B, half_K = self._neg_K, self._B, self._half_K
-
-        def read() -> tuple[float, float, float, float, float]:
-            u = self._u
-            e = u["x_m"] - u["x_s"]
-            f_m = neg_K * e - B * (u["v_m"] - u["v_s"])
-            return (f_m, -f_m, self._E_m, self._E_s, half_K * e * e)
-        return read
+    def _output_values(self) -> tuple[float, float, float, float, float]:
+        """``(f_m, f_s = -f_m, E_m, E_s, E_spring = K (x_m - x_s)^2 / 2)`` (N, N, J, J, J)."""
+        u = self._u
+        f_m = self._force()
+        e = u["x_m"] - u["x_s"]
+        return (f_m, -f_m, self._E_m, self._E_s, self._half_K * e * e)
 
     def _advance(self, dt: float) -> None:
         """Port energies over the step, inputs held: ``E_m += f_m v_m dt``, ``E_s += f_s v_s dt``."""
-        f_m = self.f_m
+        f_m = self._force()
         self._E_m += f_m * self._u["v_m"] * dt
         self._E_s -= f_m * self._u["v_s"] * dt

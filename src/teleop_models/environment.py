@@ -110,44 +110,13 @@ class Environment(Block):
         return self._law(x - self._x_wall, v)[0]
 
     # -- ports -----------------------------------------------------------
-    @property
-    def d(self) -> float:
-        """Penetration ``x - x_wall`` (m), positive inside the environment."""
-        return self._u["x"] - self._x_wall
-
-    @property
-    def f_e(self) -> float:
-        """Force on the probe (N), >= 0, pushing toward -x."""
-        return self.force(self._u["x"], self._u["v"])
-
-    @property
-    def E(self) -> float:
-        """Energy absorbed (J): the elastic potential plus the dissipated part."""
-        return self._potential(self.d) + self._E_diss
-
-    def output_reader(self, names):
-        """``(f_e, E, d)`` in one frame (see :meth:`Block.output_reader`).
-
-        :meth:`_law` and :meth:`_potential` inlined: the same operations as
-        the properties, so equal to the bit; other name lists use the default.
-        """
-        if tuple(names) != self.output_names:
-            return super().output_reader(names)
-        free, kelvin_voigt = self._free, self._kelvin_voigt
-        x_wall, k, b, n, half_k, n1 = self._x_wall, self._k, self._b, self._n, self._half_k, self._n1
-
-        def read() -> tuple[float, float, float]:
-            u = self._u
-            d = u["x"] - x_wall
-            if d <= 0.0 or free:
-                return (0.0, 0.0 + self._E_diss, d)
-            if kelvin_voigt:
-                total, U = k * d + b * u["v"], half_k * d * d
-            else:
-                dn = d ** n
-                total, U = k * dn + b * dn * u["v"], k * d ** n1 / n1
-            return ((total if total > 0.0 else 0.0), U + self._E_diss, d)
-        return read
+    def _output_values(self) -> tuple[float, float, float]:
+        """``(f_e, E, d)``: force (N, :meth:`_law`), absorbed energy (J, the elastic
+        potential of :meth:`_potential` plus the dissipated part) and penetration
+        ``d = x - x_wall`` (m)."""
+        u = self._u
+        d = u["x"] - self._x_wall
+        return self._law(d, u["v"])[0], self._potential(d) + self._E_diss, d
 
     def _advance(self, dt: float) -> None:
         """``E_diss += (f_e - f_el) v dt`` with the inputs held (rectangle rule)."""

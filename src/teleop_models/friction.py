@@ -218,9 +218,11 @@ class CoulombViscous:
 def is_plain_coulomb(law: FrictionLaw) -> bool:
     """True for exactly a :class:`CoulombViscous` law without Stribeck level.
 
-    The models' specialised sub-step loops inline this law's ``step_law``
-    ``(0, c, f_c)`` and its zero ``new_state``/``stored_energy``; a subclass may
-    override them, so only the exact type qualifies.
+    Its step law ``(0, c, f_c)`` depends on neither the state nor the previous
+    velocity, and it has no state and stores no energy, so the models' steps
+    take its ``step_law`` once per communication step and skip its
+    ``new_state``/``stored_energy``. A subclass may override them, so only the
+    exact type qualifies.
     """
     return type(law) is CoulombViscous and law.f_s is None
 

@@ -15,22 +15,19 @@ kinetic + friction-surface (LuGre bristle) energy and ``E_diss`` =
 ``E_damp`` (``c h v+**2``) + ``E_fric`` (friction work minus bristle energy
 change) + ``E_num`` (backward Euler's ``m (v+ - v)**2 / 2 >= 0``).
 
-Two implementations of the step, chosen at construction by the friction
-law's exact type: the general one (:meth:`Manipulator._substep`, any law)
-and, for a :class:`~teleop_models.friction.CoulombViscous` surface without
-Stribeck level (the default), a specialised loop (:meth:`Manipulator._advance`
-itself, so the common case costs no dispatch) that does the same floating-point
-operations in the same order, so both give the same results to the bit
-(``tests/test_fast_manipulator_operator.py``). The outputs are properties
-(their definition); :meth:`Manipulator.output_reader` computes all of them
-in one call with the same operations.
+One implementation of the step (:meth:`Manipulator._advance`) serves every
+law: a law whose step law is constant (a
+:class:`~teleop_models.friction.CoulombViscous` surface without Stribeck
+level, the default; :func:`~teleop_models.friction.is_plain_coulomb`) gives
+its coefficients once per communication step, any other law per sub-step,
+with its state and stored energy.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, ClassVar, Sequence
+from typing import ClassVar
 
 from .block import Block
 from .friction import (CoulombViscous, FrictionLaw, implicit_velocity, is_plain_coulomb,
@@ -118,7 +115,7 @@ class Manipulator(Block):
         self._E_damp = 0.0
         self._E_fric = 0.0
         self._E_num = 0.0
-        self._fast = _fast_path_applies(friction)   # the step's implementation (module docstring)
+        self._plain = is_plain_coulomb(friction)    # constant step law: once per dt
         self._per_dt: dict[float, tuple] = {}     # dt -> constants of a step (not state)
 
     def _state_attrs(self) -> tuple[str, ...]:
@@ -129,64 +126,22 @@ class Manipulator(Block):
         """The friction law of the guide (immutable)."""
         return self._friction
 
-    # -- outputs ---------------------------------------------------------
-    @property
-    def x(self) -> float:
-        return self._x
+    # -- outputs (the state ones here; the others from _output_values) ---
+    x = property(lambda self: self._x, doc="position (m)")
+    v = property(lambda self: self._v, doc="velocity (m/s)")
+    E = property(lambda self: self._E, doc="energy delivered by f, int f v dt (J)")
+    E_damp = property(lambda self: self._E_damp, doc="viscous dissipation (J)")
+    E_fric = property(lambda self: self._E_fric, doc="friction dissipation (J)")
+    E_num = property(lambda self: self._E_num, doc="integrator dissipation (J)")
 
-    @property
-    def v(self) -> float:
-        return self._v
-
-    @property
-    def E(self) -> float:
-        return self._E
-
-    @property
-    def E_kin(self) -> float:
-        return 0.5 * self.params.m * self._v * self._v
-
-    @property
-    def E_stored(self) -> float:
-        return self.E_kin + self._friction.stored_energy(self._z)
-
-    @property
-    def E_damp(self) -> float:
-        return self._E_damp
-
-    @property
-    def E_fric(self) -> float:
-        return self._E_fric
-
-    @property
-    def E_num(self) -> float:
-        return self._E_num
-
-    @property
-    def E_diss(self) -> float:
-        return self._E_damp + self._E_fric + self._E_num
-
-    def output_reader(self, names: Sequence[str]) -> Callable[[], tuple]:
-        """All outputs (``output_names``, in order) in one call; other ``names``:
-        :meth:`Block.output_reader`.
-
-        The values equal the properties to the bit (same operations); a
-        Coulomb/viscous surface's ``stored_energy`` is the constant 0.0.
-        """
-        names = tuple(names)
-        if names != self.output_names:
-            return super().output_reader(names)
-        half_m = 0.5 * self.params.m
-        stored_energy = None if self._fast else self._friction.stored_energy
-
-        def read() -> tuple:
-            v = self._v
-            E_kin = half_m * v * v
-            E_surface = 0.0 if stored_energy is None else stored_energy(self._z)
-            E_damp, E_fric, E_num = self._E_damp, self._E_fric, self._E_num
-            return (self._x, v, self._E, E_kin, E_kin + E_surface, E_damp + E_fric + E_num,
-                    E_damp, E_fric, E_num)
-        return read
+    def _output_values(self) -> tuple:
+        """All outputs (``output_names`` order): ``E_kin = m v^2/2``, ``E_stored = E_kin``
+        + the surface's stored energy, ``E_diss = E_damp + E_fric + E_num``."""
+        v = self._v
+        E_kin = 0.5 * self.params.m * v * v
+        E_damp, E_fric, E_num = self._E_damp, self._E_fric, self._E_num
+        return (self._x, v, self._E, E_kin, E_kin + self._friction.stored_energy(self._z),
+                E_damp + E_fric + E_num, E_damp, E_fric, E_num)
 
     # -- time ------------------------------------------------------------
     def substeps(self, dt: float) -> int:
@@ -195,85 +150,61 @@ class Manipulator(Block):
         return substep_count(dt, self._omega, p.omega_h, p.max_substep)
 
     def _constants(self, dt: float) -> tuple:
-        """What a step of ``dt`` s keeps fixed (cached per ``dt``): sub-step count
-        ``n`` and length ``h`` (s); for the Coulomb fast path also ``m`` (kg), the
-        surface's viscous ``c_f`` (N s/m), ``m/2`` (kg), the effective mass
-        ``a = m + h (c + c_f)`` (kg), the friction impulse bound ``h f_c`` and its
-        negative (N s) and ``c h`` (kg)."""
+        """What a step of ``dt`` s keeps fixed (cached per ``dt``): sub-step count ``n``,
+        length ``h`` (s), ``c h`` (kg), ``m/2`` (kg) and, for a constant step law, its
+        coefficients (:func:`_coefficients`), else None."""
         n = self.substeps(dt)
         h = dt / n
-        per_dt: tuple = (n, h)
-        if self._fast:
-            m, c, law = self.params.m, self.params.c, self._friction
-            hr = h * law.f_c
-            per_dt += (m, law.c, 0.5 * m, m + h * (c + law.c), hr, -hr, c * h)
+        m, c = self.params.m, self.params.c
+        law = _coefficients(m, c, h, self._friction.step_law(0.0, 0.0, h)) if self._plain else None
+        per_dt = (n, h, c * h, 0.5 * m, law)
         if len(self._per_dt) < 16:
             self._per_dt[dt] = per_dt
         return per_dt
 
-    def _advance_general(self, dt: float) -> None:
-        """Any friction law: :meth:`_substep` ``n`` times with ``f`` held."""
-        n, h = (self._per_dt.get(dt) or self._constants(dt))[:2]
-        f = self._u["f"]
-        for _ in range(n):
-            self._substep(h, f)
-
     def _advance(self, dt: float) -> None:
-        """One step of ``dt`` s: :meth:`_advance_general` specialised to a
-        :class:`CoulombViscous` surface without Stribeck level (``_fast``; any
-        other law: :meth:`_advance_general`).
+        """One step of ``dt`` s: ``n`` implicit sub-steps with ``f`` held.
 
-        The same floating-point operations in the same order as
-        :meth:`_substep` (so the results are equal to the bit), with
-        ``step_law = (0, c_f, f_c)`` and what does not change over the step
-        hoisted out of the sub-step loop (:meth:`_constants`, ``h (f - 0)``);
-        :func:`implicit_velocity` is inlined, ``new_state`` and
-        ``stored_energy`` are 0 (so ``E_fric`` adds the friction work alone).
+        Per sub-step: the law's step law ``(f0, c_f, r)`` (once per step when
+        it is constant), the new velocity by the soft threshold
+        (:func:`implicit_velocity`), the position, the surface state and the
+        energy books (module docstring). All on local floats; the state is
+        written back once.
         """
-        if not self._fast:
-            return self._advance_general(dt)
-        n, h, m, cf, half_m, a, hr, nhr, ch = self._per_dt.get(dt) or self._constants(dt)
+        n, h, ch, half_m, surface = self._per_dt.get(dt) or self._constants(dt)
+        m, c, law = self.params.m, self.params.c, self._friction
+        plain = surface is not None
         f = self._u["f"]
-        hf = h * (f - 0.0)
-        x, v = self._x, self._v
+        x, v, z = self._x, self._v, self._z
         E, E_damp, E_fric, E_num = self._E, self._E_damp, self._E_fric, self._E_num
+        if plain:
+            f0, cf, a, hr = surface
+            hf = h * (f - f0)
+        dS = 0.0                                  # stored-energy change (0: constant law)
         while n:                                  # the n sub-steps (cheaper than a range)
             n -= 1
-            y = m * v + hf
-            if y > hr:
-                v_new = (y - hr) / a
-            elif y < nhr:
-                v_new = (y + hr) / a
-            else:
-                v_new = 0.0                       # stuck: exactly
+            if not plain:                         # Stribeck level, LuGre: this sub-step's law
+                f0, cf, a, hr = _coefficients(m, c, h, law.step_law(z, v, h))
+                hf = h * (f - f0)
+            v_new = implicit_velocity(a, m * v + hf, hr)
             hv = h * v_new
             x_new = x + hv
+            if not plain:
+                z_new = law.new_state(z, v, v_new, h)
+                dS = law.stored_energy(z_new) - law.stored_energy(z)
+                z = z_new
             E += f * (x_new - x)
             E_damp += ch * v_new * v_new
-            E_fric += hv * (0.0 + cf * v_new) + hr * abs(v_new)
+            E_fric += hv * (f0 + cf * v_new) + hr * abs(v_new) - dS
             E_num += half_m * (v_new - v) ** 2
             x, v = x_new, v_new
-        self._x, self._v, self._z = x, v, 0.0
+        self._x, self._v, self._z = x, v, z
         self._E, self._E_damp, self._E_fric, self._E_num = E, E_damp, E_fric, E_num
 
-    def _substep(self, h: float, f: float) -> None:
-        """One implicit sub-step of ``h`` s with any friction law, then the energy books."""
-        m, c = self.params.m, self.params.c
-        law, x, v, z = self._friction, self._x, self._v, self._z
-        f0, cf, r = law.step_law(z, v, h)
-        v_new = implicit_velocity(m + h * (c + cf), m * v + h * (f - f0), h * r)
-        x_new = x + h * v_new
-        z_new = law.new_state(z, v, v_new, h)
-        w_fric = h * v_new * (f0 + cf * v_new) + h * r * abs(v_new)
-        self._E += f * (x_new - x)
-        self._E_damp += c * h * v_new * v_new
-        self._E_fric += w_fric - (law.stored_energy(z_new) - law.stored_energy(z))
-        self._E_num += 0.5 * m * (v_new - v) ** 2
-        self._x, self._v, self._z = x_new, v_new, z_new
 
-
-def _fast_path_applies(friction: FrictionLaw) -> bool:
-    """True when the specialised :meth:`Manipulator._advance` gives the general result: a
-    Coulomb/viscous surface without Stribeck level (exact type: a subclass may
-    override what the specialised loop inlines)."""
-    return is_plain_coulomb(friction)
+def _coefficients(m: float, c: float, h: float, law: tuple[float, float, float]) -> tuple:
+    """``(f0, c_f, a, h r)`` of a sub-step of ``h`` s from the step law ``law = (f0, c_f,
+    r)`` (N, N s/m, N): effective mass ``a = m + h (c + c_f)`` (kg), friction impulse
+    bound ``h r`` (N s)."""
+    f0, cf, r = law
+    return f0, cf, m + h * (c + cf), h * r

@@ -11,20 +11,18 @@ Trajectories (t in s from the start of the run):
 
 Time is counted as t = t_base + n * dt (integer steps), never t += dt.
 
-:func:`reference` and :func:`reference_integral` are the definitions (and the
-output properties use them). :class:`Operator` steps with the same
-floating-point operations in the same order, with the trajectory choice and
-the constants resolved at construction and the reference at the current
-time cached (``cos``/``sin`` at a step's end are the next step's start
-values), so its results equal the definitions to the bit
-(``tests/test_fast_manipulator_operator.py``).
+One implementation of the trajectory (``_Trajectory``: the trajectory choice
+and its constants resolved once) serves :func:`reference`,
+:func:`reference_integral` and :class:`Operator`, which caches the reference
+at its current time (``cos``/``sin`` at a step's end are the next step's
+start values).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .block import Block
 from .params import require_choice, require_finite, require_nonnegative, require_positive
@@ -57,26 +55,24 @@ class OperatorParams:
 
 
 def reference(params: OperatorParams, t: float) -> tuple[float, float]:
-    """Reference position (m) and velocity (m/s) at time ``t`` (s)."""
-    w = 2.0 * math.pi / params.period
-    if params.trajectory == "probe":
-        half = 0.5 * params.depth
-        return params.offset + half * (1.0 - math.cos(w * t)), half * w * math.sin(w * t)
-    return params.offset + params.amplitude * math.sin(w * t), params.amplitude * w * math.cos(w * t)
+    """Reference position (m) and velocity (m/s) at time ``t`` (s).
+
+    ``probe``: ``offset + depth/2 (1 - cos w t)``, ``depth/2 w sin w t``;
+    ``sine``: ``offset + amplitude sin w t``, ``amplitude w cos w t``;
+    ``w = 2 pi / period``.
+    """
+    return _Trajectory(params).at(t)[2:]
 
 
 def reference_integral(params: OperatorParams, t0: float, t1: float) -> float:
     """Exact integral of the reference position over [t0, t1] (m s)."""
-    w = 2.0 * math.pi / params.period
-    if params.trajectory == "probe":
-        half = 0.5 * params.depth
-        return (params.offset + half) * (t1 - t0) - half / w * (math.sin(w * t1) - math.sin(w * t0))
-    return params.offset * (t1 - t0) - params.amplitude / w * (math.cos(w * t1) - math.cos(w * t0))
+    trajectory = _Trajectory(params)
+    return trajectory.integral(trajectory.at(t0), trajectory.at(t1))
 
 
 class _Trajectory:
-    """:func:`reference` and :func:`reference_integral` of one ``params``, constants
-    precomputed (same operations, same order, so the same bits).
+    """The reference trajectory of one ``params`` (:func:`reference`,
+    :func:`reference_integral` and :class:`Operator` use it), constants precomputed.
 
     ``at(t)`` returns ``(t, p, x_ref, v_ref)``: time (s), the primitive's
     trigonometric term ``p`` (``sin(w t)`` for probe, ``cos(w t)`` for sine),
@@ -105,6 +101,10 @@ class _Trajectory:
         if self.probe:
             return t, s, self.offset + self.scale * (1.0 - c), self.v_scale * s
         return t, c, self.offset + self.scale * s, self.v_scale * c
+
+    def integral(self, a: tuple, b: tuple) -> float:
+        """``int x_ref dt`` (m s) from the time of ``a`` to that of ``b`` (both from :meth:`at`)."""
+        return self.lin * (b[0] - a[0]) - self.amp * (b[1] - a[1])
 
 
 class Operator(Block):
@@ -150,49 +150,26 @@ class Operator(Block):
         """Current time (s): t_base + n * h."""
         return self._t_base + self._n * self._h
 
-    @property
-    def x_ref(self) -> float:
-        return reference(self.params, self.time)[0]
+    E = property(lambda self: self._E, doc="energy delivered to the handle, int f_u v dt (J)")
 
-    @property
-    def v_ref(self) -> float:
-        return reference(self.params, self.time)[1]
-
-    @property
-    def f_u(self) -> float:
-        x_ref, v_ref = reference(self.params, self.time)
-        return self.params.k_h * (x_ref - self._u["x"]) + self.params.b_h * (v_ref - self._u["v"])
-
-    @property
-    def E(self) -> float:
-        return self._E
-
-    def output_reader(self, names: Sequence[str]) -> Callable[[], tuple]:
-        """All outputs (``output_names``, in order) in one call, from the cached
-        reference at the current time; other ``names``: :meth:`Block.output_reader`.
-        The values equal the properties to the bit."""
-        names = tuple(names)
-        if names != self.output_names:
-            return super().output_reader(names)
-        k_h, b_h = self.params.k_h, self.params.b_h
-
-        def read() -> tuple:
-            _, _, x_ref, v_ref = self._now
-            u = self._u
-            return k_h * (x_ref - u["x"]) + b_h * (v_ref - u["v"]), x_ref, v_ref, self._E
-        return read
+    def _output_values(self) -> tuple[float, float, float, float]:
+        """``(f_u, x_ref, v_ref, E)``: ``f_u = k_h (x_ref - x) + b_h (v_ref - v)`` (N)
+        with the reference at the current time (m, m/s), and ``E`` (J)."""
+        _, _, x_ref, v_ref = self._now
+        u, p = self._u, self.params
+        return p.k_h * (x_ref - u["x"]) + p.b_h * (v_ref - u["v"]), x_ref, v_ref, self._E
 
     def _advance(self, dt: float) -> None:
         """``E += v [k_h (int x_ref dt - x dt) + b_h (x_ref(t1) - x_ref(t0) - v dt)]``
         over ``[t0, t1 = t0 + dt]``, then the clock moves to ``t_base + n dt``
         (nothing changes if the trajectory raises)."""
         p, x, v, traj = self.params, self._u["x"], self._u["v"], self._trajectory
-        t0, p0, x_ref0, _ = self._now
+        start = self._now
+        t0, x_ref0 = start[0], start[2]
         t1 = t0 + dt
         end = traj.at(t1)
-        _, p1, x_ref1, _ = end
-        spring = p.k_h * (traj.lin * (t1 - t0) - traj.amp * (p1 - p0) - x * dt)
-        damper = p.b_h * (x_ref1 - x_ref0 - v * dt)
+        spring = p.k_h * (traj.integral(start, end) - x * dt)
+        damper = p.b_h * (end[2] - x_ref0 - v * dt)
         t_base, n, h = (self._t_base, self._n, dt) if dt == self._h else (t0, 0, dt)
         n += 1
         t = t_base + n * h           # the new time (:attr:`time`)

@@ -39,14 +39,15 @@ largest stiffness; also ``sqrt(sigma0_i/m_i)`` for a LuGre surface) and
 reference's plant step (:mod:`teleop_models.scenario`). Backward Euler's
 algorithmic damping ratio is about ``omega h / 2`` (reported as ``E_num``).
 
-Two implementations of the step, chosen at construction by the laws' exact
-types: the general one (:meth:`TendonJoint._substep`, any tendon and
-friction law) and, for the common case of a :class:`LinearTendon` without
-slack and two :class:`~teleop_models.friction.CoulombViscous` surfaces
-without Stribeck level, a specialised loop
-(:meth:`TendonJoint._advance_linear_coulomb`, about 3x faster) that does the
-same floating-point operations in the same order, so both give the same
-results to the bit (``tests/test_fast_paths.py``).
+One implementation of the step (:meth:`TendonJoint._advance`) serves every
+tendon and friction law, on local floats: constant step laws (two
+:class:`~teleop_models.friction.CoulombViscous` surfaces without Stribeck
+level, :func:`~teleop_models.friction.is_plain_coulomb`) give their
+coefficients once per communication step, other laws per sub-step with their
+states and stored energies; a linear tendon's force is solved in closed form
+for the warm-started active set (a kink scan when the regimes change), a
+:class:`LinearTendon`'s energy evaluated from its stiffness as a plain float,
+any other tendon through its methods.
 
 Energy books (J)
 ----------------
@@ -352,23 +353,15 @@ class _Step:
                        (-self.hr2 - self.p2) / h, (self.hr2 - self.p2) / h))
 
 
-def _linear_force(st: _Step, k: float, s1: int, s2: int) -> float:
-    """Root of ``F = k (xi + h (v1 - v2))`` with the regimes fixed."""
-    h = st.h
-    g1 = h / st.a1 if s1 else 0.0
-    g2 = h / st.a2 if s2 else 0.0
-    y1 = st.p1 - st.hr1 * s1
-    y2 = st.p2 - st.hr2 * s2
-    return k * (st.xi + g1 * y1 - g2 * y2) / (1.0 + k * h * (g1 + g2))
+def _kink_regimes(st: _Step, k: float) -> tuple[int, int]:
+    """Regimes of both surfaces at the root of ``H`` for a linear tendon (``k`` N/m).
 
-
-def _solve_linear(st: _Step, k: float, guess: tuple[int, int]) -> tuple[float, tuple[int, int]]:
-    """Exact tendon force for a linear tendon; returns ``(F, regimes)``."""
-    F = _linear_force(st, k, *guess)
-    reg = st.regimes(F)
-    if reg == guess:
-        return F, reg
-
+    ``H(F) = F - k (xi + h (v1(F) - v2(F)))`` is increasing and piecewise
+    linear, with a kink where a surface changes regime; the root lies in the
+    first interval between kinks whose upper end has ``H >= 0``. Returns the
+    regimes inside that interval: the active set whose linear equation the
+    step then solves exactly.
+    """
     def H(F: float) -> float:
         v1, v2 = st.velocities(F)
         return F - k * (st.xi + st.h * (v1 - v2))
@@ -385,8 +378,7 @@ def _solve_linear(st: _Step, k: float, guess: tuple[int, int]) -> tuple[float, t
         rep = lo + abs(lo) + 1.0
     else:
         rep = 0.5 * (lo + hi)
-    reg = st.regimes(rep)
-    return _linear_force(st, k, *reg), reg
+    return st.regimes(rep)
 
 
 def _solve_nonlinear(st: _Step, tendon: Tendon, F: float) -> float:
@@ -482,8 +474,15 @@ class TendonJoint(Block):
             raise TypeError(f"TendonJoint: tendon must be a LinearTendon, TableTendon or "
                             f"CallableTendon, got {type(tendon).__name__}")
         self._tendon = tendon
-        # plain floats for the inner loop; k_lin = 0.0 selects the nonlinear solver
-        self._consts = (p.m1, p.m2, p.c1, p.c2, tendon.k_ref if tendon.linear else 0.0)
+        # The step's plain floats: m1, m2, c1, c2, the stiffness k of a linear tendon
+        # (0.0 selects the nonlinear solver) and k/2. A LinearTendon's energy k s^2/2 is
+        # evaluated with them in the sub-step loop; any other tendon's by its energy().
+        k = tendon.k_ref if tendon.linear else 0.0
+        self._consts = (p.m1, p.m2, p.c1, p.c2, k, 0.5 * k)
+        self._energy = (None if type(tendon) is LinearTendon and not tendon.slack
+                        else tendon.energy)
+        # Both step laws constant (plain Coulomb/viscous): taken once per dt, not per sub-step.
+        self._plain = is_plain_coulomb(self._fr1) and is_plain_coulomb(self._fr2)
         self._omega = max(math.sqrt(tendon.k_ref * (1.0 / p.m1 + 1.0 / p.m2)),
                           math.sqrt(self._fr1.stiffness / p.m1),
                           math.sqrt(self._fr2.stiffness / p.m2))
@@ -494,12 +493,7 @@ class TendonJoint(Block):
         self._reg = (0, 0)            # last active set (warm start)
         self._E_a = self._E_e = self._E_damp = 0.0
         self._E_fric1 = self._E_fric2 = self._E_num = 0.0
-        self._nh_cache: dict[float, tuple[int, float]] = {}
-        self._fast = _fast_path_applies(tendon, self._fr1, self._fr2)
-        if self._fast:   # (m1, m2, c1, c2, k_t, c of each surface, k_t/2) as plain floats
-            self._fast_consts = (p.m1, p.m2, p.c1, p.c2, tendon.k_t, self._fr1.c, self._fr2.c,
-                                 0.5 * tendon.k_t)
-            self._fast_cache: dict[float, tuple] = {}
+        self._per_dt: dict[float, tuple] = {}     # dt -> constants of a step (not state)
 
     def _state_attrs(self) -> tuple[str, ...]:
         return ("_u", "_q1", "_q2", "_v1", "_v2", "_z1", "_z2", "_F", "_reg",
@@ -530,7 +524,7 @@ class TendonJoint(Block):
         """Number of implicit sub-steps for a communication step ``dt`` (s)."""
         return substep_count(dt, self._omega, self.params.omega_h, self.params.max_substep)
 
-    # -- outputs ---------------------------------------------------------
+    # -- outputs (the state ones here; the others from _output_values) ---
     q1 = property(lambda self: self._q1, doc="actuator position (m)")
     v1 = property(lambda self: self._v1, doc="actuator velocity (m/s)")
     q2 = property(lambda self: self._q2, doc="joint position (m)")
@@ -542,174 +536,123 @@ class TendonJoint(Block):
     E_fric2 = property(lambda self: self._E_fric2, doc="joint friction dissipation (J)")
     E_num = property(lambda self: self._E_num, doc="integrator dissipation (J)")
 
-    @property
-    def stretch(self) -> float:
-        """Tendon stretch ``q1 - q2`` (m)."""
-        return self._q1 - self._q2
+    def _output_values(self) -> tuple:
+        """All outputs (``output_names`` order): ``f_t = k_t(s)``, stretch ``s = q1 - q2``,
+        ``E_stored`` = kinetic + tendon + bristle energy, ``E_diss = E_damp + E_fric + E_num``.
 
-    @property
-    def f_t(self) -> float:
-        """Tendon force ``k_t(q1 - q2)`` (N)."""
-        return self._tendon.force(self._q1 - self._q2)
-
-    @property
-    def E_fric(self) -> float:
-        """Friction dissipation of both surfaces (J)."""
-        return self._E_fric1 + self._E_fric2
-
-    @property
-    def E_diss(self) -> float:
-        """Total dissipation ``E_damp + E_fric + E_num`` (J)."""
-        return self._E_damp + self._E_fric1 + self._E_fric2 + self._E_num
-
-    @property
-    def E_stored(self) -> float:
-        """Kinetic + tendon elastic + bristle energy (J)."""
-        p = self.params
-        return (0.5 * (p.m1 * self._v1 * self._v1 + p.m2 * self._v2 * self._v2)
-                + self._tendon.energy(self._q1 - self._q2)
-                + self._fr1.stored_energy(self._z1) + self._fr2.stored_energy(self._z2))
-
-    def output_reader(self, names):
-        """All outputs in one frame when the fast path applies (see :meth:`Block.output_reader`).
-
-        The same operations as the properties, inlined for a linear tendon and
-        Coulomb surfaces (``force = k_t s``, ``energy = k_t s^2/2``, no stored
-        surface energy: ``+ 0.0``, kept so that ``-0.0`` rounds the same way).
+        With the step's specialisations: a LinearTendon's force and energy from the
+        plain float ``k``; constant step laws store no energy.
         """
-        if not self._fast or tuple(names) != self.output_names:
-            return super().output_reader(names)
-        m1, m2 = self.params.m1, self.params.m2
-        k_t = self._tendon.k_t
-
-        def read() -> tuple:
-            q1, q2, v1, v2 = self._q1, self._q2, self._v1, self._v2
-            s = q1 - q2
-            E_damp, E_fric1, E_fric2, E_num = self._E_damp, self._E_fric1, self._E_fric2, self._E_num
-            E_stored = 0.5 * (m1 * v1 * v1 + m2 * v2 * v2) + 0.5 * k_t * s * s + 0.0 + 0.0
-            return (q1, v1, q2, v2, k_t * s, s, self._E_a, self._E_e, E_stored,
-                    E_damp + E_fric1 + E_fric2 + E_num, E_damp, E_fric1 + E_fric2,
-                    E_fric1, E_fric2, E_num)
-        return read
+        q1, q2, v1, v2 = self._q1, self._q2, self._v1, self._v2
+        m1, m2, _, _, k, half_k = self._consts
+        s = q1 - q2
+        if self._energy is None:
+            f_t, U = k * s, half_k * s * s
+        else:
+            f_t, U = self._tendon.force(s), self._tendon.energy(s)
+        E_stored = 0.5 * (m1 * v1 * v1 + m2 * v2 * v2) + U
+        if self._plain:
+            E_stored = E_stored + 0.0 + 0.0
+        else:
+            E_stored = E_stored + self._fr1.stored_energy(self._z1) + self._fr2.stored_energy(self._z2)
+        E_damp, E_fric1, E_fric2, E_num = self._E_damp, self._E_fric1, self._E_fric2, self._E_num
+        return (q1, v1, q2, v2, f_t, s, self._E_a, self._E_e, E_stored,
+                E_damp + E_fric1 + E_fric2 + E_num, E_damp, E_fric1 + E_fric2,
+                E_fric1, E_fric2, E_num)
 
     # -- time ------------------------------------------------------------
-    def stepper(self):
-        """:meth:`Block.stepper`: the fast or the general advance, chosen once."""
-        return self._advance_linear_coulomb if self._fast else self._advance_general
-
-    def _advance(self, dt: float) -> None:
-        if self._fast:
-            self._advance_linear_coulomb(dt)
-        else:
-            self._advance_general(dt)
-
-    def _split(self, dt: float) -> tuple[int, float]:
-        """``(n, h)``: sub-step count and length for ``dt`` (cached per ``dt``)."""
-        nh = self._nh_cache.get(dt)
-        if nh is None:
-            n = self.substeps(dt)
-            nh = (n, dt / n)
-            if len(self._nh_cache) < 16:
-                self._nh_cache[dt] = nh
-        return nh
-
-    def _advance_general(self, dt: float) -> None:
-        """Any tendon, any friction laws: :meth:`_substep` ``n`` times."""
-        n, h = self._split(dt)
-        f_a, f_e = self._u["f_a"], self._u["f_e"]
-        for _ in range(n):
-            self._substep(h, f_a, f_e)
-
-    def _fast_constants(self, dt: float) -> tuple:
-        """What :meth:`_advance_linear_coulomb` keeps fixed over a step of ``dt`` s
-        (cached per ``dt``): ``n, h``, effective masses ``a_i = m_i + h (c_i +
-        c_fi)`` (kg), friction impulse bounds ``h r_i`` and their negatives (N s),
-        ``h / a_i`` (s/kg) and ``k_t h`` (N s/m)."""
-        n, h = self._split(dt)
-        m1, m2, c1, c2, k, cf1, cf2, _ = self._fast_consts
-        r1, r2 = self._fr1.f_c, self._fr2.f_c
-        a1 = m1 + h * (c1 + cf1)
-        a2 = m2 + h * (c2 + cf2)
-        hr1, hr2 = h * r1, h * r2
-        per_dt = (n, h, a1, a2, hr1, hr2, -hr1, -hr2, h / a1, h / a2, k * h)
-        if len(self._fast_cache) < 16:
-            self._fast_cache[dt] = per_dt
+    def _constants(self, dt: float) -> tuple:
+        """What a step of ``dt`` s keeps fixed (cached per ``dt``): sub-step count ``n``
+        and length ``h`` (s), ``k h`` (N s/m) and, when both step laws are constant,
+        their coefficients (:func:`_surface`, surface 1 then 2), else None."""
+        n = self.substeps(dt)
+        h = dt / n
+        m1, m2, c1, c2, k, _ = self._consts
+        surfaces = None
+        if self._plain:            # is_plain_coulomb: the step law ignores z and v_prev
+            surfaces = (_surface(m1, c1, h, self._fr1.step_law(0.0, 0.0, h))
+                        + _surface(m2, c2, h, self._fr2.step_law(0.0, 0.0, h)))
+        per_dt = (n, h, k * h, surfaces)
+        if len(self._per_dt) < 16:
+            self._per_dt[dt] = per_dt
         return per_dt
 
-    def _advance_linear_coulomb(self, dt: float) -> None:
-        """:meth:`_advance_general` specialised to a linear tendon and two
-        :class:`CoulombViscous` surfaces without Stribeck level.
+    def _advance(self, dt: float) -> None:
+        """One step of ``dt`` s: ``n`` implicit sub-steps with ``f_a``, ``f_e`` held.
 
-        The same floating-point operations in the same order as the general
-        path (so the results are equal to the bit), with what does not change
-        over the step hoisted out of the sub-step loop: ``a_i``, ``h r_i``,
-        ``h f_a``, ``h/a_i``, and per active set the terms of
-        :func:`_linear_force`; ``step_law`` is ``(0, c_i, f_c_i)``,
-        ``new_state`` and ``stored_energy`` are 0; the tendon energy at the
-        sub-step start is the one computed at the end of the previous
-        sub-step. A missed warm start falls back to :func:`_solve_linear`.
+        Per sub-step (module docstring): each surface's step law ``(f0, c_f,
+        r)`` (once per step when both are constant), momenta ``p_i``, the
+        tendon force ``F`` (linear tendon: the exact solution for the
+        warm-started active set, and if the surfaces' regimes at that ``F``
+        are not that set, the set found by :func:`_kink_regimes` and the
+        sub-step again; nonlinear tendon: :func:`_solve_nonlinear`), the
+        velocities by the soft threshold (:func:`implicit_velocity`), the
+        positions, the surface states and the energy books. All on local
+        floats; the state is written back once.
         """
-        per_dt = self._fast_cache.get(dt) or self._fast_constants(dt)
-        n, h, a1, a2, hr1, hr2, nhr1, nhr2, ga1, ga2, kh = per_dt
-        m1, m2, c1, c2, k, cf1, cf2, half_k = self._fast_consts
+        n, h, kh, surfaces = self._per_dt.get(dt) or self._constants(dt)
+        m1, m2, c1, c2, k, half_k = self._consts
+        fr1, fr2, energy, plain = self._fr1, self._fr2, self._energy, self._plain
         f_a, f_e = self._u["f_a"], self._u["f_e"]
-        hfa = h * (f_a - 0.0)
-        hfe = h * (f_e + 0.0)
-        q1, q2, v1, v2 = self._q1, self._q2, self._v1, self._v2
+        q1, q2, v1, v2, z1, z2, F = self._q1, self._q2, self._v1, self._v2, self._z1, self._z2, self._F
         E_a, E_e, E_damp = self._E_a, self._E_e, self._E_damp
         E_fric1, E_fric2, E_num = self._E_fric1, self._E_fric2, self._E_num
         s1, s2 = self._reg
-        g1 = ga1 if s1 else 0.0
-        g2 = ga2 if s2 else 0.0
-        o1, o2 = hr1 * s1, hr2 * s2
-        den = 1.0 + kh * (g1 + g2)
+        if plain:
+            f01, cf1, a1, hr1, nhr1, ga1, f02, cf2, a2, hr2, nhr2, ga2 = surfaces
+            hfa = h * (f_a - f01)
+            hfe = h * (f_e + f02)
+        linear_U = energy is None        # a LinearTendon: U = k s^2 / 2
         xi = q1 - q2
-        U = half_k * xi * xi
-        F = self._F
-        for _ in range(n):
+        U = half_k * xi * xi if linear_U else energy(xi)
+        stale, missed_at = True, -1
+        for i in range(n):
+            if not plain:                # Stribeck level, LuGre: the step laws of this sub-step
+                f01, cf1, a1, hr1, nhr1, ga1 = _surface(m1, c1, h, fr1.step_law(z1, v1, h))
+                f02, cf2, a2, hr2, nhr2, ga2 = _surface(m2, c2, h, fr2.step_law(z2, v2, h))
+                hfa = h * (f_a - f01)
+                hfe = h * (f_e + f02)
+                stale = True
             p1 = m1 * v1 + hfa
             p2 = m2 * v2 - hfe
-            # _solve_linear: the force of the warm-started active set (s1, s2) ...
-            F = k * (xi + g1 * (p1 - o1) - g2 * (p2 - o2)) / den
-            hF = h * F
-            y1 = p1 - hF
-            y2 = p2 + hF
-            # ... kept if its regimes are (s1, s2); then implicit_velocity, |v|
-            if s1 > 0:
-                hit = y1 > hr1
-                v1n = (y1 - hr1) / a1
-                w1 = v1n
-            elif s1:
-                hit = y1 < nhr1
-                v1n = (y1 + hr1) / a1
-                w1 = -v1n
-            else:
-                hit = nhr1 <= y1 <= hr1
-                v1n = w1 = 0.0
-            if s2 > 0:
-                hit = hit and y2 > hr2
-                v2n = (y2 - hr2) / a2
-                w2 = v2n
-            elif s2:
-                hit = hit and y2 < nhr2
-                v2n = (y2 + hr2) / a2
-                w2 = -v2n
-            else:
-                hit = hit and nhr2 <= y2 <= hr2
-                v2n = w2 = 0.0
-            if not hit:   # regime change: the exact kink scan of the general path
-                F, (s1, s2) = _solve_linear(_Step(h, xi, a1, p1, hr1, a2, p2, hr2), k, (s1, s2))
+            while True:                  # once, or twice when the warm start misses
+                if stale:                # the linear tendon force's terms for the active set
+                    g1 = ga1 if s1 else 0.0
+                    g2 = ga2 if s2 else 0.0
+                    o1, o2 = hr1 * s1, hr2 * s2
+                    den = 1.0 + kh * (g1 + g2)
+                    stale = False
+                if k:                    # root of F = k (xi + h (v1+ - v2+)) on (s1, s2)
+                    F = k * (xi + g1 * (p1 - o1) - g2 * (p2 - o2)) / den
+                else:
+                    F = _solve_nonlinear(_Step(h, xi, a1, p1, hr1, a2, p2, hr2), self._tendon, F)
                 hF = h * F
                 y1 = p1 - hF
                 y2 = p2 + hF
-                v1n = implicit_velocity(a1, y1, hr1)
-                v2n = implicit_velocity(a2, y2, hr2)
-                w1, w2 = abs(v1n), abs(v2n)
-                g1 = ga1 if s1 else 0.0
-                g2 = ga2 if s2 else 0.0
-                o1, o2 = hr1 * s1, hr2 * s2
-                den = 1.0 + kh * (g1 + g2)
-            # the books, each old value used before it is overwritten (no tuple packing)
+                if y1 > hr1:             # implicit_velocity, with the regime t_i it finds
+                    v1n = (y1 - hr1) / a1
+                    w1, t1 = v1n, 1
+                elif y1 < nhr1:
+                    v1n = (y1 + hr1) / a1
+                    w1, t1 = -v1n, -1
+                else:
+                    v1n = w1 = 0.0       # stuck: exactly
+                    t1 = 0
+                if y2 > hr2:
+                    v2n = (y2 - hr2) / a2
+                    w2, t2 = v2n, 1
+                elif y2 < nhr2:
+                    v2n = (y2 + hr2) / a2
+                    w2, t2 = -v2n, -1
+                else:
+                    v2n = w2 = 0.0
+                    t2 = 0
+                if k and (t1 != s1 or t2 != s2) and missed_at != i:   # the warm start missed:
+                    s1, s2 = _kink_regimes(_Step(h, xi, a1, p1, hr1, a2, p2, hr2), k)
+                    stale, missed_at = True, i   # again on the active set of the root
+                    continue
+                break
+            # positions and the books, each old value used before it is overwritten
             hv1 = h * v1n
             hv2 = h * v2n
             q1n = q1 + hv1
@@ -721,60 +664,36 @@ class TendonJoint(Block):
             xin = q1 - q2
             dv1 = v1n - v1
             dv2 = v2n - v2
+            wf1 = hv1 * (f01 + cf1 * v1n) + hr1 * w1     # friction work over the sub-step
+            wf2 = hv2 * (f02 + cf2 * v2n) + hr2 * w2
+            if not plain:                # minus the change of the energy a surface stores
+                z1n, z2n = fr1.new_state(z1, v1, v1n, h), fr2.new_state(z2, v2, v2n, h)
+                wf1 = wf1 - (fr1.stored_energy(z1n) - fr1.stored_energy(z1))
+                wf2 = wf2 - (fr2.stored_energy(z2n) - fr2.stored_energy(z2))
+                z1, z2 = z1n, z2n
             v1 = v1n
             v2 = v2n
-            Un = half_k * xin * xin
+            Un = half_k * xin * xin if linear_U else energy(xin)
             E_damp += h * (c1 * v1 * v1 + c2 * v2 * v2)
-            E_fric1 += hv1 * (0.0 + cf1 * v1) + hr1 * w1
-            E_fric2 += hv2 * (0.0 + cf2 * v2) + hr2 * w2
+            E_fric1 += wf1
+            E_fric2 += wf2
             E_num += 0.5 * (m1 * dv1 * dv1 + m2 * dv2 * dv2) + F * (xin - xi) - (Un - U)
             xi = xin
             U = Un
-        self._q1, self._q2, self._v1, self._v2 = q1, q2, v1, v2
-        self._z1 = self._z2 = 0.0
+        self._q1, self._q2, self._v1, self._v2, self._z1, self._z2 = q1, q2, v1, v2, z1, z2
         self._F, self._reg = F, (s1, s2)
         self._E_a, self._E_e, self._E_damp = E_a, E_e, E_damp
         self._E_fric1, self._E_fric2, self._E_num = E_fric1, E_fric2, E_num
 
-    def _substep(self, h: float, f_a: float, f_e: float) -> None:
-        """One implicit sub-step of ``h`` s, then its energy books."""
-        m1, m2, c1, c2, k_lin = self._consts
-        fr1, fr2, tendon = self._fr1, self._fr2, self._tendon
-        q1, q2, v1, v2, z1, z2 = self._q1, self._q2, self._v1, self._v2, self._z1, self._z2
-        f01, cf1, r1 = fr1.step_law(z1, v1, h)
-        f02, cf2, r2 = fr2.step_law(z2, v2, h)
-        xi = q1 - q2
-        st = _Step(h, xi, m1 + h * (c1 + cf1), m1 * v1 + h * (f_a - f01), h * r1,
-                   m2 + h * (c2 + cf2), m2 * v2 - h * (f_e + f02), h * r2)
-        if k_lin:
-            F, self._reg = _solve_linear(st, k_lin, self._reg)
-        else:
-            F = _solve_nonlinear(st, tendon, self._F)
-        v1n, v2n = st.velocities(F)
-        q1n, q2n = q1 + h * v1n, q2 + h * v2n
-        z1n, z2n = fr1.new_state(z1, v1, v1n, h), fr2.new_state(z2, v2, v2n, h)
-        # energy books (module docstring): ports, damping, friction, integrator
-        xin = q1n - q2n
-        dv1, dv2 = v1n - v1, v2n - v2
-        self._E_a += f_a * (q1n - q1)
-        self._E_e += f_e * (q2n - q2)
-        self._E_damp += h * (c1 * v1n * v1n + c2 * v2n * v2n)
-        self._E_fric1 += (h * v1n * (f01 + cf1 * v1n) + h * r1 * abs(v1n)
-                          - (fr1.stored_energy(z1n) - fr1.stored_energy(z1)))
-        self._E_fric2 += (h * v2n * (f02 + cf2 * v2n) + h * r2 * abs(v2n)
-                          - (fr2.stored_energy(z2n) - fr2.stored_energy(z2)))
-        self._E_num += (0.5 * (m1 * dv1 * dv1 + m2 * dv2 * dv2)
-                        + F * (xin - xi) - (tendon.energy(xin) - tendon.energy(xi)))
-        self._q1, self._q2, self._v1, self._v2, self._z1, self._z2 = q1n, q2n, v1n, v2n, z1n, z2n
-        self._F = F
 
-
-def _fast_path_applies(tendon: Tendon, fr1: FrictionLaw, fr2: FrictionLaw) -> bool:
-    """True when :meth:`TendonJoint._advance_linear_coulomb` gives the general result:
-    a linear tendon without slack and two Coulomb/viscous surfaces without Stribeck level
-    (exact types: a subclass may override what the specialised loop inlines)."""
-    return (type(tendon) is LinearTendon and not tendon.slack
-            and is_plain_coulomb(fr1) and is_plain_coulomb(fr2))
+def _surface(m: float, c: float, h: float, law: tuple[float, float, float]) -> tuple:
+    """Coefficients of one surface over a sub-step of ``h`` s, from its step law
+    ``law = (f0, c_f, r)`` (N, N s/m, N): ``(f0, c_f, a, h r, -h r, h/a)`` with the
+    effective mass ``a = m + h (c + c_f)`` (kg) and the friction impulse bound ``h r`` (N s)."""
+    f0, cf, r = law
+    a = m + h * (c + cf)
+    hr = h * r
+    return f0, cf, a, hr, -hr, h / a
 
 
 def _check_friction(name: str, law: FrictionLaw | None, f_c: float) -> FrictionLaw:
