@@ -82,6 +82,7 @@ def _check_reads(model, read) -> list[str]:
     subset = names[::-2]
     assert _hex(model.output_reader(subset)()) == [want[names.index(n)] for n in subset]
     assert _hex(model.output_reader(names[1:2])()) == want[1:2]
+    assert model.output_reader(())() == ()
     return want
 
 

@@ -160,6 +160,8 @@ class Block:
         values = self._output_values
         if names == self.output_names:
             return values
+        if not names:
+            return tuple
         index = [self.output_names.index(name) for name in names]
         if len(index) == 1:
             i = index[0]

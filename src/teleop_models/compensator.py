@@ -547,8 +547,11 @@ class FrictionCompensator(Block):
         return memo
 
     def _output_values(self) -> tuple[float, float]:
-        """``(f_comp, E)`` at the current input (:meth:`_evaluate`)."""
-        memo = self._evaluate()
+        """``(f_comp, E)`` at the current input (:meth:`_evaluate`, its memo looked up here
+        first: a master reads the outputs right after each step, which kept it)."""
+        memo = self._memo
+        if memo is None or memo[0] is not self._u["q"]:
+            memo = self._evaluate()
         return memo[4], memo[5]
 
     @property

@@ -79,31 +79,26 @@ class Environment(Block):
     def _state_attrs(self) -> tuple[str, ...]:
         return ("_u", "_E_diss")
 
-    # -- force law -------------------------------------------------------
-    def _law(self, d: float, v: float) -> tuple[float, float]:
-        """``(f_e, f_el)`` (N): total and elastic force at penetration ``d`` (m), velocity ``v`` (m/s).
+    # -- force law ---------------------------------------------------------
+    def _law(self, d: float, v: float) -> tuple[float, float, float]:
+        """``(f_e, f_el, U)`` at penetration ``d`` (m), velocity ``v`` (m/s): total and
+        elastic force (N) and the elastic potential (J).
 
         ``f_el = k d`` (Kelvin-Voigt) or ``k d^n`` (Hunt-Crossley), damping
-        ``b v`` or ``b d^n v``, ``f_e = max(0, f_el + damping)``; both 0 out of
-        contact (``d <= 0``) and in free space.
+        ``b v`` or ``b d^n v``, ``f_e = max(0, f_el + damping)``,
+        ``U = k d^2/2`` or ``k d^(n+1)/(n+1)``; all 0 out of contact
+        (``d <= 0``) and in free space.
         """
         if d <= 0.0 or self._free:
-            return 0.0, 0.0
+            return 0.0, 0.0, 0.0
         if self._kelvin_voigt:
-            elastic, damping = self._k * d, self._b * v
+            elastic, damping, potential = self._k * d, self._b * v, self._half_k * d * d
         else:
             dn = d ** self._n
             elastic, damping = self._k * dn, self._b * dn * v
+            potential = self._k * d ** self._n1 / self._n1
         total = elastic + damping
-        return (total if total > 0.0 else 0.0), elastic     # max(0.0, total)
-
-    def _potential(self, d: float) -> float:
-        """Elastic potential (J): ``k d^2/2`` or ``k d^(n+1)/(n+1)``; 0 out of contact."""
-        if d <= 0.0 or self._free:
-            return 0.0
-        if self._kelvin_voigt:
-            return self._half_k * d * d
-        return self._k * d ** self._n1 / self._n1
+        return (total if total > 0.0 else 0.0), elastic, potential     # max(0.0, total)
 
     def force(self, x: float, v: float) -> float:
         """Environment force (N) at position ``x`` (m) and velocity ``v`` (m/s)."""
@@ -111,15 +106,15 @@ class Environment(Block):
 
     # -- ports -----------------------------------------------------------
     def _output_values(self) -> tuple[float, float, float]:
-        """``(f_e, E, d)``: force (N, :meth:`_law`), absorbed energy (J, the elastic
-        potential of :meth:`_potential` plus the dissipated part) and penetration
-        ``d = x - x_wall`` (m)."""
+        """``(f_e, E, d)``: force (N), absorbed energy (J: the elastic potential plus
+        the dissipated part), both from :meth:`_law`, and penetration ``d = x - x_wall`` (m)."""
         u = self._u
         d = u["x"] - self._x_wall
-        return self._law(d, u["v"])[0], self._potential(d) + self._E_diss, d
+        f_e, _, potential = self._law(d, u["v"])
+        return f_e, potential + self._E_diss, d
 
     def _advance(self, dt: float) -> None:
         """``E_diss += (f_e - f_el) v dt`` with the inputs held (rectangle rule)."""
         v = self._u["v"]
-        f_e, elastic = self._law(self._u["x"] - self._x_wall, v)
+        f_e, elastic, _ = self._law(self._u["x"] - self._x_wall, v)
         self._E_diss += (f_e - elastic) * v * dt

@@ -116,6 +116,7 @@ class Manipulator(Block):
         self._E_fric = 0.0
         self._E_num = 0.0
         self._plain = is_plain_coulomb(friction)    # constant step law: once per dt
+        self._half_m = 0.5 * self.params.m
         self._per_dt: dict[float, tuple] = {}     # dt -> constants of a step (not state)
 
     def _state_attrs(self) -> tuple[str, ...]:
@@ -138,10 +139,11 @@ class Manipulator(Block):
         """All outputs (``output_names`` order): ``E_kin = m v^2/2``, ``E_stored = E_kin``
         + the surface's stored energy, ``E_diss = E_damp + E_fric + E_num``."""
         v = self._v
-        E_kin = 0.5 * self.params.m * v * v
+        E_kin = self._half_m * v * v
+        # a constant step law (is_plain_coulomb) stores no energy
+        E_stored = E_kin + (0.0 if self._plain else self._friction.stored_energy(self._z))
         E_damp, E_fric, E_num = self._E_damp, self._E_fric, self._E_num
-        return (self._x, v, self._E, E_kin, E_kin + self._friction.stored_energy(self._z),
-                E_damp + E_fric + E_num, E_damp, E_fric, E_num)
+        return (self._x, v, self._E, E_kin, E_stored, E_damp + E_fric + E_num, E_damp, E_fric, E_num)
 
     # -- time ------------------------------------------------------------
     def substeps(self, dt: float) -> int:
