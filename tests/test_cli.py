@@ -167,8 +167,10 @@ def test_run_writes_results_energy_summary_and_plots(tmp_path, capsys, builtin_d
     # the summary table
     assert "figure5: ok, 0.5 s simulated" in out and "RTF" in out
     assert "passivity" in out and "environment" in out and "Traceback" not in err
-    margin = summary["passivity"]["figure5"]["min_margin"]
-    assert f"{margin:.4e}" in out
+    p = summary["passivity"]["figure5"]
+    row = next(l.split() for l in out.splitlines() if l.startswith("figure5 "))
+    assert row[:4] == ["figure5", "passive", f"{p['min_margin']:.4e}", f"{p['residual_bound']:.4e}"]
+    assert "coupling error <= (J)" in out
 
 
 def test_run_without_topology_is_the_teleop_foam_scenario(tmp_path, capsys, builtin_dir):
@@ -200,16 +202,17 @@ def test_check_passes_theorem1_and_fails_the_broken_network(tmp_path, capsys, bu
     junit = tmp_path / "report.xml"
     code, out, err = run_cli(capsys, "check", "figure5", "figure5_nocomp", "theorem1_broken",
                              "--junit", junit)
-    assert code == 1, err
-    lines = [l for l in out.splitlines() if l.startswith(("PASS", "FAIL"))]
+    assert code == 1, err          # active outranks inconclusive (exit 4)
+    lines = [l for l in out.splitlines() if l.startswith(("PASS", "FAIL", "INCONCLUSIVE"))]
     assert [l.split()[0:2] for l in lines] == [["PASS", "figure5.figure5:"],
-                                               ["PASS", "figure5_nocomp.figure5:"],
+                                               ["INCONCLUSIVE", "figure5_nocomp.figure5:"],
                                                ["FAIL", "theorem1_broken.figure5:"]]
     root = ET.parse(junit).getroot()
-    assert (root.get("tests"), root.get("failures"), root.get("errors")) == ("3", "1", "0")
+    assert (root.get("tests"), root.get("failures"), root.get("errors")) == ("3", "2", "0")
     cases = {(c.get("classname"), c.get("name")): c for c in root.iter("testcase")}
     broken = cases[("cosim.theorem1_broken", "figure5")]
-    props = {p.get("name"): float(p.get("value")) for p in broken.iter("property")}
+    props = {p.get("name"): float(p.get("value")) for p in broken.iter("property")
+             if p.get("name") not in ("verdict", "dominant_bond")}
     assert props["min_margin"] < 0 and 0 < props["t_min"] <= 4.0
     assert props["e0"] == pytest.approx(2 * (0.55 * 1e-4 + 0.45 * 2e-5), rel=1e-12)  # J
     assert broken.find("failure") is not None
@@ -231,7 +234,7 @@ def test_check_exit_codes_combine_bad_input_first(tmp_path, capsys, builtin_dir,
     doc = good_doc(md_fmus)
     doc["connections"][0]["to"] = "spring.nope"
     junit = tmp_path / "r.xml"
-    code, out, err = run_cli(capsys, "check", write(tmp_path, doc), "figure5_nocomp",
+    code, out, err = run_cli(capsys, "check", write(tmp_path, doc), "figure5",
                              "--stop", "0.2", "--junit", junit)
     assert code == 2 and "spring.nope" in err
     root = ET.parse(junit).getroot()

@@ -7,6 +7,8 @@ code  meaning
 1     ``check``: a passivity entry is active; ``report``: a paper claim fails
 2     bad input (file, JSON path or argument named on stderr)
 3     a simulation or an FMU build failed (partial results kept)
+4     ``check``: a passivity entry is inconclusive (its margin's sign is within
+      the coupling error bound, or no bond bounds it) and none is active
 ====  ==========================================================================
 """
 
@@ -15,9 +17,11 @@ EXIT_ACTIVE = 1
 EXIT_CLAIM_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 3
+EXIT_INCONCLUSIVE = 4
 
-#: With several outcomes (``cosim check A B``) the most severe code wins, in this order.
-SEVERITY = {EXIT_BAD_INPUT: 3, EXIT_FAILED: 2, EXIT_ACTIVE: 1, EXIT_OK: 0}
+#: With several outcomes (``cosim check A B``) the most severe code wins, in this order:
+#: bad input > a failed run > active > inconclusive > ok.
+SEVERITY = {EXIT_BAD_INPUT: 4, EXIT_FAILED: 3, EXIT_ACTIVE: 2, EXIT_INCONCLUSIVE: 1, EXIT_OK: 0}
 
 
 def most_severe(codes) -> int:

@@ -1,16 +1,122 @@
-"""``cosim check TOPOLOGY...``: run each topology and judge every passivity entry (JUnit report)."""
+"""``cosim check TOPOLOGY... [--refine]``: run each topology and judge every passivity entry (JUnit report).
+
+A verdict is ``passive`` or ``active`` only when the coupling's own energy
+error at the bonds the entry touches cannot flip the margin's sign
+(:mod:`cosim.engine.observer.verdict`); otherwise ``inconclusive``. With
+``--refine`` an inconclusive topology is run again with every step halved
+(component steps and their ratios, as ``--step`` does) until each bounded
+entry is decided, at most :data:`~cosim.engine.observer.verdict.MAX_HALVINGS`
+times. Exit codes (:mod:`cosim.exit_codes`): 0 every entry passive, 1 any
+active, 4 any inconclusive and none active, 2 bad input, 3 a run failed.
+"""
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 from contextlib import ExitStack
 from pathlib import Path
 
 from cosim.cli.common import add_overrides, err, fmt, load_system, progress_wanted, report_problems
-from cosim.exit_codes import EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, most_severe
+from cosim.exit_codes import (EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INCONCLUSIVE, EXIT_OK,
+                              most_severe)
 from cosim.cli.run import failure_text, simulate_system
 
-__all__ = ["add_parser", "command"]
+__all__ = ["add_parser", "command", "TAGS", "verdict_line", "hint_line"]
+
+#: The word each verdict starts its line with.
+TAGS = {"passive": "PASS", "active": "FAIL", "inconclusive": "INCONCLUSIVE"}
+
+
+def verdict_line(label: str, p: dict) -> str:
+    """``PASS  name.entry: passive: min margin ... J at t = ... s, coupling error <= ... J (e0 ...)``."""
+    verdict = p.get("verdict", "inconclusive")
+    bound = p.get("residual_bound")
+    bound_text = (f"coupling error <= {fmt(bound, '.4e')} J" if bound is not None
+                  else "coupling error unbounded")
+    return (f"{TAGS.get(verdict, verdict.upper())}  {label}: {verdict}: min margin "
+            f"{fmt(p.get('min_margin'), '.4e')} J at t = {fmt(p.get('t_min'), '.6g')} s, "
+            f"{bound_text} (e0 = {fmt(p.get('e0'), '.4e')} J)")
+
+
+def hint_line(p: dict) -> str | None:
+    """The one-line hint of an entry without a bound, else None."""
+    ports, bonds = p.get("unbonded_ports") or [], p.get("unmeasured_bonds") or []
+    if ports:
+        return (f"hint: declare a bond on port {', '.join(ports)} (\"bonds\": effort, flow and "
+                f"each side's energy output) to bound the coupling error there")
+    if bonds:
+        return (f"hint: give bond {', '.join(bonds)} an effort_energy or flow_energy output to "
+                f"bound its coupling error")
+    return None
+
+
+def _code(passivity: dict) -> int:
+    verdicts = [p.get("verdict") for p in passivity.values()]
+    if "active" in verdicts:
+        return EXIT_ACTIVE
+    if "inconclusive" in verdicts:
+        return EXIT_INCONCLUSIVE
+    return EXIT_OK
+
+
+def _refinable(passivity: dict) -> bool:
+    """An entry is inconclusive only because of its bound (a smaller step may decide it)."""
+    return any(p.get("verdict") == "inconclusive" and p.get("residual_bound") is not None
+               for p in passivity.values())
+
+
+def _bad_input_suite(topology: str, exc):
+    from cosim.engine.formats.junit import Case, Suite
+    report_problems(exc)
+    text = "\n".join(str(p) for p in exc.problems)
+    return EXIT_BAD_INPUT, Suite(str(topology), [Case("load", f"cosim.{Path(topology).stem}",
+                                                      error=f"bad input: {len(exc.problems)} problem(s)",
+                                                      details=text)])
+
+
+def _run(args, system, out_dir: Path):
+    """(code or None, result): a finished run, or the exit code why there is none."""
+    outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
+    if outcome.bad_input is not None:
+        err(f"{system.name}: error: {outcome.bad_input}")
+        return EXIT_BAD_INPUT, outcome
+    return None, outcome
+
+
+def _refine(args, topology: str, system, result, out_dir: Path):
+    """Halve every step until each bounded entry is decided; (system, result, halvings)."""
+    from cosim.engine.observer.verdict import MAX_HALVINGS
+    from cosim.engine.structure.topology import TopologyError
+    h0 = system.experiment.default_step
+    if h0 is None:
+        print(f"{system.name}: --refine: the system sets no step to halve")
+        return system, result, 0
+    k = 0
+    while _refinable(result.passivity) and k < MAX_HALVINGS:
+        k += 1
+        step = h0 / 2 ** k
+        try:
+            finer = load_system(argparse.Namespace(**{**vars(args), "step": step}), topology)
+        except TopologyError as exc:
+            report_problems(exc)
+            break
+        if finer.experiment.step >= system.experiment.step:
+            print(f"{system.name}: --refine: the step cannot be overridden for this input")
+            break
+        code, outcome = _run(args, finer, out_dir / f"refine-{k}")
+        if code is not None or outcome.result.status != "ok":
+            if code is None:
+                err(f"{system.name}: --refine at --step {step:.6g}: {failure_text(outcome.result)}")
+            break
+        system, result = finer, outcome.result
+        states = ", ".join(f"{n} {p.get('verdict')}" for n, p in result.passivity.items())
+        print(f"{system.name}: --refine: --step {step:.6g} s (base step "
+              f"{system.experiment.step:.6g} s): {states}")
+    if _refinable(result.passivity):
+        print(f"{system.name}: --refine: still inconclusive after {k} halving"
+              f"{'s' if k != 1 else ''} (at most {MAX_HALVINGS})")
+    return system, result, k
 
 
 def _check_one(args, topology: str, out_root: Path):
@@ -20,17 +126,12 @@ def _check_one(args, topology: str, out_root: Path):
     try:
         system = load_system(args, topology)
     except TopologyError as exc:
-        report_problems(exc)
-        text = "\n".join(str(p) for p in exc.problems)
-        return EXIT_BAD_INPUT, Suite(str(topology), [Case("load", f"cosim.{Path(topology).stem}",
-                                                          error=f"bad input: {len(exc.problems)} problem(s)",
-                                                          details=text)])
+        return _bad_input_suite(topology, exc)
     classname = f"cosim.{system.name}"
     out_dir = out_root / system.name
-    outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
-    if outcome.bad_input is not None:
-        err(f"{system.name}: error: {outcome.bad_input}")
-        return EXIT_BAD_INPUT, Suite(system.name, [Case("load", classname, error=outcome.bad_input)])
+    code, outcome = _run(args, system, out_dir)
+    if code is not None:
+        return code, Suite(system.name, [Case("load", classname, error=outcome.bad_input)])
     result = outcome.result
     suite = Suite(system.name, time=result.wall_time)
     if result.status != "ok":
@@ -38,39 +139,59 @@ def _check_one(args, topology: str, out_root: Path):
         names = [p.name for p in system.passivity] or ["run"]
         suite.cases = [Case(n, classname, result.wall_time, error=str(result.error)) for n in names]
         return EXIT_FAILED, suite
-    code = EXIT_OK
     if not system.passivity:
         print(f"{system.name}: no passivity entries to check")
+    halvings = 0
+    if getattr(args, "refine", False) and _refinable(result.passivity):
+        system, result, halvings = _refine(args, topology, system, result, out_dir)
     for spec in system.passivity:
-        case, passed = _passivity_case(system, spec.name, result, classname)
-        suite.cases.append(case)
-        code = code if passed else EXIT_ACTIVE
-    return code, suite
+        suite.cases.append(_passivity_case(system, spec.name, result, classname, halvings))
+    return _code(result.passivity), suite
 
 
-def _passivity_case(system, name: str, result, classname: str):
+def _passivity_case(system, name: str, result, classname: str, halvings: int):
     from cosim.engine.formats.junit import Case
     p = result.passivity.get(name, {})
-    passed = bool(p.get("passed"))
-    text = (f"{'PASS' if passed else 'FAIL'}  {system.name}.{name}: min margin "
-            f"{fmt(p.get('min_margin'), '.4e')} J at t = {fmt(p.get('t_min'), '.6g')} s "
-            f"(e0 = {fmt(p.get('e0'), '.4e')} J)")
+    verdict = p.get("verdict", "inconclusive")
+    lines = [verdict_line(f"{system.name}.{name}", p)]
+    if verdict != "passive" or halvings:
+        lines.append(f"  {p.get('reason', '')}")
+    if halvings:
+        lines.append(f"  decided at --step {system.experiment.default_step:.6g} s (base step "
+                     f"{system.experiment.step:.6g} s, {halvings} halving{'s' if halvings != 1 else ''})"
+                     if verdict != "inconclusive" else
+                     f"  still inconclusive at --step {system.experiment.default_step:.6g} s")
+    hint = hint_line(p)
+    if hint:
+        lines.append(f"  {hint}")
+    text = "\n".join(lines)
     print(text)
-    props = {"min_margin": p.get("min_margin"), "t_min": p.get("t_min"), "e0": p.get("e0")}
-    failure = None if passed else f"active: min margin {fmt(p.get('min_margin'), '.4e')} J < 0"
+    props = {k: p.get(k) for k in ("verdict", "min_margin", "t_min", "e0", "residual_bound",
+                                   "margin_lower", "margin_upper", "dominant_bond")}
+    props["step"] = system.experiment.step
+    failure, kind = None, None
+    if verdict == "active":
+        failure, kind = f"active: {p.get('reason', '')}", "PassivityViolation"
+    elif verdict == "inconclusive":
+        failure, kind = f"inconclusive: {p.get('reason', '')}", "PassivityInconclusive"
     return Case(name, classname, result.wall_time, failure=failure, details=text,
-                properties=props), passed
+                properties=props, failure_type=kind or "PassivityViolation")
 
 
 def command(args) -> int:
     """Run ``cosim check``; the most severe outcome's exit code."""
-    from cosim.engine.formats.junit import write_junit
+    from cosim.engine.formats.junit import Case, Suite, write_junit
     suites, codes = [], []
     with ExitStack() as stack:
         out_root = (Path(args.output) if args.output
                     else Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cosim_check_"))))
         for topology in args.topologies:
-            code, suite = _check_one(args, topology, out_root)
+            try:
+                code, suite = _check_one(args, topology, out_root)
+            except Exception as exc:  # noqa: BLE001 - a crash is exit 3, never 1 (active)
+                err(f"{topology}: error: cosim check could not finish: {type(exc).__name__}: {exc}")
+                code, suite = EXIT_FAILED, Suite(str(topology), [Case(
+                    "run", f"cosim.{Path(str(topology)).stem}", error=f"{type(exc).__name__}: {exc}")])
             suites.append(suite)
             codes.append(code)
     if args.junit:
@@ -80,10 +201,15 @@ def command(args) -> int:
 
 def add_parser(sub) -> None:
     """Register ``cosim check``."""
-    p = sub.add_parser("check", help="run topologies and judge every passivity entry")
+    p = sub.add_parser("check", help="run topologies and judge every passivity entry "
+                                     "(exit 0 passive, 1 active, 4 inconclusive, 2 bad input, 3 failed)")
     p.add_argument("topologies", nargs="+", metavar="TOPOLOGY")
     p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
     p.add_argument("-o", "--output", metavar="DIR",
-                   help="keep each run's files in DIR/NAME (default: a temporary folder)")
+                   help="keep each run's files in DIR/NAME (refined runs in DIR/NAME/refine-K; "
+                        "default: a temporary folder)")
+    p.add_argument("--refine", action="store_true",
+                   help="an inconclusive verdict: halve every step (ratios kept) and run again, "
+                        "until decided or 6 halvings")
     add_overrides(p)
     p.set_defaults(func=command)

@@ -55,15 +55,30 @@ def summary_text(system, result) -> str:
             f"{ex.algorithm}, base step {fmt(ex.step)} s")
     parts = [head]
     if result.passivity:
-        rows = [[name, fmt(p.get("passed")), fmt(p.get("min_margin"), ".4e"),
+        rows = [[name, p.get("verdict", "-"), fmt(p.get("min_margin"), ".4e"),
+                 fmt(p.get("residual_bound"), ".4e", none="unbounded"),
                  fmt(p.get("t_min"), ".6g"), fmt(p.get("e0"), ".4e")]
                 for name, p in result.passivity.items()]
-        parts.append(table(["passivity", "passive", "min margin (J)", "t_min (s)", "e0 (J)"], rows))
+        parts.append(table(["passivity", "verdict", "min margin (J)", "coupling error <= (J)",
+                            "t_min (s)", "e0 (J)"], rows) + _verdict_notes(result.passivity))
     if result.bonds:
         rows = [[name, fmt(b.get("energy"), ".4e"), fmt(b.get("residual"), ".4e")]
                 for name, b in result.bonds.items()]
         parts.append(table(["bond", "energy (J)", "residual (J)"], rows))
     return "\n\n".join(parts)
+
+
+def _verdict_notes(passivity: dict) -> str:
+    """Under the table: why each entry that is not passive is what it is, and the bond hint."""
+    from cosim.cli.check import hint_line
+    lines = []
+    for name, p in passivity.items():
+        if p.get("verdict") != "passive":
+            lines.append(f"{name}: {p.get('verdict')}: {p.get('reason', '')}")
+        hint = hint_line(p)
+        if hint:
+            lines.append(f"{name}: {hint}")
+    return "".join(f"\n{line}" for line in lines)
 
 
 def failure_text(result) -> str:

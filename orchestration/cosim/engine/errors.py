@@ -9,6 +9,7 @@ Hierarchy::
     CosimError
     |-- FMUError            an FMI call returned fmi2Discard/Error/Fatal (run fails, CLI exit 3)
     |-- ConvergenceError    fixed-point iteration of an algebraic loop did not converge (exit 3)
+    |-- NonFiniteError      an FMU output read NaN or +-inf (run stops, exit 3)
     `-- ConfigurationError  the system cannot be run as described (CLI exit 2)
         `-- AlgebraicLoopError  direct-feedthrough cycle and no iteration allowed
 """
@@ -16,6 +17,7 @@ Hierarchy::
 from __future__ import annotations
 
 __all__ = ["CosimError", "FMUError", "ConvergenceError", "ConfigurationError", "RecordingError",
+           "NonFiniteError",
            "AlgebraicLoopError", "STATUS_NAMES", "status_name"]
 
 #: ``fmi2Status`` names by value (FMI 2.0 standard, section 2.1.3).
@@ -173,3 +175,38 @@ class RecordingError(CosimError):
         """JSON-ready description (``summary.json``'s ``error``)."""
         return {"type": type(self).__name__, "component": None, "function": "record",
                 "status": "error", "time": self.time, "path": self.path, "message": str(self)}
+
+
+class NonFiniteError(CosimError):
+    """A value read from an FMU is not a finite number (NaN, +inf or -inf).
+
+    The run stops at the communication point where it was read; the rows
+    before it are kept and no passivity verdict is ``passive``.
+
+    Parameters
+    ----------
+    component : str
+        Instance name of the component whose output it is.
+    variable : str
+        The variable (its FMU name).
+    time : float
+        Communication point (s) at which the value was read.
+    value : float
+        The value read (``nan``, ``inf`` or ``-inf``).
+    """
+
+    def __init__(self, component: str, variable: str, time: float, value: float):
+        self.component, self.variable, self.time, self.value = component, variable, time, value
+        super().__init__(f"component {component!r}: output {variable!r} = {value!r} at "
+                         f"t = {time:.9g} s (not a finite number; the rows before t = "
+                         f"{time:.9g} s are kept)")
+
+    def __reduce__(self):
+        return (type(self), (self.component, self.variable, self.time, self.value))
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (``summary.json``'s ``error``; the value as text)."""
+        return {"type": type(self).__name__, "component": self.component,
+                "function": "fmi2GetReal", "status": "non-finite value",
+                "variable": self.variable, "value": repr(self.value),
+                "time": self.time, "message": str(self)}

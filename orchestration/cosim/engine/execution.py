@@ -7,12 +7,15 @@ algorithm (:mod:`cosim.engine.algorithm.algorithms`) moves values and steps, the
 
 Hot path
 --------
-Per macro step the loop makes three Python calls: the algorithm's
+Per macro step the loop makes five Python calls: the non-finite check of every value
+read (:class:`~cosim.engine.observer.finite.FiniteGuard`: one sum over the bus), the algorithm's
 :meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step` (one generated function
 with every FMI call inlined, :func:`~cosim.engine.algorithm.algorithms.compile_gauss_seidel`
 or :func:`~cosim.engine.algorithm.algorithms.compile_jacobi`), the bond and passivity books
 (:class:`~cosim.engine.observer.observers.EnergyBooks`, one generated function; their state
-is written back into the observers when the loop ends, normally or not), and
+is written back into the observers when the loop ends, normally or not), the coupling
+error bound of the passivity entries
+(:class:`~cosim.engine.observer.verdict.CouplingErrorObserver`, one generated function), and
 the recording (:class:`~cosim.engine.observer.observers.BlockRecording`: one raw row copied
 as bytes). Each is checked bit for bit against the reference methods in
 tests/test_engine_fast.py.
@@ -27,6 +30,15 @@ Errors
   ``results.csv`` keeps every step finished before the failure and
   ``summary.json`` names the component, FMI function, status and time (the
   CLI's exit 3).
+* A non-finite value read from an FMU (:class:`~cosim.engine.errors.NonFiniteError`)
+  ends the run the same way, at the communication point where it was read;
+  that point is neither booked nor recorded.
+
+Verdicts
+--------
+Each passivity entry of ``summary.json`` carries its :class:`~cosim.engine.observer.verdict.Verdict`
+(``verdict``, ``residual_bound``, ``margin_lower``, ``margin_upper``, ...; ``passed`` is
+true only for ``passive``), see :mod:`cosim.engine.observer.verdict`.
 """
 
 from __future__ import annotations
@@ -43,7 +55,9 @@ from typing import Callable, Mapping
 
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm, step_multiples, time_grid, _multiple
 from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
+from cosim.engine.observer.finite import FiniteGuard
 from cosim.engine.observer.observers import BlockRecording, BondEnergyObserver, EnergyBooks, PassivityObserver
+from cosim.engine.observer.verdict import CouplingErrorObserver, coverage, decide
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
 
@@ -176,15 +190,20 @@ def recorded_variables(system: System, slaves: Mapping) -> tuple[VarRef, ...]:
     return tuple(refs)
 
 
-def evaluate_e0(spec, slaves: Mapping) -> float:
+def evaluate_e0(spec, slaves: Mapping, index: int | None = None) -> float:
     """``PassivitySpec.e0`` as a number (J): a float, or an expression over variables.
 
     Expressions are evaluated safely by :func:`cosim.engine.structure.expr.evaluate`, reading
-    each ``component.variable`` from the (initialised) slaves.
+    each ``component.variable`` from the (initialised) slaves. A result that is
+    not a finite number (a variable read as NaN) is a :class:`ConfigurationError`
+    naming ``$.passivity[index].e0``.
     """
+    path = f"$.passivity[{index}].e0: " if index is not None else ""
+    where = f"{path}passivity {spec.name!r}: e0 = {spec.e0!r}"
     if isinstance(spec.e0, (int, float)) and not isinstance(spec.e0, bool):
+        if not math.isfinite(spec.e0):
+            raise ConfigurationError(f"{where} is not a finite number")
         return float(spec.e0)
-    where = f"passivity {spec.name!r}: e0 = {spec.e0!r}"
     try:
         from cosim.engine.structure.expr import evaluate
     except ImportError:  # pragma: no cover - expr.py is part of the package
@@ -199,13 +218,16 @@ def evaluate_e0(spec, slaves: Mapping) -> float:
         return float(value)
 
     try:
-        return float(evaluate(spec.e0, lookup))
+        value = float(evaluate(spec.e0, lookup))
     except CosimError as exc:
         if isinstance(exc, ConfigurationError) and where in str(exc):
             raise
         raise ConfigurationError(f"{where}: {exc}") from exc
     except ValueError as exc:
         raise ConfigurationError(f"{where}: {exc}") from exc
+    if not math.isfinite(value):
+        raise ConfigurationError(f"{where}: the value {value!r} is not a finite number")
+    return value
 
 
 def _observed(system: System, bonds, recorded) -> list[VarRef]:
@@ -284,11 +306,13 @@ class _Run:
         sy, opt = self.system, self.options
         h = sy.experiment.step
         bond_obs = BondEnergyObserver(self.bus, self.bonds, h)
-        pas = [PassivityObserver(p, self.bus, evaluate_e0(p, self.slaves), h, opt.passivity_atol)
-               for p in sy.passivity]
+        pas = [PassivityObserver(p, self.bus, evaluate_e0(p, self.slaves, j), h, opt.passivity_atol)
+               for j, p in enumerate(sy.passivity)]
         self.bond_obs, self.passivity_obs = bond_obs, pas
         self.observers = [bond_obs] + pas
         self.books = EnergyBooks(bond_obs, pas)
+        self.guard = FiniteGuard(self.bus)
+        self.coupling = CouplingErrorObserver(self.bus, self.bonds, sy.passivity, self.books)
         if opt.record:
             self.out.mkdir(parents=True, exist_ok=True)
             self.recorders = [BlockRecording(self.out, self.bus, self.recorded, self.books,
@@ -299,9 +323,13 @@ class _Run:
     def loop(self, alg: MasterAlgorithm) -> None:
         sy, opt = self.system, self.options
         start, h, N = alg.start, alg.h, alg.n_steps
+        self.guard.observe(0, start)
         for o in self.observers:
             o.observe(0, start)
-        calls = [self.books.start()] + [r.observe for r in self.recorders]
+        self.coupling.observe(0, start)
+        coupling = self.coupling.start()
+        calls = ([self.guard.observe, self.books.start()] + ([coupling] if coupling else [])
+                 + [r.observe for r in self.recorders])
         for r in self.recorders:      # after the books hold the t_0 state
             r.observe(0, start)
         bar = _progress_bar(N, opt.progress)
@@ -331,6 +359,7 @@ class _Run:
             raise RecordingError(exc.filename or self.out, t, exc.strerror or str(exc)) from exc
         finally:
             self.books.sync()  # the observers' own state, up to the last finished step
+            self.coupling.sync()
             if bar is not None:
                 bar.close()
 
@@ -357,6 +386,20 @@ class _Run:
                     slave.free(failed_status=status)
                 except Exception:  # pragma: no cover - cleanup must not mask the result
                     pass
+
+
+def _verdicts(run: _Run, complete: bool, atol: float) -> dict:
+    """Per passivity entry: the observer's summary with its verdict (``passed`` only if passive)."""
+    out = {}
+    coupling = getattr(run, "coupling", None)
+    ex = run.system.experiment
+    for j, p in enumerate(getattr(run, "passivity_obs", [])):
+        cover = coupling.covers[j] if coupling else coverage(p.spec, run.system.bonds)
+        verdict = decide(p.min_margin, p.t_min, p.e0, cover,
+                         coupling.envelope(j) if coupling else None, ex.step, atol, complete,
+                         ex.default_step)
+        out[p.spec.name] = {**p.summary(), **verdict.to_dict()}
+    return out
 
 
 def _progress_bar(total: int, on: bool):
@@ -430,7 +473,7 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
         rtf=sim_time / loop_time if loop_time > 0 else math.inf,
         steps=run.n_done, setup_time=setup_time,
         bonds=run.bond_obs.summary() if hasattr(run, "bond_obs") else {},
-        passivity={p.spec.name: p.summary() for p in getattr(run, "passivity_obs", [])},
+        passivity=_verdicts(run, error is None, options.passivity_atol),
         algebraic_loops=[{"cycle": lp.cycle, "certain": lp.certain, "iterated": lp.iterated}
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.recorders else None,

@@ -16,7 +16,11 @@ name, ``status`` (``ok`` / ``failed`` / ``bad_input``), ``error`` and, for FMU
 failures, ``error_component``, ``error_function``, ``error_time`` (s);
 ``t_end``, ``wall_time`` (stepping loop, s), ``setup_time`` (s), ``rtf``,
 ``point_time`` (the whole point: loading, run, metrics; s), then per passivity
-entry ``passivity.NAME.min_margin`` (J) and ``passivity.NAME.passed``, per
+entry ``passivity.NAME.min_margin`` (J), ``passivity.NAME.verdict`` (``passive`` /
+``active`` / ``inconclusive``, :mod:`cosim.engine.observer.verdict`),
+``passivity.NAME.residual_bound``, ``.margin_lower``, ``.margin_upper`` (J; empty
+when no bond bounds the entry) and ``passivity.NAME.passed`` (true only for a
+``passive`` verdict), per
 bond ``bond.NAME.residual`` (J, end of run: the energy the coupling made,
 see docs/topology.md) and every metric as ``metric.KEY``. The columns are the
 union over the rows; a row that brings a new column rewrites the file once.
@@ -409,6 +413,8 @@ def _summary_columns(summary: dict) -> dict:
     row = {k: summary.get(k) for k in ("t_end", "wall_time", "setup_time", "rtf")}
     for name, p in (summary.get("passivity") or {}).items():
         row[f"passivity.{name}.min_margin"] = p.get("min_margin")
+        for key in ("verdict", "residual_bound", "margin_lower", "margin_upper"):
+            row[f"passivity.{name}.{key}"] = p.get(key)
         row[f"passivity.{name}.passed"] = p.get("passed")
     for name, b in (summary.get("bonds") or {}).items():
         row[f"bond.{name}.residual"] = b.get("residual")
@@ -496,7 +502,7 @@ def _cell(value) -> str:
 def _parse_cell(column: str, text: str):
     if text == "":
         return None
-    if column in _TEXT_COLUMNS:
+    if column in _TEXT_COLUMNS or column.endswith(".verdict"):
         return text
     if text in ("True", "False"):
         return text == "True"
@@ -717,7 +723,7 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
 
 
 def sweep_report(result: SweepResult) -> str:
-    """The short text ``cosim sweep`` prints: counts, file, passes per passivity entry."""
+    """The short text ``cosim sweep`` prints: counts, file, verdicts per passivity entry."""
     n = len(result.rows)
     lines = [f"{n} points: {result.n_run} run, {result.n_skipped} skipped, {result.n_failed} failed "
              f"({result.wall_time:.3g} s wall)", f"wrote {result.path}"]
@@ -725,9 +731,11 @@ def sweep_report(result: SweepResult) -> str:
                           if k.startswith("passivity.") and k.endswith(".passed"))
     if names:
         lines.append("")
-        lines.append(f"{'passivity':<20} {'passive':>8} {'active':>8} {'no result':>10}")
+        lines.append(f"{'passivity':<20} {'passive':>8} {'active':>8} {'inconclusive':>13} "
+                     f"{'no result':>10}")
         for name in names:
-            vals = [r.get(f"passivity.{name}.passed") for r in result.rows]
-            lines.append(f"{name:<20} {sum(v is True for v in vals):>8} "
-                         f"{sum(v is False for v in vals):>8} {sum(v is None for v in vals):>10}")
+            vals = [r.get(f"passivity.{name}.verdict") if r.get("status") == "ok" else None
+                    for r in result.rows]
+            lines.append(f"{name:<20} {vals.count('passive'):>8} {vals.count('active'):>8} "
+                         f"{vals.count('inconclusive'):>13} {vals.count(None):>10}")
     return "\n".join(lines)

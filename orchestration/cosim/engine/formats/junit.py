@@ -2,10 +2,14 @@
 
 The layout is the common JUnit schema that CI systems read (GitHub Actions,
 GitLab, Jenkins): ``<testsuites>`` with one ``<testsuite>`` per topology and
-one ``<testcase>`` per passivity entry. An active port set (``min_margin <
-0``) is a ``<failure>``; a topology that could not be loaded, or whose run
-failed, gives ``<error>`` test cases. Each test case carries the
-``min_margin`` (J), ``t_min`` (s) and ``e0`` (J) as properties.
+one ``<testcase>`` per passivity entry. An ``active`` verdict is a
+``<failure type="PassivityViolation">``, an ``inconclusive`` one a
+``<failure type="PassivityInconclusive">`` (CI must not count it as a pass);
+a topology that could not be loaded, or whose run failed, gives ``<error>``
+test cases. Each passivity test case carries the ``verdict``, ``min_margin``
+(J), ``t_min`` (s), ``e0`` (J), ``residual_bound`` (J: the coupling error
+bound; ``None`` when no bond bounds it), ``margin_lower`` / ``margin_upper``
+(J), ``dominant_bond`` and the base ``step`` (s) as properties.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ class Case:
     """One test case.
 
     ``failure`` / ``error``: message when it failed / could not run (else None).
+    ``failure_type``: the ``type`` of the ``<failure>`` element.
     ``properties``: name -> value, written as ``<property>`` elements.
     """
 
@@ -33,6 +38,7 @@ class Case:
     error: str | None = None
     details: str = ""
     properties: dict[str, object] = field(default_factory=dict)
+    failure_type: str = "PassivityViolation"
 
 
 @dataclass
@@ -50,9 +56,9 @@ def _case(parent: ET.Element, case: Case) -> None:
     if case.properties:
         props = ET.SubElement(el, "properties")
         for key, value in case.properties.items():
-            ET.SubElement(props, "property", name=key, value=str(value))
+            ET.SubElement(props, "property", name=key, value="null" if value is None else str(value))
     if case.failure is not None:
-        ET.SubElement(el, "failure", message=case.failure, type="PassivityViolation").text = \
+        ET.SubElement(el, "failure", message=case.failure, type=case.failure_type).text = \
             case.details or case.failure
     if case.error is not None:
         ET.SubElement(el, "error", message=case.error.splitlines()[0] if case.error else "",

@@ -45,6 +45,8 @@ class Experiment:
     algorithm: str = "gauss-seidel"   # "jacobi" | "gauss-seidel"
     tolerance: float | None = None    # fixed-point iteration tolerance (algebraic loops)
     max_iterations: int = 0           # 0: no iteration (plain explicit coupling)
+    default_step: float | None = None  # experiment.step as loaded (s): the step of every component
+                                       # without its own, the value --step replaces
 
 
 @dataclass(frozen=True)

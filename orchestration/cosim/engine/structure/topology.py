@@ -8,6 +8,10 @@ path such as ``$.connections[3].to``, a message and, where it fits, a
 did-you-mean suggestion):
 
 * JSON syntax (line and column), schema violations, unknown keys;
+* non-finite numbers anywhere (``NaN``, ``Infinity``, ``-Infinity`` and
+  literals beyond the double range such as ``1e309``, which JSON readers
+  turn into infinity): an ``e0``, gain, offset, step, stop, tolerance or
+  parameter that is not a finite number is refused at its JSON path;
 * components: unknown built-in FMU, missing ``.fmu`` file, unreadable or
   non-FMI-2.0-co-simulation model description;
 * parameters (in the file or from ``--set comp.var=value``): unknown
@@ -55,6 +59,7 @@ ALGORITHMS: tuple[str, ...] = ("gauss-seidel", "jacobi")
 
 SCHEMA_VERSION_URI = "https://json-schema.org/draft/2020-12/schema"
 _REL_TOL = 1e-9   # relative tolerance of "integer multiple" tests
+_DOUBLE_MAX = 1.7976931348623157e308
 
 
 # --------------------------------------------------------------------------- problems
@@ -315,6 +320,44 @@ def _schema_problem(ctx: _Context, err, schema: dict) -> None:
                     "not starting with a digit; no dots)")
         return
     ctx.add(path, err.message)
+
+
+def _beyond_double(value: Any) -> bool:
+    """NaN, +-inf, or an integer literal no double can hold (``10**400``)."""
+    if isinstance(value, float):
+        return not math.isfinite(value)
+    return isinstance(value, int) and not isinstance(value, bool) and abs(value) > _DOUBLE_MAX
+
+
+def _non_finite(ctx: _Context) -> None:
+    """Refuse every non-finite number of the document at its JSON path, then drop it.
+
+    Python's JSON reader accepts ``NaN``, ``Infinity`` and ``-Infinity`` and
+    reads ``1e309`` as infinity; none of them is a number a run can use (a NaN
+    ``e0`` would make every margin comparison false). The value is removed
+    from the document after it is reported (replacing what the schema said at
+    that path), so the later checks see it as absent and do not report it
+    again under another name.
+    """
+    def walk(node, parts):
+        items = node.items() if isinstance(node, dict) else enumerate(node)
+        for key, value in list(items):
+            if _beyond_double(value):
+                path = _jsonpath([*parts, key])
+                shown = (repr(value) if isinstance(value, float)
+                         else f"an integer of {len(str(abs(value)))} digits")
+                ctx.problems[:] = [p for p in ctx.problems if p.path != path]  # replaces the schema's
+                ctx.problems.append(Problem(path, f"{shown} is not a finite number", ctx.file,
+                                            "give a finite number; NaN, Infinity and literals "
+                                            "beyond 1.8e308 cannot be used"))
+                ctx.schema_paths.add(path)
+                if isinstance(node, dict):
+                    del node[key]
+                else:
+                    node[key] = None
+            elif isinstance(value, (dict, list)):
+                walk(value, [*parts, key])
+    walk(ctx.doc, [])
 
 
 # --------------------------------------------------------------------------- components
@@ -742,7 +785,7 @@ def _e0(ctx: _Context, value: Any, path: str):
     if isinstance(value, bool):
         return None
     if isinstance(value, (int, float)):
-        return float(value)
+        return float(value)     # finite: _non_finite removed the others
     if not isinstance(value, str):
         return None
     try:
@@ -754,7 +797,17 @@ def _e0(ctx: _Context, value: Any, path: str):
     ok = all(ctx.variable(str(ref), path) is not None for ref in sorted(parsed.variables, key=str))
     if not ok:
         return None
-    return parsed.text if parsed.variables else parsed.evaluate(lambda ref: 0.0)
+    if parsed.variables:
+        return parsed.text
+    try:
+        value = parsed.evaluate(lambda ref: 0.0)
+    except expr.ExpressionError as exc:
+        ctx.add(path, f"e0 expression cannot be evaluated: {exc}", "give a finite number of J")
+        return None
+    if not math.isfinite(value):
+        ctx.add(path, f"e0 = {value!r} is not a finite number", "give a finite number of J")
+        return None
+    return value
 
 
 def _passivity(ctx: _Context) -> tuple[PassivitySpec, ...]:
@@ -827,6 +880,7 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     doc = _read_json(file)
     ctx = _Context(doc, str(file), file.resolve().parent)
     _schema_problems(ctx)
+    _non_finite(ctx)
     _components(ctx)
     params = _parameters(ctx)
     _apply_sets(ctx, params, sets)
@@ -842,7 +896,7 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
         raise TopologyError(ctx.problems)
     exp = doc["experiment"]
     experiment = Experiment(times.start, times.stop, steps[1], algo, exp.get("tolerance"),
-                            int(exp.get("max_iterations", 0)))
+                            int(exp.get("max_iterations", 0)), times.default_step)
     components = {name: Component(name, ctx.fmus[name].path, params[name], steps[0][name])
                   for name in ctx.components()}
     return System(doc.get("name") or file.stem, experiment, components, connections, bonds,

@@ -354,6 +354,15 @@ class PointResult:
         ``min_t (E + e0)`` per stroke (J).
     failed : tuple of str
         Strokes whose run failed (their errors).
+    verdict : str
+        The point's verdict with its coupling error bound
+        (:mod:`cosim.engine.observer.verdict`): ``active`` when a stroke's verdict is active,
+        ``passive`` when every stroke's is, else ``inconclusive``.
+    residual_bound : float
+        Largest coupling error bound over the strokes (J; NaN when a stroke has none).
+    margin_lower, margin_upper : float
+        Minimum over the strokes of ``min_t (E + e0 - b)`` and ``min_t (E + e0 + b)`` (J): the
+        point's minimum margin lies between them whichever energy account is right.
     """
 
     f_ratio: float
@@ -369,6 +378,10 @@ class PointResult:
     predicted_gain_per_stroke: float = math.nan
     margins: dict = field(default_factory=dict)
     failed: tuple[str, ...] = ()
+    verdict: str = "inconclusive"
+    residual_bound: float = math.nan
+    margin_lower: float = math.nan
+    margin_upper: float = math.nan
 
     @property
     def passive(self) -> bool:
@@ -376,9 +389,22 @@ class PointResult:
         return bool(self.min_margin >= -1e-9)
 
 
-def _margin(row: dict) -> float:
-    v = row.get(f"passivity.{PASSIVITY}.min_margin")
+def _margin(row: dict, key: str = "min_margin") -> float:
+    v = row.get(f"passivity.{PASSIVITY}.{key}")
     return float(v) if row.get("status") == "ok" and v is not None else math.nan
+
+
+def _verdict(rows: Sequence[dict]) -> dict:
+    """The point's verdict over its strokes' runs, with the bound (see :class:`PointResult`)."""
+    verdicts = [r.get(f"passivity.{PASSIVITY}.verdict") if r.get("status") == "ok" else None
+                for r in rows]
+    verdict = ("active" if "active" in verdicts else
+               "passive" if verdicts and all(v == "passive" for v in verdicts) else "inconclusive")
+    bounds = [_margin(r, "residual_bound") for r in rows]
+    return {"verdict": verdict,
+            "residual_bound": max(bounds) if bounds and not any(map(math.isnan, bounds)) else math.nan,
+            "margin_lower": min((_margin(r, "margin_lower") for r in rows), default=math.nan),
+            "margin_upper": min((_margin(r, "margin_upper") for r in rows), default=math.nan)}
 
 
 def aggregate(cases: Sequence[tuple[dict, dict]], rows: Sequence[dict], plant: Plant,
@@ -409,7 +435,7 @@ def _point(rf: float, rd: float, runs: list[tuple[dict, dict]], plant: Plant, st
     lag = max((v for v in lags if v is not None), default=math.nan)
     if not ok:
         return PointResult(rf, rd, in_region(rf, rd), math.nan, math.nan, "", math.nan, math.nan, lag,
-                           margins=margins, failed=failed)
+                           margins=margins, failed=failed, **_verdict([r for _, r in runs]))
     m, r = min(ok, key=lambda mr: _margin(mr[1]))
     e0 = float(r.get("metric.e0", math.nan))
     energy_end = float(r.get("metric.energy_end", math.nan))
@@ -418,7 +444,7 @@ def _point(rf: float, rd: float, runs: list[tuple[dict, dict]], plant: Plant, st
                        float(r.get("metric.t_min", math.nan)), e0 + energy_end, lag,
                        -energy_end / n_strokes,
                        quasi_static_gain(plant, m["f_cc"], m["delta_comp"], m["amplitude"]),
-                       margins, failed)
+                       margins, failed, **_verdict([r for _, r in runs]))
 
 
 def _on_boundary(p: PointResult, rtol: float = 1e-9) -> bool:
@@ -430,6 +456,8 @@ def _brief(p: PointResult) -> dict:
             "margin_over_e0": p.min_margin / p.e0 if p.e0 else math.nan, "t_min": p.t_min,
             "end_margin": p.end_margin, "stroke": p.worst_stroke, "gain_per_stroke": p.gain_per_stroke,
             "predicted_gain_per_stroke": p.predicted_gain_per_stroke,
+            "verdict": p.verdict, "residual_bound": p.residual_bound,
+            "margin_lower": p.margin_lower, "margin_upper": p.margin_upper,
             "strokes_to_zero": (p.end_margin / p.gain_per_stroke if p.passive and p.gain_per_stroke > 0
                                 else None)}
 
@@ -439,7 +467,10 @@ def judge_map(points: Sequence[PointResult], plant: Plant) -> dict:
 
     ``agrees``: no run failed, every inside point passive, and active points exist outside on the
     ``f_CC`` side (``f_CC > f_cb2`` with ``Delta_comp >= Delta_tendon``) and on the ``Delta`` side
-    (``Delta_comp < Delta_tendon`` with ``f_CC <= f_cb2``).
+    (``Delta_comp < Delta_tendon`` with ``f_CC <= f_cb2``). ``passive`` / ``active`` here is the
+    margin's sign; ``n_decided`` counts the points whose verdict the coupling error bound decides
+    at the map's step (``n_inside_proven`` inside proven passive, ``n_outside_proven_active``
+    outside proven active), ``undecided`` lists the others with their numbers.
     """
     inside = [p for p in points if p.inside]
     f_side = [p for p in points if p.f_ratio > 1 + 1e-9 and p.delta_ratio >= 1 - 1e-9]
@@ -468,6 +499,11 @@ def judge_map(points: Sequence[PointResult], plant: Plant) -> dict:
                                      max((p.min_margin / p.e0 for p in boundary), default=math.nan)],
             "points": [_brief(p) for p in boundary],
         },
+        "n_decided": sum(p.verdict != "inconclusive" for p in points),
+        "n_inside_proven": sum(p.verdict == "passive" for p in inside),
+        "n_outside_proven_active": sum(p.verdict == "active" for p in f_side + d_side + corner),
+        "max_residual_bound": max((p.residual_bound for p in points), default=math.nan),
+        "undecided": [_brief(p) for p in points if p.verdict == "inconclusive"],
         "inside_max_measured_lag": max((p.lag_range for p in inside if not math.isnan(p.lag_range)),
                                        default=math.nan),
         "delta_tendon": plant.lag, "f_cb2": plant.f_cb2,
@@ -536,7 +572,8 @@ def check_multi(cfg: MapConfig, cases: Sequence[MultiCase] = MULTI_CASES, *,
     -------
     dict
         ``rows``: per case its parameters, ``violations``, ``predicted_passive``, ``min_margin`` (J,
-        the worst stroke), ``e0`` (J), ``passive``, ``worst_stroke``; ``agrees``: no run failed, every
+        the worst stroke), ``e0`` (J), ``passive``, ``worst_stroke``, ``verdict``,
+        ``residual_bound``, ``margin_lower``, ``margin_upper`` (as :class:`PointResult`); ``agrees``: no run failed, every
         predicted-passive case passive and every case with ``expect_active`` active.
     """
     plant = plant_of(load_topology(topology))
@@ -563,6 +600,7 @@ def check_multi(cfg: MapConfig, cases: Sequence[MultiCase] = MULTI_CASES, *,
                     "min_margin": margin,
                     "e0": worst.get("metric.e0"), "passive": bool(margin >= -1e-9),
                     "worst_stroke": worst_label, "margins": margins,
+                    **_verdict([r for _, r in mine]),
                     "failed": [r.get("error") for _, r in mine if r.get("status") != "ok"]})
     agrees = all(not r["failed"] and (r["passive"] or not r["predicted_passive"])
                  and (r["expect_active"] is not True or not r["passive"]) for r in out)
@@ -686,7 +724,9 @@ def reproduce(out_dir: Path, quick: bool = False, config: MapConfig | None = Non
                       f"{result['inside_min_margin_over_e0']:.2f} e0); active: f_CC side "
                       f"{result['n_active_fcc_side']}/{result['n_fcc_side']}, Delta side "
                       f"{result['n_active_delta_side']}/{result['n_delta_side']}; boundary min(E+e0) "
-                      f"{bnd[0]:.2f}-{bnd[1]:.2f} e0"),
+                      f"{bnd[0]:.2f}-{bnd[1]:.2f} e0; verdict decided by the coupling error bound "
+                      f"at the map's step: {result['n_decided']}/{result['n_points']} points "
+                      f"(inside proven passive {result['n_inside_proven']}/{result['n_inside']})"),
          "criterion": "every inside point passive, >= 1 active point on each side",
          "passed": bool(result["map_agrees"])},
         {"claim": "section III.D: per-pair conditions predict the co-simulated passivity",

@@ -1,0 +1,406 @@
+"""How far to trust a passivity verdict: the coupling's own energy error at a port set.
+
+A passivity entry (eq. 11) is judged on its margin ``m(t) = E(t) + e0``
+(J), ``E`` integrated from the exchanged signals (the bus account of
+:mod:`cosim.engine.observer.observers`). The co-simulation keeps other
+accounts of the same energies -- each bond side's own energy output -- and
+where they disagree with the bus, the coupling itself created or destroyed
+energy. This module bounds that disagreement at the bonds an entry touches
+and decides the verdict only when the bound cannot flip the margin's sign
+(docs/passivity.md: the argument, a worked example, the refine loop).
+
+Coupling error of a bond
+    Bond ``k`` has the bus energy ``E_k(t)`` and, for each side ``s`` that
+    declares an energy output, that side's own account ``dE_s(t)`` (the change
+    of the output since ``t_0``). Its coupling error is
+    ``c_k(t) = sum_s |dE_s(t) - E_k(t)|`` (J). With one side, ``c_k = |residual_k|``;
+    with both, ``c_k >= |residual_k| = |dE_flow - dE_effort|`` (triangle inequality).
+
+Touched bonds
+    The bonds that share a signal (effort or flow variable) with one of the
+    entry's ports: the bonds declared on the ports, and the bonds through
+    which another component pushes on a port's signal (a compensator's force
+    on the joint's velocity ``joint.v1``: energy the coupling makes there is
+    made inside the port set and can leave through its ports).
+
+Bound and verdict
+    ``b(t) = sum over touched k of c_k(t)``. At every communication point the
+    margin any mix of the accounts gives lies in ``[m(t) - b(t), m(t) + b(t)]``,
+    so the minimum over the run of any of them lies in ``[L, U]`` with
+    ``L = min_t (m - b)`` and ``U = min_t (m + b)``. The verdict is
+    ``passive`` when ``L >= -atol``, ``active`` when ``U < -atol``, else
+    ``inconclusive``; ``residual_bound = max_t b(t)`` bounds the margin's
+    error at every time. An entry with a port on which no bond is declared,
+    or touching a bond without any side energy output, has no bound
+    (``residual_bound`` None) and is ``inconclusive``: nothing states how far
+    its margin could be off.
+
+:class:`CouplingErrorObserver` tracks ``L``, ``U`` and ``max b`` at every
+communication point (one generated call per step, like
+:class:`~cosim.engine.observer.observers.EnergyBooks`); :func:`decide` is a
+pure function from those numbers to a :class:`Verdict`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Sequence
+
+from cosim.engine.observer.observers import Observer
+from cosim.engine.structure.system import Bond, PassivitySpec
+
+__all__ = ["VERDICTS", "MAX_HALVINGS", "Coverage", "coverage", "Envelope", "Verdict", "decide",
+           "halvings_needed", "CouplingErrorObserver"]
+
+#: The verdicts of a passivity entry.
+VERDICTS = ("passive", "active", "inconclusive")
+
+#: ``cosim check --refine`` halves the step at most this many times (1/64 of the step).
+MAX_HALVINGS = 6
+
+
+# --------------------------------------------------------------------------- which bonds
+@dataclass(frozen=True)
+class Coverage:
+    """The bonds a passivity entry's bound is made of.
+
+    Attributes
+    ----------
+    bonds : tuple of int
+        Indices (into ``System.bonds``) of the touched bonds, declaration order.
+    names : tuple of str
+        Their names.
+    unbonded_ports : tuple of str
+        ``"effort x flow"`` of each port on which no bond is declared.
+    unmeasured : tuple of str
+        Touched bonds with neither an effort-side nor a flow-side energy output.
+    """
+
+    bonds: tuple[int, ...]
+    names: tuple[str, ...]
+    unbonded_ports: tuple[str, ...] = ()
+    unmeasured: tuple[str, ...] = ()
+
+    @property
+    def bounded(self) -> bool:
+        """Every port has a bond and every touched bond an energy output: a bound exists."""
+        return not self.unbonded_ports and not self.unmeasured
+
+
+def coverage(spec: PassivitySpec, bonds: Sequence[Bond]) -> Coverage:
+    """The touched bonds of ``spec`` (module docstring) and what is missing for a bound."""
+    signals = {ref for p in spec.ports for ref in (p.effort, p.flow)}
+    touched = [k for k, b in enumerate(bonds) if b.effort in signals or b.flow in signals]
+    on_port = {(b.effort, b.flow) for b in bonds}
+    unbonded = tuple(f"{p.effort} x {p.flow}" for p in spec.ports
+                     if (p.effort, p.flow) not in on_port)
+    unmeasured = tuple(bonds[k].name for k in touched
+                       if bonds[k].effort_energy is None and bonds[k].flow_energy is None)
+    return Coverage(tuple(touched), tuple(bonds[k].name for k in touched), unbonded, unmeasured)
+
+
+# --------------------------------------------------------------------------- the numbers
+@dataclass(frozen=True)
+class Envelope:
+    """What :class:`CouplingErrorObserver` measured for one entry (J, s).
+
+    Attributes
+    ----------
+    margin_lower, t_lower : float
+        ``L = min_t (m(t) - b(t))`` and its time.
+    margin_upper, t_upper : float
+        ``U = min_t (m(t) + b(t))`` and its time.
+    bound, t_bound : float
+        ``max_t b(t)`` and its time.
+    at_lower, at_upper : dict of str to float
+        Each touched bond's ``c_k`` at ``t_lower`` / ``t_upper``.
+    bond_max : dict of str to float
+        Each touched bond's ``max_t c_k(t)``.
+    """
+
+    margin_lower: float
+    t_lower: float
+    margin_upper: float
+    t_upper: float
+    bound: float
+    t_bound: float
+    at_lower: dict = field(default_factory=dict)
+    at_upper: dict = field(default_factory=dict)
+    bond_max: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A passivity entry's verdict with the numbers behind it (J, s).
+
+    Attributes
+    ----------
+    verdict : str
+        ``passive``, ``active`` or ``inconclusive``.
+    min_margin, t_min, e0 : float
+        The margin's minimum over the run, its time, the initial-energy constant.
+    residual_bound : float or None
+        ``max_t b(t)``: the most the coupling's energy error at the touched bonds
+        moves the margin at any time; None when no bound exists.
+    margin_lower, margin_upper : float or None
+        ``L`` and ``U``: the minimum margin of any of the co-simulation's accounts
+        lies in ``[L, U]``.
+    bond_errors : dict of str to float
+        Each touched bond's largest coupling error ``max_t c_k(t)``.
+    dominant_bond : str or None
+        For an inconclusive verdict, the touched bond with the largest ``c_k`` at
+        the time that decides it; else the one with the largest ``max_t c_k``.
+    suggested_step : float or None
+        For an inconclusive, bounded verdict: the ``--step`` value (s) at which
+        the bound would fall below the margin if the coupling error is first
+        order in the step: ``experiment.step / 2**k`` (every component step
+        halved ``k`` times, ratios kept). ``cosim check --refine`` measures it.
+    step : float
+        The base step of the run (s, the smallest component step).
+    margin_alone : str
+        ``passive`` / ``active``: what the margin says without the bound.
+    unbonded_ports, unmeasured_bonds : tuple of str
+        Why there is no bound (see :class:`Coverage`).
+    reason : str
+        One line: why this verdict.
+    """
+
+    verdict: str
+    min_margin: float
+    t_min: float
+    e0: float
+    residual_bound: float | None
+    margin_lower: float | None
+    margin_upper: float | None
+    bond_errors: dict
+    dominant_bond: str | None
+    suggested_step: float | None
+    step: float
+    margin_alone: str
+    unbonded_ports: tuple[str, ...] = ()
+    unmeasured_bonds: tuple[str, ...] = ()
+    reason: str = ""
+
+    @property
+    def passed(self) -> bool:
+        """Only a proven ``passive`` passes."""
+        return self.verdict == "passive"
+
+    def to_dict(self) -> dict:
+        """The ``summary.json`` fields (``passed`` included)."""
+        d = asdict(self)
+        d["unbonded_ports"] = list(self.unbonded_ports)
+        d["unmeasured_bonds"] = list(self.unmeasured_bonds)
+        d["passed"] = self.passed
+        return d
+
+
+def halvings_needed(bound: float, margin: float) -> int | None:
+    """Smallest ``k >= 1`` with ``bound / 2**k < |margin|`` (first-order coupling error); None if
+    ``margin`` is 0 or not finite."""
+    if not (math.isfinite(bound) and math.isfinite(margin)) or margin == 0.0:
+        return None
+    return max(1, math.floor(math.log2(bound / abs(margin))) + 1) if bound > 0 else 1
+
+
+def _worst(errors: dict) -> str | None:
+    return max(errors, key=errors.get) if errors else None
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
+           envelope: Envelope | None, step: float, atol: float = 1e-9,
+           complete: bool = True, default_step: float | None = None) -> Verdict:
+    """The verdict of one passivity entry (module docstring).
+
+    Parameters
+    ----------
+    min_margin, t_min, e0 : float
+        The passivity observer's ``min_t (E + e0)`` (J), its time (s) and ``e0`` (J).
+    cover : Coverage
+    envelope : Envelope or None
+        The measured ``L``, ``U`` and bound; None when ``cover`` has no bound.
+    step : float
+        Base step of the run (s).
+    atol : float
+        Round-off forgiven (J): passive needs ``L >= -atol``, active ``U < -atol``.
+    complete : bool
+        False when the run stopped early (an FMU failure, a non-finite value):
+        ``active`` can still be proven up to that time, ``passive`` cannot.
+    default_step : float, optional
+        ``experiment.step`` of the run (s; the value ``--step`` replaces), for
+        :attr:`Verdict.suggested_step`; default ``step``.
+    """
+    finite = math.isfinite(min_margin)
+    alone = "passive" if finite and min_margin >= -atol else "active"
+    base = dict(min_margin=min_margin, t_min=t_min, e0=e0, step=step, margin_alone=alone,
+                unbonded_ports=cover.unbonded_ports, unmeasured_bonds=cover.unmeasured)
+    if not cover.bounded:
+        missing = ([f"no bond is declared on port {p}" for p in cover.unbonded_ports]
+                   + [f"bond {b!r} has no energy output on either side" for b in cover.unmeasured])
+        why = "; ".join(missing) or "no bound was measured"
+        return Verdict("inconclusive", residual_bound=None, margin_lower=None, margin_upper=None,
+                       bond_errors={}, dominant_bond=None, suggested_step=None,
+                       reason=f"unbounded: {why}; the margin alone says {alone}", **base)
+    if envelope is None:
+        return Verdict("inconclusive", residual_bound=None, margin_lower=None, margin_upper=None,
+                       bond_errors={}, dominant_bond=None, suggested_step=None,
+                       reason="the run stopped before the coupling error was measured", **base)
+    env = envelope
+    numbers = dict(residual_bound=env.bound, margin_lower=env.margin_lower,
+                   margin_upper=env.margin_upper, bond_errors=dict(env.bond_max))
+    if not finite:
+        return Verdict("inconclusive", dominant_bond=None, suggested_step=None,
+                       reason="no margin was measured", **numbers, **base)
+    if env.margin_upper < -atol:
+        return Verdict("active", dominant_bond=_worst(env.at_upper) or _worst(env.bond_max),
+                       suggested_step=None,
+                       reason=(f"margin + coupling error = {_fmt(env.margin_upper)} J < 0 at "
+                               f"t = {env.t_upper:.6g} s: active whichever account is right"),
+                       **numbers, **base)
+    if not complete:
+        return Verdict("inconclusive", dominant_bond=_worst(env.bond_max), suggested_step=None,
+                       reason="the run stopped early: passivity over the whole experiment is not "
+                              "shown", **numbers, **base)
+    if env.margin_lower >= -atol:
+        return Verdict("passive", dominant_bond=_worst(env.bond_max), suggested_step=None,
+                       reason=(f"margin - coupling error >= {_fmt(env.margin_lower)} J at every "
+                               f"time (least at t = {env.t_lower:.6g} s; round-off forgiven: "
+                               f"{atol:g} J): passive whichever account is right"),
+                       **numbers, **base)
+    # undecided: the margin at the deciding time against the coupling error there
+    if alone == "passive":
+        t_dec, errors = env.t_lower, env.at_lower
+        m_dec = env.margin_lower + sum(errors.values())
+    else:
+        t_dec, errors = env.t_upper, env.at_upper
+        m_dec = env.margin_upper - sum(errors.values())
+    b_dec = sum(errors.values())
+    k = halvings_needed(b_dec, m_dec)
+    dominant = _worst(errors) or _worst(env.bond_max)
+    h0 = step if default_step is None else default_step
+    hint = (f"; try --step {h0 / 2 ** k:.4g} (the steps halved {k} times; cosim check --refine "
+            f"measures it)" if k is not None else "; the margin is 0 there: no step decides it")
+    return Verdict("inconclusive", dominant_bond=dominant,
+                   suggested_step=h0 / 2 ** k if k is not None else None,
+                   reason=(f"the coupling error {_fmt(b_dec)} J (mostly bond {dominant!r}) exceeds "
+                           f"the margin {_fmt(m_dec)} J at t = {t_dec:.6g} s{hint}"),
+                   **numbers, **base)
+
+
+# --------------------------------------------------------------------------- the observer
+def _num(x: float) -> str:
+    """Source text of a finite float that reads back to the same double."""
+    return repr(float(x))
+
+
+class CouplingErrorObserver(Observer):
+    """Tracks ``L``, ``U`` and ``max b`` (module docstring) of every bounded passivity entry.
+
+    Observe it after the :class:`~cosim.engine.observer.observers.EnergyBooks`
+    of the same step: it reads the bond energies and margins the books keep
+    in their ``W`` (slots ``i_energy + k`` and ``i_pas + 2 j + 1``) and the
+    side-energy outputs on the bus.
+
+    Parameters
+    ----------
+    bus : Bus
+    bonds : sequence of Bond
+        ``System.bonds``, in the order of the books.
+    specs : sequence of PassivitySpec
+        ``System.passivity``, in the order of the books.
+    books : EnergyBooks
+    """
+
+    def __init__(self, bus, bonds: Sequence[Bond], specs: Sequence[PassivitySpec], books):
+        self.bonds, self.specs, self.books = tuple(bonds), tuple(specs), books
+        self.covers = [coverage(s, self.bonds) for s in self.specs]
+        self.entries = [j for j, c in enumerate(self.covers) if c.bounded]
+        used = sorted({k for j in self.entries for k in self.covers[j].bonds})
+        self._sides = {k: [bus.y_slot[r] for r in (self.bonds[k].effort_energy,
+                                                   self.bonds[k].flow_energy) if r is not None]
+                       for k in used}
+        self._Y = bus.Y
+        self._e0: dict[int, float] = {}
+        self._state = None
+        self._values: dict[int, list] = {}
+        self._bond_max: dict[int, float] = {k: 0.0 for k in used}
+
+    def observe(self, n: int, t: float) -> None:
+        """At ``n = 0``: read the side outputs' values at ``t_0`` and start ``L = U = e0``."""
+        if n:
+            raise RuntimeError("CouplingErrorObserver: steps n >= 1 go through start()'s call")
+        Y = self._Y
+        self._e0 = {slot: Y[slot] for sides in self._sides.values() for slot in sides}
+        for j in self.entries:
+            m = self.books.passivity[j].margin      # e0: the passivity observer's t_0 margin
+            zeros = tuple(0.0 for _ in self.covers[j].bonds)
+            # L, t_L, U, t_U, max b, t of max b, c_k at t_L, c_k at t_U
+            self._values[j] = [m, t, m, t, 0.0, t, zeros, zeros]
+
+    def start(self):
+        """The per-step call ``observe(n, t)`` for ``n >= 1`` (None when no entry is bounded)."""
+        if not self.entries:
+            return None
+        W, books = self.books.W, self.books
+        env = {"Y": self._Y, "W": W}
+        used = sorted(self._sides)
+        cells = [f"M{k}" for k in used]
+        init = [self._bond_max[k] for k in used]
+        for j in self.entries:
+            cells += [f"L{j}", f"TL{j}", f"U{j}", f"TU{j}", f"B{j}", f"TB{j}", f"CL{j}", f"CU{j}"]
+            init += self._values[j]
+        body = []
+        for k in used:
+            E = f"W[{books.i_energy + k}]"
+            terms = [f"abs(Y[{s}] - {_num(self._e0[s])} - e)" for s in self._sides[k]]
+            body += [f"        e = {E}", f"        c{k} = {' + '.join(terms)}",
+                     f"        if c{k} > M{k}:", f"            M{k} = c{k}"]
+        for j in self.entries:
+            cs = [f"c{k}" for k in self.covers[j].bonds]
+            tup = "(" + ", ".join(cs) + ("," if len(cs) == 1 else "") + ")"
+            body += [f"        b = {' + '.join(cs)}",
+                     f"        m = W[{books.i_pas + 2 * j + 1}]",
+                     "        x = m - b",
+                     f"        if x < L{j}:",
+                     f"            L{j} = x", f"            TL{j} = t", f"            CL{j} = {tup}",
+                     "        x = m + b",
+                     f"        if x < U{j}:",
+                     f"            U{j} = x", f"            TU{j} = t", f"            CU{j} = {tup}",
+                     f"        if b > B{j}:",
+                     f"            B{j} = b", f"            TB{j} = t"]
+        names = ", ".join(cells)
+        source = "\n".join([f"def make(init):", f"    ({names},) = init",
+                            "    def observe(n, t):", f"        nonlocal {names}", *body,
+                            "    def state():", f"        return ({names},)",
+                            "    return observe, state"]) + "\n"
+        exec(compile(source, "<cosim coupling error>", "exec"), env)  # noqa: S102 - own plans
+        fn, self._state = env["make"](tuple(init))
+        fn.source = source
+        return fn
+
+    def sync(self) -> None:
+        """Read the generated call's state back (after the last step, or a failure)."""
+        if self._state is None:
+            return
+        v = list(self._state())
+        used = sorted(self._sides)
+        for k in used:
+            self._bond_max[k] = v.pop(0)
+        for j in self.entries:
+            self._values[j] = v[:8]
+            del v[:8]
+
+    def envelope(self, j: int) -> Envelope | None:
+        """The measured numbers of passivity entry ``j`` (None if it has no bound or was not observed)."""
+        if j not in self._values:
+            return None
+        lo, t_lo, up, t_up, b, t_b, c_lo, c_up = self._values[j]
+        names = self.covers[j].names
+        ks = self.covers[j].bonds
+        return Envelope(lo, t_lo, up, t_up, b, t_b, dict(zip(names, c_lo)), dict(zip(names, c_up)),
+                        {n: self._bond_max[k] for n, k in zip(names, ks)})
