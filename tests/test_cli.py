@@ -58,13 +58,17 @@ class Failing(Fmi2Slave):
 '''
 
 
+def build_script_fmu(folder: Path, name: str, source: str) -> Path:
+    """``folder/NAME.fmu`` built by pythonfmu from the slave script ``source`` (class ``NAME``)."""
+    (folder / f"{name}.py").write_text(source)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", f"{name}.py", "-d", ".",
+                    "--no-external-tool"], cwd=folder, check=True, capture_output=True)
+    return folder / f"{name}.fmu"
+
+
 @pytest.fixture(scope="module")
 def failing_fmu(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("failing")
-    (folder / "Failing.py").write_text(FAILING)
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", "Failing.py", "-d", ".",
-                    "--no-external-tool"], cwd=folder, check=True, capture_output=True)
-    return folder / "Failing.fmu"
+    return build_script_fmu(tmp_path_factory.mktemp("failing"), "Failing", FAILING)
 
 
 def run_cli(capsys, *argv) -> tuple[int, str, str]:

@@ -11,8 +11,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -27,6 +25,7 @@ from cosim.engine.structure.topology import TopologyError, load_topology, resolv
 from cosim.exit_codes import (EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INCONCLUSIVE, EXIT_OK,
                               most_severe)
 
+from test_cli import build_script_fmu
 from test_topology import good_doc, make_fmu, MASS, SPRING, write
 
 
@@ -335,11 +334,7 @@ class BadSource(Fmi2Slave):
 
 @pytest.fixture(scope="module")
 def bad_source(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("bad_source")
-    (folder / "BadSource.py").write_text(BAD_SOURCE)
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", "BadSource.py", "-d", ".",
-                    "--no-external-tool"], cwd=folder, check=True, capture_output=True)
-    return folder / "BadSource.fmu"
+    return build_script_fmu(tmp_path_factory.mktemp("bad_source"), "BadSource", BAD_SOURCE)
 
 
 @pytest.mark.parametrize("kind, shown", [(0, "nan"), (1, "inf"), (2, "-inf")])

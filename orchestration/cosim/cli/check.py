@@ -154,8 +154,7 @@ def _passivity_case(system, name: str, result, classname: str, halvings: int):
     p = result.passivity.get(name, {})
     verdict = p.get("verdict", "inconclusive")
     lines = [verdict_line(f"{system.name}.{name}", p)]
-    if verdict != "passive" or halvings:
-        lines.append(f"  {p.get('reason', '')}")
+    lines.append(f"  {p.get('reason', '')}")
     if halvings:
         lines.append(f"  decided at --step {system.experiment.default_step:.6g} s (base step "
                      f"{system.experiment.step:.6g} s, {halvings} halving{'s' if halvings != 1 else ''})"
