@@ -161,7 +161,7 @@ def test_theorem1_grid_on_a_two_worker_dask_cluster_equals_single_runs(builtin_d
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "4 points: 0 run, 4 skipped, 0 failed" in text
-    assert [ln.split() for ln in text.splitlines() if ln.startswith("figure5")] == [["figure5", "2", "2", "0"]]
+    assert [ln.split() for ln in text.splitlines() if ln.startswith("figure5")] == [["figure5", "2", "2", "0", "0"]]
     assert result.path.read_bytes() == before
     # other shared settings into the same folder: refused
     assert main(argv + ["--stop", "1.0"]) == 2

@@ -54,6 +54,10 @@ def test_inside_points_passive(quick):
     # about 0.13 e0 at most), never a drift over the strokes
     assert result["inside_min_margin_over_e0"] > 0.8
     assert not result["failed_runs"]
+    # proven: the coupling error bound of every stroke stays below the margin at every time
+    assert all(p["verdict"] == "passive" and 0 < p["residual_bound"] < 0.1 * p["min_margin"]
+               and 0 < p["margin_lower"] <= p["min_margin"] <= p["margin_upper"] for p in inside)
+    assert result["n_inside_proven"] == 4
 
 
 def test_active_outside_on_both_sides(quick):
@@ -62,6 +66,11 @@ def test_active_outside_on_both_sides(quick):
     assert result["n_active_fcc_side"] == result["n_fcc_side"] == 2
     assert result["n_active_delta_side"] == result["n_delta_side"] == 2
     assert result["agrees"] and result["map_agrees"]
+    # every point of the quick map is decided by its bound at the map's step
+    assert result["n_decided"] == result["n_points"] == 9 and not result["undecided"]
+    outside = [p for p in result["points"] if not p["inside"]]
+    assert all(p["verdict"] == "active" and p["margin_upper"] < 0 for p in outside)
+    assert "9/9 points" in result["claims"][0]["measured"]
 
 
 def test_active_points_gain_energy_per_stroke_as_predicted(quick):

@@ -45,8 +45,9 @@ class Experiment:
     algorithm: str = "gauss-seidel"   # "jacobi" | "gauss-seidel"
     tolerance: float | None = None    # fixed-point iteration tolerance (algebraic loops)
     max_iterations: int = 0           # 0: no iteration (plain explicit coupling)
-    default_step: float | None = None  # experiment.step as loaded (s): the step of every component
-                                       # without its own, the value --step replaces
+    # experiment.step as loaded (s): the step of every component without its own, the value
+    # --step replaces (cosim check --refine halves it); not part of the time grid's identity
+    default_step: float | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
