@@ -45,12 +45,17 @@ def test_cosimulated_compensation_cuts_the_transparency_error(tmp_path):
     assert _transparency(with_comp)[0] <= 0.25 * _transparency(without)[0]
 
 
-def test_check_passes_theorem_respecting_topologies(tmp_path):
+def test_check_verdicts_of_the_theorem_respecting_topologies(tmp_path):
+    """Full 4 s runs at the shipped steps: the compensated networks are proven passive (exit 0);
+    the uncompensated twins (e0 = 0) cannot be decided at the shipped step (exit 4, one
+    PassivityInconclusive failure each; tests/test_verdict.py refines them)."""
     junit = tmp_path / "check.xml"
-    code = cosim(["check", "figure5", "figure5_nocomp", "teleop_foam", "teleop_foam_nocomp",
-                  "--junit", str(junit), "--no-progress"])
-    assert code == 0
-    assert junit.read_text().count("<testcase") == 4 and "<failure" not in junit.read_text()
+    assert cosim(["check", "figure5", "teleop_foam", "--junit", str(junit), "--no-progress"]) == 0
+    assert junit.read_text().count("<testcase") == 2 and "<failure" not in junit.read_text()
+    assert cosim(["check", "figure5_nocomp", "teleop_foam_nocomp", "--junit", str(junit),
+                  "--no-progress"]) == 4
+    assert junit.read_text().count('<failure message="inconclusive: ') == 2
+    assert junit.read_text().count('type="PassivityInconclusive"') == 2
 
 
 def test_check_fails_the_theorem_breaking_topology_and_its_repair_passes():

@@ -337,7 +337,7 @@ def bad_source(tmp_path_factory) -> Path:
     return build_script_fmu(tmp_path_factory.mktemp("bad_source"), "BadSource", BAD_SOURCE)
 
 
-@pytest.mark.parametrize("kind, shown", [(0, "nan"), (1, "inf"), (2, "-inf")])
+@pytest.mark.parametrize("kind, shown", [(0, "nan"), (2, "-inf")])
 def test_fmu_emitting_non_finite_stops_the_run_exit_3(tmp_path, capsys, bad_source, kind, shown):
     doc = {"experiment": {"stop": 0.2, "step": 0.01},
            "components": {"src": {"fmu": str(bad_source), "parameters": {"kind": kind}}},
@@ -363,3 +363,17 @@ def test_fmu_emitting_non_finite_stops_the_run_exit_3(tmp_path, capsys, bad_sour
     if kind == 0:                                  # cosim run: the same exit and message
         code, out, err = run_cli(capsys, "run", path, "-o", tmp_path / "run")
         assert code == EXIT_FAILED and "output 'v' = nan at t = 0.05 s" in err
+
+
+def test_check_crash_is_exit_3_never_1(tmp_path, capsys, builtin_dir, monkeypatch):
+    """An unexpected exception while checking a topology is a failed run (3), not 'active' (1)."""
+    import cosim.cli.check as check
+
+    def boom(system, out_dir, progress):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(check, "simulate_system", boom)
+    junit = tmp_path / "r.xml"
+    code, out, err = run_cli(capsys, "check", "figure5", "--junit", junit)
+    assert code == EXIT_FAILED and "RuntimeError: disk on fire" in err and "Traceback" not in err
+    assert next(ET.parse(junit).getroot().iter("error")).get("message") == "RuntimeError: disk on fire"

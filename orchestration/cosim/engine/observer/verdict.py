@@ -283,7 +283,8 @@ def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
     k = halvings_needed(b_dec, m_dec)
     dominant = _worst(errors) or _worst(env.bond_max)
     h0 = step if default_step is None else default_step
-    hint = (f"; try --step {h0 / 2 ** k:.4g} (the steps halved {k} times; cosim check --refine "
+    times = "once" if k == 1 else f"{k} times"
+    hint = (f"; try --step {h0 / 2 ** k:.4g} (the steps halved {times}; cosim check --refine "
             f"measures it)" if k is not None else "; the margin is 0 there: no step decides it")
     return Verdict("inconclusive", dominant_bond=dominant,
                    suggested_step=h0 / 2 ** k if k is not None else None,
@@ -327,13 +328,18 @@ class CouplingErrorObserver(Observer):
         self._Y = bus.Y
         self._e0: dict[int, float] = {}
         self._state = None
+        self._fn = None
         self._values: dict[int, list] = {}
         self._bond_max: dict[int, float] = {k: 0.0 for k in used}
 
     def observe(self, n: int, t: float) -> None:
-        """At ``n = 0``: read the side outputs' values at ``t_0`` and start ``L = U = e0``."""
+        """At ``n = 0``: read the side outputs' values at ``t_0`` and start ``L = U = e0``;
+        after that, :meth:`start`'s generated call (the engine calls that one directly)."""
         if n:
-            raise RuntimeError("CouplingErrorObserver: steps n >= 1 go through start()'s call")
+            if self._fn is None:
+                self._fn = self.start() or (lambda n, t: None)
+            self._fn(n, t)
+            return
         Y = self._Y
         self._e0 = {slot: Y[slot] for sides in self._sides.values() for slot in sides}
         for j in self.entries:
@@ -381,6 +387,7 @@ class CouplingErrorObserver(Observer):
         exec(compile(source, "<cosim coupling error>", "exec"), env)  # noqa: S102 - own plans
         fn, self._state = env["make"](tuple(init))
         fn.source = source
+        self._fn = fn
         return fn
 
     def sync(self) -> None:
