@@ -8,6 +8,8 @@ code  meaning
 2     bad input (file, JSON path or argument named on stderr)
 3     a simulation or an FMU build failed, or a file could not be written (partial
       results kept)
+4     ``check``: a passivity entry is inconclusive (its margin's sign is within
+      the coupling error bound, or no bond bounds it) and none is active
 130   stopped by SIGINT (Ctrl-C): the files hold every step made, summary.json
       says ``"status": "interrupted"``
 143   stopped by SIGTERM (as 130)
@@ -19,12 +21,14 @@ EXIT_ACTIVE = 1
 EXIT_CLAIM_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 3
+EXIT_INCONCLUSIVE = 4
 EXIT_SIGINT = 130       # 128 + SIGINT
 EXIT_SIGTERM = 143      # 128 + SIGTERM
 
-#: With several outcomes (``cosim check A B``) the most severe code wins, in this order.
-SEVERITY = {EXIT_SIGTERM: 5, EXIT_SIGINT: 4, EXIT_BAD_INPUT: 3, EXIT_FAILED: 2, EXIT_ACTIVE: 1,
-            EXIT_OK: 0}
+#: With several outcomes (``cosim check A B``) the most severe code wins, in this order:
+#: interrupted > bad input > a failed run > active > inconclusive > ok.
+SEVERITY = {EXIT_SIGTERM: 6, EXIT_SIGINT: 5, EXIT_BAD_INPUT: 4, EXIT_FAILED: 3, EXIT_ACTIVE: 2,
+            EXIT_INCONCLUSIVE: 1, EXIT_OK: 0}
 
 
 def most_severe(codes) -> int:

@@ -49,6 +49,16 @@ lock is a :class:`~cosim.engine.outlock.FolderBusyError`. The folder's
 absent: those of an earlier run are removed when the lock is taken, and
 ``summary.json`` is written to a temporary file and renamed into place, so it
 is complete JSON or not there.
+
+Non-finite values and verdicts
+------------------------------
+A non-finite value read from an FMU (:class:`~cosim.engine.errors.NonFiniteError`,
+:class:`~cosim.engine.observer.finite.FiniteGuard`) ends the run like an FMU
+error, at the communication point where it was read; that point is neither
+booked nor recorded. Each passivity entry of ``summary.json`` carries its
+:class:`~cosim.engine.observer.verdict.Verdict` (``verdict``, ``residual_bound``,
+``margin_lower``, ``margin_upper``, ...; ``passed`` is true only for
+``passive``), bounded by :class:`~cosim.engine.observer.verdict.CouplingErrorObserver`.
 """
 
 from __future__ import annotations
@@ -67,8 +77,10 @@ from typing import Callable, Mapping
 from cosim.engine import archive, interrupt
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
 from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
+from cosim.engine.observer.finite import FiniteGuard
 from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
+from cosim.engine.observer.verdict import CouplingErrorObserver, coverage, decide
 from cosim.engine.outlock import FolderLock
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
@@ -226,15 +238,20 @@ def recorded_variables(system: System, slaves: Mapping) -> tuple[VarRef, ...]:
     return tuple(refs)
 
 
-def evaluate_e0(spec, slaves: Mapping) -> float:
+def evaluate_e0(spec, slaves: Mapping, index: int | None = None) -> float:
     """``PassivitySpec.e0`` as a number (J): a float, or an expression over variables.
 
     Expressions are evaluated safely by :func:`cosim.engine.structure.expr.evaluate`, reading
-    each ``component.variable`` from the (initialised) slaves.
+    each ``component.variable`` from the (initialised) slaves. A result that is
+    not a finite number (a variable read as NaN) is a :class:`ConfigurationError`
+    naming ``$.passivity[index].e0``.
     """
+    path = f"$.passivity[{index}].e0: " if index is not None else ""
+    where = f"{path}passivity {spec.name!r}: e0 = {spec.e0!r}"
     if isinstance(spec.e0, (int, float)) and not isinstance(spec.e0, bool):
+        if not math.isfinite(spec.e0):
+            raise ConfigurationError(f"{where} is not a finite number")
         return float(spec.e0)
-    where = f"passivity {spec.name!r}: e0 = {spec.e0!r}"
     try:
         from cosim.engine.structure.expr import evaluate
     except ImportError:  # pragma: no cover - expr.py is part of the package
@@ -249,13 +266,16 @@ def evaluate_e0(spec, slaves: Mapping) -> float:
         return float(value)
 
     try:
-        return float(evaluate(spec.e0, lookup))
+        value = float(evaluate(spec.e0, lookup))
     except CosimError as exc:
         if isinstance(exc, ConfigurationError) and where in str(exc):
             raise
         raise ConfigurationError(f"{where}: {exc}") from exc
     except ValueError as exc:
         raise ConfigurationError(f"{where}: {exc}") from exc
+    if not math.isfinite(value):
+        raise ConfigurationError(f"{where}: the value {value!r} is not a finite number")
+    return value
 
 
 def _observed(system: System, bonds, recorded) -> list[VarRef]:
@@ -342,9 +362,11 @@ class _Run:
 
     def make_observers(self) -> None:
         sy, opt = self.system, self.options
-        e0 = [evaluate_e0(p, self.slaves) for p in sy.passivity]
+        e0 = [evaluate_e0(p, self.slaves, j) for j, p in enumerate(sy.passivity)]
         self.books = EnergyBooks(self.bus, self.bonds, sy.passivity, e0, sy.experiment.step,
                                  opt.passivity_atol)
+        self.guard = FiniteGuard(self.bus)
+        self.coupling = CouplingErrorObserver(self.bus, self.bonds, sy.passivity, self.books)
         if opt.record and self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             self.recorders = [BlockRecording(self.out, self.bus, self.recorded, self.books,
@@ -360,7 +382,12 @@ class _Run:
     def loop(self, alg: MasterAlgorithm) -> None:
         sy, opt = self.system, self.options
         start, h, N = alg.start, alg.h, alg.n_steps
-        calls = [self.books.start(start)] + [r.observe for r in self.recorders]
+        self.guard.observe(0, start)
+        books = self.books.start(start)
+        self.coupling.observe(0, start)
+        coupling = self.coupling.start()
+        calls = ([self.guard.observe, books] + ([coupling] if coupling else [])
+                 + [r.observe for r in self.recorders])
         for r in self.recorders:      # after the books hold the t_0 state
             r.observe(0, start)
         bar = _progress_bar(N, opt.progress)
@@ -393,6 +420,7 @@ class _Run:
         except OSError as exc:
             raise RecordingError(exc.filename or self.out, t, exc.strerror or str(exc)) from exc
         finally:
+            self.coupling.sync()      # the bound's state, up to the last finished step
             if bar is not None:
                 bar.close()
 
@@ -520,6 +548,23 @@ def _write_summary(path: Path, data: dict) -> None:
         raise
 
 
+def _verdicts(run: _Run, complete: bool, atol: float) -> dict:
+    """Per passivity entry: the books' summary with its verdict (``passed`` only if passive)."""
+    if not hasattr(run, "books"):
+        return {}
+    out = {}
+    coupling = getattr(run, "coupling", None)
+    ex = run.system.experiment
+    for j, (name, p) in enumerate(run.books.passivity_summary().items()):
+        spec = run.system.passivity[j]
+        cover = coupling.covers[j] if coupling else coverage(spec, run.system.bonds)
+        verdict = decide(p["min_margin"], p["t_min"], p["e0"], cover,
+                         coupling.envelope(j) if coupling else None, ex.step, atol, complete,
+                         ex.default_step)
+        out[name] = {**p, **verdict.to_dict()}
+    return out
+
+
 def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
     run = _Run(system, options, slave_factory)
     ex = system.experiment
@@ -565,7 +610,7 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         rtf=sim_time / loop_time if loop_time > 0 else math.inf,
         steps=run.n_done, setup_time=setup_time,
         bonds=run.books.bonds_summary() if hasattr(run, "books") else {},
-        passivity=run.books.passivity_summary() if hasattr(run, "books") else {},
+        passivity=_verdicts(run, error is None, options.passivity_atol),
         algebraic_loops=[{"cycle": lp.cycle, "certain": lp.certain, "iterated": lp.iterated}
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.files else None,
