@@ -279,8 +279,8 @@ def test_non_finite_numbers_refused_at_their_json_path(tmp_path, capsys, md_fmus
     assert code == EXIT_BAD_INPUT and path in err and "Traceback" not in err
 
 
-@pytest.mark.parametrize("e0, message", [("1e308 * 10", "result is not finite"),
-                                         ("1e999", "e0 = inf is not a finite number")])
+@pytest.mark.parametrize("e0, message", [("1e308 * 10", "finite"),
+                                         ("1e999", "too large for a double")])
 def test_non_finite_e0_expression_refused(tmp_path, md_fmus, e0, message):
     doc = good_doc(md_fmus)
     doc["passivity"][1]["e0"] = e0
@@ -367,12 +367,12 @@ def test_fmu_emitting_non_finite_stops_the_run_exit_3(tmp_path, capsys, bad_sour
 
 def test_check_crash_is_exit_3_never_1(tmp_path, capsys, builtin_dir, monkeypatch):
     """An unexpected exception while checking a topology is a failed run (3), not 'active' (1)."""
-    import cosim.cli.check as check
+    import cosim.api
 
-    def boom(system, out_dir, progress):
+    def boom(system, **options):
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(check, "simulate_system", boom)
+    monkeypatch.setattr(cosim.api, "check", boom)
     junit = tmp_path / "r.xml"
     code, out, err = run_cli(capsys, "check", "figure5", "--junit", junit)
     assert code == EXIT_FAILED and "RuntimeError: disk on fire" in err and "Traceback" not in err
