@@ -5,7 +5,7 @@
  * binaries/linux64/<id>.so; pythonfmu's own library moves to binaries/linux64/<id>.pythonfmu.so.
  * pythonfmu's library expects the host process to have loaded and started Python already (it has
  * no libpython dependency), so on its own it loads only into a Python process. This loader makes
- * the FMU load into any FMI 2.0 host (a C program, libcosim, OMSimulator, ...):
+ * the FMU load into any FMI 2.0 host (a C program, libcosim's C API, ...):
  *
  *   on the first fmi2Instantiate (nothing happens at library load time)
  *   1. if the process already has Python started (Py_IsInitialized found with
@@ -20,14 +20,21 @@
  *      library found), makes the first good one global (RTLD_GLOBAL) and starts it:
  *      Py_SetPythonHome, no site-packages, no PYTHON* environment variables, no bytecode written,
  *      no signal handlers (Py_InitializeEx(0)); then releases the GIL (PyEval_SaveThread).
- *      The interpreter runs until the process exits and is never finalised;
+ *      The interpreter runs until the process exits and is never finalised. Two of our FMUs
+ *      (two copies of this loader) starting at once from two threads are serialised by an
+ *      advisory lock on the library file;
  *   3. loads pythonfmu's library (RTLD_LOCAL; it resolves Python from the global scope) and
  *      forwards every fmi2* call and finalizePythonInterpreter to it, component pointers unchanged.
  *      The loader never takes or releases the GIL around forwarded calls (pythonfmu does).
+ *      fmi2GetVersion and fmi2GetTypesPlatform are answered here ("2.0", "default"); the
+ *      resource location is passed on as a plain file:// path (any file: URI form accepted,
+ *      <root>/resources next to this binary when it names no folder).
  *
  * Failures (no Python, too old, broken bundle) make fmi2Instantiate return NULL after a message
- * to the host's logger naming what is missing and COSIM_FMU_PYTHON; never an abort. Set
- * COSIM_FMU_DEBUG=1 to also print every candidate tried to stderr.
+ * to the host's logger naming what is missing and COSIM_FMU_PYTHON; never an abort. pythonfmu
+ * 0.7 logs only with debug logging on, even its reason for failing: when its fmi2Instantiate
+ * fails with logging off, the loader asks once more with logging on and passes on its warnings
+ * and errors. Set COSIM_FMU_DEBUG=1 to also print every candidate tried to stderr.
  *
  * Exit: pythonfmu 0.7 releases its static std::shared_ptr<PyState> twice at process exit (the
  * C++ static destructor, then its destructor function calls finalizePythonInterpreter on the
