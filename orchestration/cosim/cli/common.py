@@ -60,6 +60,7 @@ def load_system(args, topology: str):
     from cosim.engine.structure.topology import Problem, TopologyError, load_topology
     kw = dict(stop=getattr(args, "stop", None), step=getattr(args, "step", None),
               algorithm=getattr(args, "algorithm", None),
+              coupling=getattr(args, "coupling", None),
               sets=getattr(args, "set", None) or ())
     energy = getattr(args, "energy", None)
     if is_ssp(topology):
@@ -75,12 +76,15 @@ def load_system(args, topology: str):
 
 
 def add_overrides(p: argparse.ArgumentParser) -> None:
-    """The options ``run`` and ``check`` share: stop, step, algorithm, set, energy, progress."""
+    """The options ``run`` and ``check`` share: stop, step, algorithm, coupling, set, energy, progress."""
     p.add_argument("--stop", type=float, metavar="T", help="stop time (s), overrides experiment.stop")
     p.add_argument("--step", type=float, metavar="H",
                    help="communication step (s), overrides experiment.step; component steps keep "
                         "their ratio to it")
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
+    p.add_argument("--coupling", metavar="C",
+                   help="coupling at the declared bonds: plain, passive or nepce "
+                        "(overrides experiment.coupling; docs/coupling.md)")
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter (repeatable); the value is read as the variable's type")
     p.add_argument("--energy", metavar="FILE.json",

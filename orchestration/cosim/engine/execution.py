@@ -289,11 +289,13 @@ class _Run:
             slave.exit_initialization()
         alg.after_initialization()
 
-    def make_observers(self) -> None:
+    def make_observers(self, alg: MasterAlgorithm) -> None:
         sy, opt = self.system, self.options
         e0 = [evaluate_e0(p, self.slaves) for p in sy.passivity]
         self.books = EnergyBooks(self.bus, self.bonds, sy.passivity, e0, sy.experiment.step,
-                                 opt.passivity_atol)
+                                 opt.passivity_atol,
+                                 corrected=tuple(c.seen for c in alg.corrections) or None)
+        alg.attach_books(self.books)
         if opt.record:
             self.out.mkdir(parents=True, exist_ok=True)
             self.recorders = [BlockRecording(self.out, self.bus, self.recorded, self.books,
@@ -405,7 +407,7 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
     try:
         alg = run.setup(tmp)
         run.initialize(alg)
-        run.make_observers()
+        run.make_observers(alg)
         t_loop = _time.perf_counter()
         try:
             run.loop(alg)

@@ -66,9 +66,11 @@ def connection_value(source, env: dict, key: str) -> str:
     return f"{number(g, env, f'g{key}')} * {s} + {number(o, env, f'o{key}')}"
 
 
-def transfer_lines(copies, general, env: dict, key: str) -> list[str]:
-    """``U[u] = <connection value>`` for every input of a unit: copies first, then the rest."""
-    return [f"U[{c[0]}] = {connection_value(c, env, f'{key}_{j}')}"
+def transfer_lines(copies, general, env: dict, key: str, terms=None) -> list[str]:
+    """``U[u] = <connection value>`` for every input of a unit: copies first, then the rest;
+    ``terms`` (``{u: text}``) adds a coupling correction to an input's value."""
+    terms = terms or {}
+    return [f"U[{c[0]}] = {connection_value(c, env, f'{key}_{j}')}{terms.get(c[0], '')}"
             for j, c in enumerate((*copies, *general))]
 
 
@@ -137,7 +139,7 @@ def _checked(call: str, k: int, function: str, time: str) -> list[str]:
 def input_lines(unit, k: int, env: dict) -> list[str]:
     """Unit ``k``'s inputs from ``Y`` and ``fmi2SetReal`` (binds its calls in ``env``)."""
     raw = _bind(unit, k, env)
-    lines = transfer_lines(unit.copies, unit.general, env, str(k))
+    lines = transfer_lines(unit.copies, unit.general, env, str(k), getattr(unit, "terms", None))
     if raw is None:
         lines.append(f"set_inputs{k}()")
     elif raw[2].value:
@@ -205,9 +207,12 @@ def compile_sweep(units, jacobi: bool, stepping: bool, label: str = "sweep"):
                     env, "sweep", label)
 
 
-def generate(alg, body: list[str], env: dict):
+def generate(alg, body: list[str], env: dict, coupling=([], [])):
     """Compile ``def step(n)`` with ``body`` in ``env`` plus the shared names: ``t_n`` as
-    ``t`` (and in ``tv``), ``h``, ``N``, the bus ``Y`` and ``U``."""
+    ``t`` (and in ``tv``), ``h``, ``N``, the bus ``Y`` and ``U``; ``coupling``: the
+    coupling's lines at ``t_n`` and at ``t_{n+1}``
+    (:func:`cosim.engine.algorithm.coupling.coupling_lines`) around ``body``."""
+    body = coupling[0] + body + coupling[1]
     env.update({"start": alg.start, "h": alg.h, "N": alg.n_steps, "Y": alg.bus.Y, "U": alg.bus.U,
                 "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()})
     lines = ["def step(n):", "    t = start + n * h", "    tv.value = t"] + indent(body)

@@ -12,6 +12,7 @@ first). A loop block is solved in its place in the order.
 from __future__ import annotations
 
 from cosim.engine.algorithm.codegen import feed_lines, generate, publish_lines, solve_lines, when_due
+from cosim.engine.algorithm.coupling import coupling_lines
 from cosim.engine.algorithm.master import MasterAlgorithm
 
 __all__ = ["GaussSeidel", "compile_gauss_seidel"]
@@ -35,13 +36,15 @@ def compile_gauss_seidel(alg: MasterAlgorithm):
     stepped and published (:mod:`cosim.engine.algorithm.codegen`), every index,
     value-reference array, bus pointer, ctypes function and FMU handle bound
     at generation time, so a macro step makes no attribute look-up and no
-    call beyond the FMI calls themselves.
+    call beyond the FMI calls themselves. The coupling's corrections
+    (:func:`~cosim.engine.algorithm.coupling.coupling_lines`) come first and last.
     """
     env: dict = {}
+    coupling = coupling_lines(alg, env)
     body: list[str] = []
     for k, u in enumerate(alg.entries):
         if u.block:
             body += solve_lines(u, k, env)
         else:
             body += when_due(u, feed_lines(u, k, env) + publish_lines(u, k, env))
-    return generate(alg, body, env)
+    return generate(alg, body, env, coupling)

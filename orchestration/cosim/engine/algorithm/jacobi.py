@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from cosim.engine.algorithm.codegen import (feed_lines, generate, publish_lines, solve_lines,
                                             when_due, when_ended)
+from cosim.engine.algorithm.coupling import coupling_lines
 from cosim.engine.algorithm.master import MasterAlgorithm
 
 __all__ = ["Jacobi", "compile_jacobi"]
@@ -32,8 +33,10 @@ class Jacobi(MasterAlgorithm):
 def compile_jacobi(alg: MasterAlgorithm):
     """The Jacobi ``step(n)`` of ``alg``'s system (module docstring): the three phases
     with the units' calls inlined as in
-    :func:`~cosim.engine.algorithm.gauss_seidel.compile_gauss_seidel`."""
+    :func:`~cosim.engine.algorithm.gauss_seidel.compile_gauss_seidel`, the coupling's
+    corrections first and last."""
     env: dict = {}
+    coupling = coupling_lines(alg, env)
     step, solve, publish = [], [], []
     for k, u in enumerate(alg.entries):
         if u.block:
@@ -41,4 +44,4 @@ def compile_jacobi(alg: MasterAlgorithm):
             continue
         step += when_due(u, feed_lines(u, k, env))
         publish += when_ended(u, k, publish_lines(u, k, env))
-    return generate(alg, step + solve + publish, env)
+    return generate(alg, step + solve + publish, env, coupling)

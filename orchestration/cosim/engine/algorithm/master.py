@@ -33,6 +33,7 @@ from typing import Mapping
 
 from cosim.engine.algorithm.bus import Bus
 from cosim.engine.algorithm.codegen import compile_sweep
+from cosim.engine.algorithm.coupling import plan_corrections
 from cosim.engine.algorithm.loops import AlgebraicLoopWarning, component_order, find_algebraic_loops
 from cosim.engine.algorithm.units import LoopBlock, Unit
 from cosim.engine.errors import AlgebraicLoopError
@@ -63,6 +64,10 @@ class MasterAlgorithm(abc.ABC):
     loops : list of LoopInfo
     n_steps : int
         Number of base steps ``N``.
+    corrections : list of BondCorrection
+        The coupling's bond corrections (:mod:`cosim.engine.algorithm.coupling`; empty: plain).
+    books : EnergyBooks or None
+        The energy books the corrections read and write (:meth:`attach_books`).
     """
     name = "base"
     jacobi = False
@@ -79,6 +84,9 @@ class MasterAlgorithm(abc.ABC):
         groups = self._loop_groups()
         self.order = self._order(groups)
         self.entries = self._entries(groups)
+        self.corrections = plan_corrections(system, bus, self.multiples,
+                                            {c for g in groups for c in g})
+        self.books = None
         self._step = None
 
     # -- planning
@@ -202,6 +210,10 @@ class MasterAlgorithm(abc.ABC):
         for u in self.units.values():
             u.get_outputs()
             u.end = 0
+
+    def attach_books(self, books) -> None:
+        """The energy books the coupling's corrections observe (before the first step)."""
+        self.books = books
 
     @abc.abstractmethod
     def _generate(self):

@@ -21,9 +21,13 @@ class Unit:
         Its inputs' connections (:attr:`cosim.engine.algorithm.bus.Bus.transfers`).
     end : int
         Base step at which its last step ends (units of ``m > 1`` base steps).
+    terms : dict of int to str
+        Per ``U`` slot, source text added to the input's connection value in the
+        macro step (the coupling's corrections, :mod:`cosim.engine.algorithm.coupling`);
+        empty for the plain coupling.
     """
     __slots__ = ("name", "slave", "m", "copies", "general", "set_inputs", "do_step",
-                 "get_outputs", "end", "block")
+                 "get_outputs", "end", "block", "terms")
 
     def __init__(self, name: str, slave, m: int, transfers):
         self.name, self.slave, self.m = name, slave, m
@@ -33,6 +37,7 @@ class Unit:
         self.get_outputs = slave.get_outputs
         self.end = 0
         self.block = False
+        self.terms: dict[int, str] = {}
 
 
 class LoopBlock:

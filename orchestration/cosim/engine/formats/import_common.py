@@ -181,7 +181,7 @@ def _remap(problem: Problem, draft: Draft, energy_file: str | None) -> Problem:
 
 def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | None = None,
             step: float | None = None, algorithm: str | None = None,
-            sets: Sequence[str] = ()) -> System:
+            sets: Sequence[str] = (), coupling: str | None = None) -> System:
     """Validate a draft like a topology.json and return the :class:`System`.
 
     Parameters
@@ -190,9 +190,9 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
     energy : path-like, optional
         The energy side file (``--energy``); default :func:`energy_path_for`
         of the input if that file exists.
-    stop, step, algorithm, sets
+    stop, step, algorithm, sets, coupling
         As for :func:`cosim.engine.structure.topology.load_topology` (``--stop``, ``--step``,
-        ``--algorithm``, ``--set``); ``step`` rescales every component step
+        ``--algorithm``, ``--set``, ``--coupling``); ``step`` rescales every component step
         (ratios kept) unless the file had no step at all.
 
     Raises
@@ -219,7 +219,7 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
         try:
             system = load_topology(tmp_file, stop=stop if draft.stop_from_file else None,
                                    step=step if draft.step_from_file else None,
-                                   algorithm=algorithm, sets=sets)
+                                   algorithm=algorithm, sets=sets, coupling=coupling)
         except TopologyError as exc:
             raise TopologyError([_remap(p, draft, energy_file) for p in exc.problems]) from None
     return replace(system, source=draft.file)

@@ -373,7 +373,7 @@ def read_osp(path: str | Path, *, stop: float | None = None, step: float | None 
 
 def load_osp(path: str | Path, *, stop: float | None = None, step: float | None = None,
              algorithm: str | None = None, sets: Sequence[str] = (),
-             energy: str | Path | None = None) -> System:
+             energy: str | Path | None = None, coupling: str | None = None) -> System:
     """Read an OspSystemStructure.xml and validate it like a topology.json.
 
     Parameters
@@ -398,4 +398,5 @@ def load_osp(path: str | Path, *, stop: float | None = None, step: float | None 
         Every problem, naming the file and the element (XPath-like).
     """
     draft = read_osp(path, stop=stop, step=step, algorithm=algorithm)
-    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets)
+    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets,
+                   coupling=coupling)

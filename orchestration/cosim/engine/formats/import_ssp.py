@@ -432,7 +432,7 @@ def read_ssp(path: str | Path, *, stop: float | None = None,
 
 def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None = None,
              algorithm: str | None = None, sets: Sequence[str] = (),
-             energy: str | Path | None = None) -> System:
+             energy: str | Path | None = None, coupling: str | None = None) -> System:
     """Read an SSP 1.0 system and validate it like a topology.json.
 
     Parameters
@@ -465,4 +465,5 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
         Every problem, naming the file and the element (XPath-like).
     """
     draft = read_ssp(path, stop=stop, step=step)
-    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets)
+    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets,
+                   coupling=coupling)

@@ -20,6 +20,7 @@ Python it stands for)::
 
     ["v", i]             raw[i]
     ["-", a, b]          a - b          (a, b expressions)
+    ["+", a, b]          a + b
     ["nan"]              nan
 
 No plan: the columns are ``raw[1:]``.
@@ -46,7 +47,7 @@ import struct
 import sys
 from array import array
 
-__all__ = ["format_rows", "compile_plan"]
+__all__ = ["format_rows", "compile_plan", "expression"]
 
 
 def _expr(op, at) -> str:
@@ -55,11 +56,14 @@ def _expr(op, at) -> str:
         name, *args = op
         if name == "v" and len(args) == 1 and type(args[0]) is int and args[0] >= 0:
             return at(args[0])
-        if name == "-" and len(args) == 2:
-            return f"({_expr(args[0], at)} - {_expr(args[1], at)})"
+        if name in ("-", "+") and len(args) == 2:
+            return f"({_expr(args[0], at)} {name} {_expr(args[1], at)})"
         if name == "nan" and not args:
             return "NAN"
     raise ValueError(f"bad column plan operation {op!r}")
+
+
+expression = _expr
 
 
 def compile_plan(plan):

@@ -31,6 +31,21 @@ A port set is passive when ``E(t) + e0 >= 0`` for all ``t``, with
 ``margin(t) = E(t) + e0`` (J), its minimum over the communication points and
 the time of that minimum are tracked.
 
+Coupling correction
+-------------------
+With an energy-aware coupling (``experiment.coupling`` ``"passive"`` or
+``"nepce"``, :mod:`cosim.engine.algorithm.coupling`) the books get one more
+recorded value per bond, ``D`` (J): the energy the coupling's correction
+removed from the bond since ``t_0`` (positive: dissipated by the damper;
+negative: injected). The coupling writes it. The ``residual`` column is then
+the energy the corrected coupling created and ``residual_before = residual +
+D`` the residual without the correction. When the corrected input belongs to
+a side whose energy output the residual uses, that output has seen the
+correction: ``residual`` is the expression above and ``residual_before`` adds
+``D``; otherwise (the residual uses the bond energy ``E`` for that side) the
+expression above is ``residual_before`` and ``residual`` subtracts ``D``.
+``D`` is estimated with the held correction (first order in ``h``).
+
 One source each
 ---------------
 The per-step laws (the two Riemann sums, the powers, the margin and its
@@ -48,7 +63,7 @@ from array import array
 from typing import Sequence
 
 from cosim.engine.algorithm.codegen import number
-from cosim.engine.observer._csvformat import compile_plan
+from cosim.engine.observer._csvformat import compile_plan, expression
 from cosim.engine.structure.system import Bond, PassivitySpec
 
 __all__ = ["EnergyBooks", "bond_columns"]
@@ -100,6 +115,9 @@ class EnergyBooks:
         Base step (s).
     atol : float
         A check passes when ``min_margin >= -atol`` (J), to forgive round-off.
+    corrected : sequence of bool, optional
+        Per bond, whether its measured residual sees the coupling's correction
+        (module docstring); given: each bond's correction energy ``D`` is recorded.
 
     Attributes
     ----------
@@ -107,11 +125,13 @@ class EnergyBooks:
         The recorded state, updated at every observation: the bond energies
         (J, from :attr:`i_energy`), the side-energy outputs present at ``t_0``
         (J, from :attr:`i_e0`, in bond order, effort side first), each check's
-        ``E`` and ``margin`` (J, from :attr:`i_pas`); :attr:`n_recorded` values.
+        ``E`` and ``margin`` (J, from :attr:`i_pas`), with ``corrected`` each bond's
+        correction energy ``D`` (J, from :attr:`i_corr`); :attr:`n_recorded` values.
     """
 
     def __init__(self, bus, bonds: Sequence[Bond], passivity: Sequence[PassivitySpec] = (),
-                 e0: Sequence[float] = (), h: float = 1.0, atol: float = 1e-9):
+                 e0: Sequence[float] = (), h: float = 1.0, atol: float = 1e-9,
+                 corrected: Sequence[bool] | None = None):
         self.bonds, self.passivity = tuple(bonds), tuple(passivity)
         self.e0 = tuple(float(x) for x in e0)
         if len(self.e0) != len(self.passivity):
@@ -131,7 +151,12 @@ class EnergyBooks:
         self.i_energy = 0                        # W[k]: bond k's energy (J)
         self.i_e0 = nb                           # W[nb + i]: present side output i at t_0 (J)
         self.i_pas = nb + npr                    # W[i_pas + 2j], +1: check j's E, margin (J)
-        self.n_recorded = nb + npr + 2 * len(self.passivity)
+        self.i_corr = nb + npr + 2 * len(self.passivity)   # W[i_corr + k]: bond k's D (J)
+        self.seen = None if corrected is None else tuple(bool(x) for x in corrected)
+        self.corrected = self.seen is not None
+        if self.corrected and len(self.seen) != nb:
+            raise ValueError(f"EnergyBooks: {nb} bonds, {len(self.seen)} correction flags")
+        self.n_recorded = self.i_corr + (nb if self.corrected else 0)
         self.W = array("d", bytes(8 * self.n_recorded))
         self._state = None
         self._summary_plan = None
@@ -206,27 +231,60 @@ class EnergyBooks:
     # -- the columns
     def columns(self) -> list[str]:
         """``energy.csv`` column names after ``time``: per bond ``energy``, ``effort_energy``,
-        ``flow_energy``, ``residual``; per check ``E``, ``margin`` (all J)."""
+        ``flow_energy``, ``residual``; per check ``E``, ``margin``; with a corrected coupling
+        per bond ``residual_before``, ``correction_energy`` (all J)."""
         cols = []
         for b in self.bonds:
             cols += [f"{b.name}.energy", f"{b.name}.effort_energy", f"{b.name}.flow_energy",
                      f"{b.name}.residual"]
         for p in self.passivity:
             cols += [f"{p.name}.E", f"{p.name}.margin"]
+        if self.corrected:
+            for b in self.bonds:
+                cols += [f"{b.name}.residual_before", f"{b.name}.correction_energy"]
         return cols
 
     def energy_plan(self, y_base: int, w_base: int) -> list:
         """Column plan (:mod:`cosim.engine.observer._csvformat`) of :meth:`columns` over a
         raw row holding ``Y`` at ``y_base`` and :attr:`W` at ``w_base``."""
-        where = {(k, side): i for i, (k, side) in enumerate(self._present)}
         plan = []
-        for k, pair in enumerate(self._side):
-            sides = [None if s is None else (["v", y_base + s], ["v", w_base + self.i_e0 + where[k, j]])
-                     for j, s in enumerate(pair)]
-            plan += bond_columns(["v", w_base + self.i_energy + k], *sides)
+        for k in range(len(self.bonds)):
+            plan += self._bond_plan(k, y_base, w_base)
         for j in range(len(self.passivity)):
             plan += [["v", w_base + self.i_pas + 2 * j], ["v", w_base + self.i_pas + 2 * j + 1]]
+        if self.corrected:
+            for k in range(len(self.bonds)):
+                d = ["v", w_base + self.i_corr + k]
+                plan += [self._residual_before(k, y_base, w_base), d]
         return plan
+
+    def _residual_before(self, k: int, y_base: int, w_base: int) -> list:
+        measured = bond_columns(*self._bond_args(k, y_base, w_base))[3]
+        return ["+", measured, ["v", w_base + self.i_corr + k]] if self.seen[k] else measured
+
+    def _bond_args(self, k: int, y_base: int, w_base: int) -> tuple:
+        where = {(i, side): j for j, (i, side) in enumerate(self._present)}
+        sides = [None if s is None else (["v", y_base + s], ["v", w_base + self.i_e0 + where[k, j]])
+                 for j, s in enumerate(self._side[k])]
+        return (["v", w_base + self.i_energy + k], *sides)
+
+    def _bond_plan(self, k: int, y_base: int, w_base: int) -> list:
+        """Bond ``k``'s :func:`bond_columns` over a raw row (``Y`` at ``y_base``, ``W`` at
+        ``w_base``); with an unseen correction the residual subtracts ``D`` (module docstring)."""
+        cols = bond_columns(*self._bond_args(k, y_base, w_base))
+        if self.corrected and not self.seen[k] and cols[3] != NAN:
+            cols[3] = ["-", cols[3], ["v", w_base + self.i_corr + k]]
+        return cols
+
+    def residual_source(self, k: int, y: str = "Y", w: str = "W") -> str | None:
+        """Python text of bond ``k``'s residual (J) now, read from the bus ``y`` and the
+        books' state ``w`` (the ``residual`` column's own expression); None when the bond
+        has no side energy output (the residual is undefined)."""
+        if self._side[k] == (None, None):
+            return None
+        ny = len(self._Y)
+        return expression(self._bond_plan(k, 0, ny)[3],
+                          lambda i: f"{y}[{i}]" if i < ny else f"{w}[{i - ny}]")
 
     # -- the numbers
     def bonds_summary(self) -> dict:
@@ -237,16 +295,20 @@ class EnergyBooks:
             self._summary_plan = compile_plan(self.energy_plan(1, 1 + len(self._Y)))
         values = self._summary_plan([0.0, *self._Y, *self.W])
         res = {}
+        tail = 4 * len(self.bonds) + 2 * len(self.passivity)
         for k, b in enumerate(self.bonds):
             energy, d_effort, d_flow, residual = values[4 * k:4 * k + 4]
             a, f = self._side[k]
+            extra = ({"residual_before": values[tail + 2 * k], "correction_energy": values[tail + 2 * k + 1]}
+                     if self.corrected else {})
             res[b.name] = {"energy": energy,
                            "residual": None if a is None and f is None else residual,
                            "effort_energy": None if a is None else d_effort,
                            "flow_energy": None if f is None else d_flow,
                            "effort": str(b.effort), "flow": str(b.flow),
                            "effort_energy_variable": str(b.effort_energy) if b.effort_energy else None,
-                           "flow_energy_variable": str(b.flow_energy) if b.flow_energy else None}
+                           "flow_energy_variable": str(b.flow_energy) if b.flow_energy else None,
+                           **extra}
         return res
 
     def passivity_summary(self) -> dict:

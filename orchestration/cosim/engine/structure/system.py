@@ -45,6 +45,7 @@ class Experiment:
     algorithm: str = "gauss-seidel"   # "jacobi" | "gauss-seidel"
     tolerance: float | None = None    # fixed-point iteration tolerance (algebraic loops)
     max_iterations: int = 0           # 0: no iteration (plain explicit coupling)
+    coupling: str = "plain"           # "plain" | "passive" | "nepce" (docs/coupling.md)
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from cosim.engine.algorithm.algorithms import ALGORITHMS
+from cosim.engine.algorithm.coupling import COUPLINGS
 from cosim.engine.catalog import catalog
 from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
@@ -558,6 +559,16 @@ def _algorithm(ctx: _Context, algorithm: str | None) -> str:
     return value
 
 
+def _coupling(ctx: _Context, coupling: str | None) -> str:
+    exp = ctx.doc.get("experiment") if isinstance(ctx.doc.get("experiment"), dict) else {}
+    value = coupling if coupling is not None else exp.get("coupling", "plain")
+    path = "--coupling" if coupling is not None else "$.experiment.coupling"
+    if isinstance(value, str) and value not in COUPLINGS:
+        ctx.add(path, f"unknown coupling {value!r}; cosim knows {', '.join(COUPLINGS)}",
+                did_you_mean(value, COUPLINGS), command_line=coupling is not None)
+    return value
+
+
 def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], float] | None:
     steps: dict[str, float] = {}
     paths: dict[str, str] = {}
@@ -786,7 +797,8 @@ def _outputs(ctx: _Context, interval: float) -> OutputSpec:
 
 # --------------------------------------------------------------------------- entry point
 def load_topology(path: str | Path, *, stop: float | None = None, step: float | None = None,
-                  algorithm: str | None = None, sets: Sequence[str] = ()) -> System:
+                  algorithm: str | None = None, sets: Sequence[str] = (),
+                  coupling: str | None = None) -> System:
     """Read, validate and resolve a topology file.
 
     Parameters
@@ -799,6 +811,8 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
         Override ``experiment.step`` (s); component steps keep their ratio to it.
     algorithm : str, optional
         Override ``experiment.algorithm`` (``"jacobi"`` or ``"gauss-seidel"``).
+    coupling : str, optional
+        Override ``experiment.coupling`` (``"plain"``, ``"passive"`` or ``"nepce"``).
     sets : sequence of str
         Parameter overrides ``"component.variable=value"``; the value is read as
         the variable's declared type (Real, Integer, Boolean, String, Enumeration).
@@ -824,6 +838,7 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     _apply_sets(ctx, params, sets)
     times = _times(ctx, stop, step)
     algo = _algorithm(ctx, algorithm)
+    coupled = _coupling(ctx, coupling)
     steps = _component_steps(ctx, times) if times else None
     interval = _output_interval(ctx, times, steps[1]) if steps else None
     connections = _connections(ctx)
@@ -834,7 +849,7 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
         raise TopologyError(ctx.problems)
     exp = doc["experiment"]
     experiment = Experiment(times.start, times.stop, steps[1], algo, exp.get("tolerance"),
-                            int(exp.get("max_iterations", 0)))
+                            int(exp.get("max_iterations", 0)), coupled)
     components = {name: Component(name, ctx.fmus[name].path, params[name], steps[0][name])
                   for name in ctx.components()}
     return System(doc.get("name") or file.stem, experiment, components, connections, bonds,
