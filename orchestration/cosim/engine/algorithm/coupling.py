@@ -31,16 +31,23 @@ correction energy from the residual (:mod:`cosim.engine.observer.books`).
     ``alpha = W / (x_n^2 h) >= 0``, ``x`` the corrected side's own output) that
     acts only when the coupling is active. The damper acts one step after the
     observation (the sides integrate their energies inside their steps), so
-    it removes what the observer has seen plus the last step's increment of
-    the uncorrected residual as the prediction of this step's:
-    ``W = R_n + max(0, R^b_n - R^b_{n-1})`` when that is positive, else 0
-    (``R^b`` the residual before correction). Energy is only ever removed.
+    it removes what the observer has seen plus twice the last step's
+    increment of the uncorrected residual as the prediction of this step's
+    (a safety factor 2): ``W = R_n + 2 max(0, R^b_n - R^b_{n-1})`` when that
+    is positive, else 0 (``R^b`` the residual before correction). Energy is
+    only ever removed; what the sides create within one step before the
+    damper can act (at the first steps, or with ``x_n = 0``) shows as a
+    positive residual of at most about one step's increment.
+    The damper is bounded, ``|C| <= |y_n|`` (``y`` the other side's output,
+    the corrected input's source): it never more than cancels or doubles the
+    coupled value, which keeps the correction itself from destabilising the
+    step when ``x_n`` is near 0; what it cannot remove waits for the next steps.
 ``"nepce"``
     Nearly energy-preserving coupling element (Benedikt, Watzenig & Hofer,
     2013): the energy error the coupling has made so far is paid back in the
     next step, ``W = R_n`` of either sign (energy is removed or injected), so
     the residual stays of the order of one step's increment instead of
-    accumulating.
+    accumulating. The same bound ``|C| <= |y_n|`` as for ``"passive"``.
 
 The correction energy ``D`` (J, energy removed from the bond since ``t_0``)
 is booked after each step with the held correction and the trapezoid of the
@@ -169,7 +176,7 @@ def _controller(name: str, k: int, c: BondCorrection, residual: str, env: dict) 
     lines = [f"r = {residual}", f"x = Y[{c.x}]", f"CS[{i + 1}] = x"]
     if name == "passive":
         lines += [f"rb = r + {iD}", f"inc = rb - CS[{i + 2}]", f"CS[{i + 2}] = rb",
-                  "if inc > 0.0:", "    r = r + inc"]
+                  "if inc > 0.0:", "    r = r + 2.0 * inc"]
         act = "if r > 0.0 and x != 0.0:"
     else:
         act = "if x != 0.0:"
