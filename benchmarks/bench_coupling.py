@@ -1,0 +1,108 @@
+"""Energy-aware coupling side by side: plain, passive and nepce (docs/coupling.md).
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_coupling.py [--stop 4]
+
+Part 1, the stiff teleoperator ``tests/data/teleop_stiff.json`` under Jacobi
+at 1 ms with each coupling, against Gauss-Seidel at 0.1 ms (the reference):
+exit code, end time, the in-contact transparency error (mean and max of
+``|f_u - f_e|``, :func:`cosim.teleop.metrics.scenario_metrics`) and its
+relative difference to the reference, the largest positive residual over all
+bonds and steps (J) and the wall time.
+
+Part 2, at steps where plain Jacobi is stable (the stiff case at 0.5 ms,
+teleop_foam at 1 ms): the summed |bond residual| of each coupling, as the sum
+over the bonds of ``max_t |residual|`` and of ``|residual(stop)|`` (J), and the
+reduction factor plain / coupling.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+STIFF = ROOT / "tests" / "data" / "teleop_stiff.json"
+
+
+def run(topology, out: Path, algorithm: str, step: float, coupling: str, stop) -> dict:
+    """``cosim run`` into ``out``; exit code, wall time (s), summary, residual columns."""
+    cmd = [sys.executable, "-m", "cosim", "run", str(topology), "--algorithm", algorithm,
+           "--step", str(step), "--coupling", coupling, "-o", str(out)]
+    if stop is not None:
+        cmd += ["--stop", str(stop)]
+    t0 = time.perf_counter()
+    rc = subprocess.run(cmd, capture_output=True, text=True).returncode
+    wall = time.perf_counter() - t0
+    summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() else {}
+    with open(out / "energy.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    bonds = [k[:-len(".residual")] for k in rows[0] if k.endswith(".residual")] if rows else []
+    res = {b: [float(r[f"{b}.residual"]) for r in rows] for b in bonds}
+    t_end = float(rows[-1]["time"]) if rows else math.nan
+    return {"rc": rc, "wall": wall, "summary": summary, "res": res, "t_end": t_end, "out": out}
+
+
+def residual_sums(r: dict) -> tuple[float, float]:
+    """(sum over bonds of max_t |residual|, sum of |residual(end)|) in J."""
+    finite = {b: [v for v in vs if math.isfinite(v)] for b, vs in r["res"].items()}
+    return (sum(max(abs(v) for v in vs) for vs in finite.values() if vs),
+            sum(abs(vs[-1]) for vs in finite.values() if vs))
+
+
+def part1(tmp: Path, stop) -> None:
+    from cosim.teleop.metrics import scenario_metrics
+    ref = run(STIFF, tmp / "gs", "gauss-seidel", 1e-4, "plain", stop)
+    m_ref = scenario_metrics(ref["out"], ref["summary"])
+    print(f"stiff teleoperator ({STIFF.name}), in-contact transparency error |f_u - f_e| (N)")
+    print(f"{'run':28s} {'exit':>4s} {'t_end':>6s} {'mean':>9s} {'max':>9s} {'mean/ref-1':>10s} "
+          f"{'max R>0 (J)':>11s} {'wall s':>7s}")
+
+    def line(label, r, m):
+        rel = m.get("force_error_mean", math.nan) / m_ref["force_error_mean"] - 1.0
+        pos = max((v for vs in r["res"].values() for v in vs if math.isfinite(v)), default=math.nan)
+        print(f"{label:28s} {r['rc']:4d} {r['t_end']:6.3f} {m.get('force_error_mean', math.nan):9.4f} "
+              f"{m.get('force_error_max', math.nan):9.4f} {rel:+10.3f} {pos:11.3g} {r['wall']:7.2f}")
+
+    line("gauss-seidel 0.1 ms (ref)", ref, m_ref)
+    for c in ("plain", "passive", "nepce"):
+        r = run(STIFF, tmp / f"j_{c}", "jacobi", 1e-3, c, stop)
+        m = scenario_metrics(r["out"], r["summary"]) if r["rc"] == 0 else {}
+        line(f"jacobi 1 ms {c}", r, m)
+
+
+def part2(tmp: Path, stop) -> None:
+    print("\nsummed |bond residual| (J) at steps where plain Jacobi is stable")
+    print(f"{'case':30s} {'coupling':8s} {'sum max|R|':>11s} {'sum |R_end|':>11s} "
+          f"{'factor max':>10s} {'factor end':>10s}")
+    for label, topo, h in (("stiff, jacobi 0.5 ms", STIFF, 5e-4),
+                           ("teleop_foam, jacobi 1 ms", "teleop_foam", 1e-3)):
+        base = None
+        for c in ("plain", "nepce", "passive"):
+            r = run(topo, tmp / f"{label[:5]}_{c}", "jacobi", h, c, stop)
+            s = residual_sums(r)
+            base = base or s
+            print(f"{label:30s} {c:8s} {s[0]:11.3g} {s[1]:11.3g} {base[0] / s[0]:10.1f} "
+                  f"{base[1] / s[1]:10.1f}" + ("" if r["rc"] == 0 else f"  exit {r['rc']}"))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--stop", type=float, default=None, help="override experiment.stop (s)")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="bench_coupling_") as tmp:
+        part1(Path(tmp), args.stop)
+        part2(Path(tmp), args.stop)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
