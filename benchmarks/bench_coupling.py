@@ -8,7 +8,8 @@ Part 1, the stiff teleoperator ``tests/data/teleop_stiff.json`` under Jacobi
 at 1 ms with each coupling, against Gauss-Seidel at 0.1 ms (the reference):
 exit code, end time, the in-contact transparency error (mean and max of
 ``|f_u - f_e|``, :func:`cosim.teleop.metrics.scenario_metrics`) and its
-relative difference to the reference, the largest positive residual over all
+relative difference to the reference (plain Jacobi at 0.5 ms, where it is
+stable, for comparison), the largest positive residual over all
 bonds and steps (J) and the wall time.
 
 Part 2, at steps where plain Jacobi is stable (the stiff case at 0.5 ms,
@@ -73,6 +74,8 @@ def part1(tmp: Path, stop) -> None:
               f"{m.get('force_error_max', math.nan):9.4f} {rel:+10.3f} {pos:11.3g} {r['wall']:7.2f}")
 
     line("gauss-seidel 0.1 ms (ref)", ref, m_ref)
+    half = run(STIFF, tmp / "j_half", "jacobi", 5e-4, "plain", stop)
+    line("jacobi 0.5 ms plain", half, scenario_metrics(half["out"], half["summary"]))
     for c in ("plain", "passive", "nepce"):
         r = run(STIFF, tmp / f"j_{c}", "jacobi", 1e-3, c, stop)
         m = scenario_metrics(r["out"], r["summary"]) if r["rc"] == 0 else {}

@@ -149,6 +149,7 @@ class RunResult:
             "name": system.name if system else None,
             "status": self.status,
             "algorithm": self.algorithm,
+            "coupling": system.experiment.coupling if system else None,
             "step": system.experiment.step if system else None,
             "t_end": self.t_end, "steps": self.steps,
             "sim_time": self.sim_time, "wall_time": self.wall_time, "rtf": self.rtf,
