@@ -121,3 +121,6 @@ def test_refused_combinations_exit_2(builtin_dir, tmp_path, capsys):
     bad = _variant(tmp_path, lambda d: d["experiment"].update(coupling="energy"))
     code, err = cosim(capsys, "run", bad, "-o", tmp_path / "d")
     assert code == 2 and "$.experiment.coupling" in err
+    code, err = cosim(capsys, "export", _variant(tmp_path, lambda d: d["experiment"].update(
+        coupling="passive")), "-o", tmp_path / "osp")
+    assert code == 2 and "cannot be exported" in err

@@ -44,6 +44,11 @@ def command(args) -> int:
     from cosim.engine.structure.topology import TopologyError, load_topology
     try:
         system = load_topology(args.topology, stop=args.stop, step=args.step, sets=args.set)
+        if system.experiment.coupling != "plain":
+            raise ConfigurationError(
+                f"experiment.coupling = {system.experiment.coupling!r} is done by cosim's own "
+                f"master and cannot be exported (the exported system couples plainly); set it "
+                f"to 'plain' to export")
         if args.format == "ssp":
             from cosim.engine.formats.export_ssp import export_ssp
             path = export_ssp(system, args.output)
