@@ -13,6 +13,8 @@ The parts, one module each (libcosim style):
   solved by fixed-point iteration;
 * :mod:`~cosim.engine.algorithm.codegen` -- the coupling rules of a macro step
   (a connection's value, feed and step, publish) as source templates;
+* :mod:`~cosim.engine.algorithm.coupling` -- ``experiment.coupling``: the
+  energy-aware corrections at the bonds (passive, nepce), generated into the step;
 * :mod:`~cosim.engine.algorithm.master` -- planning and initialisation shared
   by the algorithms;
 * :mod:`~cosim.engine.algorithm.gauss_seidel`, :mod:`~cosim.engine.algorithm.jacobi`
