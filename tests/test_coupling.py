@@ -108,7 +108,7 @@ def _variant(tmp_path, change) -> Path:
 
 def test_refused_combinations_exit_2(builtin_dir, tmp_path, capsys):
     code, err = cosim(capsys, "run", "teleop_foam", "--coupling", "pasive", "-o", tmp_path / "a")
-    assert code == 2 and "--coupling" in err and "'passive'" in err
+    assert code == 2 and "--coupling" in err and "did you mean passive" in err
     slow = _variant(tmp_path, lambda d: d["components"]["joint"].update(step=0.002))
     code, err = cosim(capsys, "run", slow, "--coupling", "nepce", "-o", tmp_path / "b")
     assert code == 2 and "bonds[2] ('slave')" in err and "'joint' steps every 2 base steps" in err
