@@ -141,7 +141,7 @@ def plan_corrections(system, bus, multiples, loop_members) -> list[BondCorrectio
     if name not in COUPLINGS:
         raise ConfigurationError(f"experiment.coupling = {name!r} is unknown; use "
                                  f"{' or '.join(repr(c) for c in COUPLINGS)}")
-    fix = f"or use coupling 'plain'"
+    fix = "or use coupling 'plain'"
     plans = []
     for k, b in enumerate(system.bonds):
         where = f"bonds[{k}] ({b.name!r})"
