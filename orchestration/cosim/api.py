@@ -150,7 +150,7 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
                 algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
                 energy: str | os.PathLike | None = None,
                 base_dir: str | os.PathLike | None = None,
-                max_steps: int | None = None) -> System:
+                max_steps: int | None = None, coupling: str | None = None) -> System:
     """Validate a topology with its overrides: the :class:`~cosim.engine.structure.system.System` to run.
 
     Parameters
@@ -174,6 +174,9 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
     max_steps : int, optional
         Most base steps the run may take (``--max-steps``; default
         :data:`cosim.engine.structure.topology.MAX_STEPS`).
+    coupling : str, optional
+        Override ``experiment.coupling``: ``"plain"``, ``"passive"`` or ``"nepce"``
+        (``docs/coupling.md``).
 
     Raises
     ------
@@ -184,7 +187,8 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
     from cosim.engine.formats.import_osp import is_osp, load_osp
     from cosim.engine.formats.import_ssp import is_ssp, load_ssp
     from cosim.engine.structure.topology import Problem, TopologyError, load_document, load_topology
-    kw = dict(stop=stop, step=step, algorithm=algorithm, sets=_overrides(set), max_steps=max_steps)
+    kw = dict(stop=stop, step=step, algorithm=algorithm, sets=_overrides(set), max_steps=max_steps,
+              coupling=coupling)
     if isinstance(topology, Mapping):
         if energy is None:
             return load_document(_document(topology), None, base_dir=base_dir, **kw)

@@ -134,16 +134,20 @@ def load_system(args, topology: str):
         raise TopologyError(bad)
     return load(topology, stop=getattr(args, "stop", None), step=getattr(args, "step", None),
                 algorithm=getattr(args, "algorithm", None), set=getattr(args, "set", None) or (),
-                energy=energy, max_steps=getattr(args, "max_steps", None))
+                energy=energy, max_steps=getattr(args, "max_steps", None),
+                coupling=getattr(args, "coupling", None))
 
 
 def add_overrides(p: argparse.ArgumentParser) -> None:
-    """The options ``run`` and ``check`` share: stop, step, algorithm, set, energy, progress."""
+    """The options ``run`` and ``check`` share: stop, step, algorithm, coupling, set, energy, progress."""
     p.add_argument("--stop", type=float, metavar="T", help="stop time (s), overrides experiment.stop")
     p.add_argument("--step", type=float, metavar="H",
                    help="communication step (s), overrides experiment.step; component steps keep "
                         "their ratio to it")
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
+    p.add_argument("--coupling", metavar="C",
+                   help="coupling at the declared bonds: plain, passive or nepce "
+                        "(overrides experiment.coupling; docs/coupling.md)")
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter (repeatable); the value is read as the variable's type")
     p.add_argument("--energy", metavar="FILE.json",

@@ -199,6 +199,7 @@ class RunResult:
             "name": system.name if system else None,
             "status": self.status,
             "algorithm": self.algorithm,
+            "coupling": system.experiment.coupling if system else None,
             "step": system.experiment.step if system else None,
             "t_end": self.t_end, "steps": self.steps,
             "sim_time": self.sim_time, "wall_time": self.wall_time, "rtf": self.rtf,
@@ -360,11 +361,13 @@ class _Run:
         alg.after_initialization()
         interrupt.check()
 
-    def make_observers(self) -> None:
+    def make_observers(self, alg: MasterAlgorithm) -> None:
         sy, opt = self.system, self.options
         e0 = [evaluate_e0(p, self.slaves, j) for j, p in enumerate(sy.passivity)]
         self.books = EnergyBooks(self.bus, self.bonds, sy.passivity, e0, sy.experiment.step,
-                                 opt.passivity_atol)
+                                 opt.passivity_atol,
+                                 corrected=tuple(c.seen for c in alg.corrections) or None)
+        alg.attach_books(self.books)
         self.guard = FiniteGuard(self.bus)
         self.coupling = CouplingErrorObserver(self.bus, self.bonds, sy.passivity, self.books)
         if opt.record and self.out is not None:
@@ -577,7 +580,7 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
     try:
         alg = run.setup(tmp)
         run.initialize(alg)
-        run.make_observers()
+        run.make_observers(alg)
         interrupt.check()
         t_loop = _time.perf_counter()
         try:

@@ -178,7 +178,8 @@ def _remap(problem: Problem, draft: Draft, energy_file: str | None) -> Problem:
 
 def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | None = None,
             step: float | None = None, algorithm: str | None = None,
-            sets: Sequence[str] = (), max_steps: int | None = None) -> System:
+            sets: Sequence[str] = (), max_steps: int | None = None,
+            coupling: str | None = None) -> System:
     """Validate a draft like a topology.json and return the :class:`System`.
 
     Parameters
@@ -187,9 +188,9 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
     energy : path-like, optional
         The energy side file (``--energy``); default :func:`energy_path_for`
         of the input if that file exists.
-    stop, step, algorithm, sets, max_steps
+    stop, step, algorithm, sets, max_steps, coupling
         As for :func:`cosim.engine.structure.topology.load_topology` (``--stop``, ``--step``,
-        ``--algorithm``, ``--set``, ``--max-steps``); ``step`` rescales every component step
+        ``--algorithm``, ``--set``, ``--max-steps``, ``--coupling``); ``step`` rescales every component step
         (ratios kept) unless the file had no step at all.
 
     Raises
@@ -216,7 +217,8 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
         try:
             system = load_topology(tmp_file, stop=stop if draft.stop_from_file else None,
                                    step=step if draft.step_from_file else None,
-                                   algorithm=algorithm, sets=sets, max_steps=max_steps)
+                                   algorithm=algorithm, sets=sets, max_steps=max_steps,
+                                   coupling=coupling)
         except TopologyError as exc:
             raise TopologyError([_remap(p, draft, energy_file) for p in exc.problems]) from None
     return replace(system, source=draft.file)

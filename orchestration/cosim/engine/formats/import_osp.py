@@ -373,7 +373,8 @@ def read_osp(path: str | Path, *, stop: float | None = None, step: float | None 
 
 def load_osp(path: str | Path, *, stop: float | None = None, step: float | None = None,
              algorithm: str | None = None, sets: Sequence[str] = (),
-             energy: str | Path | None = None, max_steps: int | None = None) -> System:
+             energy: str | Path | None = None, max_steps: int | None = None,
+             coupling: str | None = None) -> System:
     """Read an OspSystemStructure.xml and validate it like a topology.json.
 
     Parameters
@@ -401,4 +402,4 @@ def load_osp(path: str | Path, *, stop: float | None = None, step: float | None 
     """
     draft = read_osp(path, stop=stop, step=step, algorithm=algorithm)
     return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets,
-                   max_steps=max_steps)
+                   max_steps=max_steps, coupling=coupling)

@@ -436,7 +436,8 @@ def read_ssp(path: str | Path, *, stop: float | None = None,
 
 def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None = None,
              algorithm: str | None = None, sets: Sequence[str] = (),
-             energy: str | Path | None = None, max_steps: int | None = None) -> System:
+             energy: str | Path | None = None, max_steps: int | None = None,
+             coupling: str | None = None) -> System:
     """Read an SSP 1.0 system and validate it like a topology.json.
 
     Parameters
@@ -472,4 +473,4 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
     """
     draft = read_ssp(path, stop=stop, step=step)
     return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets,
-                   max_steps=max_steps)
+                   max_steps=max_steps, coupling=coupling)

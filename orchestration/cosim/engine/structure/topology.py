@@ -52,6 +52,7 @@ from typing import Any, Iterable, Sequence
 
 from cosim.engine import archive
 from cosim.engine.algorithm.algorithms import ALGORITHMS
+from cosim.engine.algorithm.coupling import COUPLINGS
 from cosim.engine.catalog import catalog
 from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
@@ -735,6 +736,16 @@ def _algorithm(ctx: _Context, algorithm: str | None) -> str:
     return value
 
 
+def _coupling(ctx: _Context, coupling: str | None) -> str:
+    exp = ctx.doc.get("experiment") if isinstance(ctx.doc.get("experiment"), dict) else {}
+    value = coupling if coupling is not None else exp.get("coupling", "plain")
+    path = "--coupling" if coupling is not None else "$.experiment.coupling"
+    if isinstance(value, str) and value not in COUPLINGS:
+        ctx.add(path, f"unknown coupling {value!r}; cosim knows {', '.join(COUPLINGS)}",
+                did_you_mean(value, COUPLINGS), command_line=coupling is not None)
+    return value
+
+
 def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], float] | None:
     steps: dict[str, float] = {}
     paths: dict[str, str] = {}
@@ -1003,7 +1014,7 @@ def _outputs(ctx: _Context, interval: float) -> OutputSpec:
 # --------------------------------------------------------------------------- entry point
 def load_topology(path: str | Path, *, stop: float | None = None, step: float | None = None,
                   algorithm: str | None = None, sets: Sequence = (),
-                  max_steps: int | None = None) -> System:
+                  max_steps: int | None = None, coupling: str | None = None) -> System:
     """Read, validate and resolve a topology file.
 
     Parameters
@@ -1023,6 +1034,8 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
         of a Python value (problem path ``set['component.variable']``).
     max_steps : int, optional
         Most base steps the run may take (default :data:`MAX_STEPS`).
+    coupling : str, optional
+        Override ``experiment.coupling`` (``"plain"``, ``"passive"`` or ``"nepce"``).
 
     Returns
     -------
@@ -1038,7 +1051,7 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     """
     doc, file = read_topology(path)
     return load_document(doc, file, stop=stop, step=step, algorithm=algorithm, sets=sets,
-                         max_steps=max_steps)
+                         max_steps=max_steps, coupling=coupling)
 
 
 def read_topology(path: str | Path) -> tuple[dict, Path]:
@@ -1056,7 +1069,7 @@ def read_topology(path: str | Path) -> tuple[dict, Path]:
 def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path | None = None,
                   stop: float | None = None, step: float | None = None,
                   algorithm: str | None = None, sets: Sequence = (),
-                  max_steps: int | None = None) -> System:
+                  max_steps: int | None = None, coupling: str | None = None) -> System:
     """:func:`load_topology` of a document already read (:func:`read_topology`).
 
     Parameters
@@ -1071,7 +1084,7 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
     base_dir : str or Path, optional
         Folder that relative ``fmu`` paths are relative to (default: the
         folder of ``source``; the current directory without one).
-    stop, step, algorithm, sets, max_steps
+    stop, step, algorithm, sets, max_steps, coupling
         As for :func:`load_topology`.
     """
     file = Path(source) if source is not None else None
@@ -1085,6 +1098,7 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
     _apply_sets(ctx, params, sets)
     times = _times(ctx, stop, step)
     algo = _algorithm(ctx, algorithm)
+    coupled = _coupling(ctx, coupling)
     steps = _component_steps(ctx, times) if times else None
     if steps:
         _step_count(ctx, times, steps[1], max_steps, stop is not None, step is not None)
@@ -1097,7 +1111,8 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
         raise TopologyError(ctx.problems)
     exp = doc["experiment"]
     experiment = Experiment(times.start, times.stop, steps[1], algo, exp.get("tolerance"),
-                            int(exp.get("max_iterations", 0)), times.default_step)
+                            int(exp.get("max_iterations", 0)), default_step=times.default_step,
+                            coupling=coupled)
     components = {name: Component(name, ctx.fmus[name].path, params[name], steps[0][name])
                   for name in ctx.components()}
     return System(doc.get("name") or (file.stem if file is not None else "topology"), experiment,
