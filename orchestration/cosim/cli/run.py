@@ -55,7 +55,7 @@ def summary_text(system, result) -> str:
 
 def _verdict_notes(passivity: dict) -> str:
     """Under the table: why each entry that is not passive is what it is, and the bond hint."""
-    from cosim.cli.check import hint_line
+    from cosim.cli.verdicts import hint_line
     lines = []
     for name, p in passivity.items():
         if p.get("verdict") != "passive":

@@ -19,9 +19,9 @@ Coupling error of a bond
 Touched bonds
     The bonds that share a signal (effort or flow variable) with one of the
     entry's ports: the bonds declared on the ports, and the bonds through
-    which another component pushes on a port's signal (a compensator's force
-    on the joint's velocity ``joint.v1``: energy the coupling makes there is
-    made inside the port set and can leave through its ports).
+    which another component pushes on a port's signal (a second force summed
+    into the port's effort, acting on the port's flow: energy the coupling makes
+    there is made inside the port set and can leave through its ports).
 
 Bound and verdict
     ``b(t) = sum over touched k of c_k(t)``. At every communication point the
