@@ -13,8 +13,8 @@
   rule, the bond residual and eq. 11's margin written out here from their
   definitions (:mod:`cosim.engine.observer.books`), on random bus values.
 * :class:`cosim.engine.observer.observers.BlockRecording`: ``results.csv``
-  and ``energy.csv`` hold exactly the bus values and those numbers, inline and
-  through the formatter child.
+  and ``energy.csv`` hold exactly the bus values and those numbers (every kind
+  of bond's columns), inline and through the formatter child.
 
 Equality here is exact (bytes of IEEE doubles): no tolerance.
 """
@@ -275,15 +275,13 @@ def _hex(xs):
 
 
 def test_energy_books_follow_their_definitions():
-    """60 steps of random bus values (with -0.0 now and then): the recorded state, both
-    summaries and the energy.csv plan's values equal the definitions bit for bit, for every
-    kind of bond; a check passes by min_margin >= -atol."""
-    from cosim.engine.observer._csvformat import compile_plan
+    """60 steps of random bus values (with -0.0 now and then): the recorded state and both
+    summaries equal the definitions bit for bit after every step, for every kind of bond;
+    a check passes by min_margin >= -atol."""
     bus, refs = _bus(16)
     rng = random.Random(11)
     books, bonds, specs = _books_case(bus, refs)
     oracle = Oracle(bus.Y, bonds, specs, [0.25, -1e-3], 1e-3, bus.y_slot)
-    plan = compile_plan(books.energy_plan(1, 17))
     assert books.columns() == ["b0.energy", "b0.effort_energy", "b0.flow_energy", "b0.residual",
                                "b1.energy", "b1.effort_energy", "b1.flow_energy", "b1.residual",
                                "b2.energy", "b2.effort_energy", "b2.flow_energy", "b2.residual",
@@ -299,27 +297,26 @@ def test_energy_books_follow_their_definitions():
         else:
             observe(n, t)
         want = oracle.columns()
-        assert _hex(plan([t, *bus.Y, *books.W])) == _hex(want), n
-        if n % 13 == 0 or n == 59:
-            summary = books.bonds_summary()
-            for k, b in enumerate(bonds):
-                got = summary[b.name]
-                E, da, df, r = want[4 * k:4 * k + 4]
-                assert got["energy"].hex() == E.hex()
-                assert (got["effort_energy"] is None) == (b.effort_energy is None)
-                assert (got["flow_energy"] is None) == (b.flow_energy is None)
-                assert _hex([got["effort_energy"], got["flow_energy"], got["residual"]]) == \
-                    _hex([None if b.effort_energy is None else da, None if b.flow_energy is None else df,
-                          None if b.effort_energy is None and b.flow_energy is None else r])
-            pas = books.passivity_summary()
-            for j, s in enumerate(specs):
-                got = pas[s.name]
-                assert _hex([got["energy"], got["min_margin"], got["e0"]]) == \
-                    _hex([oracle.PE[j], oracle.min[j], oracle.e0[j]])
-                assert got["t_min"] == oracle.tmin[j]
-                assert got["passed"] == (oracle.min[j] >= -1e-4)
+        assert _hex(books.W[books.i_energy:books.i_energy + 4]) == _hex(oracle.E)
+        assert _hex(books.W[books.i_pas:books.i_pas + 4]) == _hex(want[16:])
+        summary = books.bonds_summary()
+        for k, b in enumerate(bonds):
+            got = summary[b.name]
+            E, da, df, r = want[4 * k:4 * k + 4]
+            assert (got["effort_energy"] is None) == (b.effort_energy is None)
+            assert (got["flow_energy"] is None) == (b.flow_energy is None)
+            assert _hex([got["energy"], got["effort_energy"], got["flow_energy"], got["residual"]]) == \
+                _hex([E, None if b.effort_energy is None else da, None if b.flow_energy is None else df,
+                      None if b.effort_energy is None and b.flow_energy is None else r]), (n, k)
+        pas = books.passivity_summary()
+        for j, s in enumerate(specs):
+            got = pas[s.name]
+            assert _hex([got["energy"], got["min_margin"], got["e0"]]) == \
+                _hex([oracle.PE[j], oracle.min[j], oracle.e0[j]])
+            assert got["t_min"] == oracle.tmin[j] or (math.isnan(got["t_min"]) and math.isnan(oracle.tmin[j]))
+            assert got["passed"] == (oracle.min[j] >= -1e-4)
     assert summary["b3"]["residual"] is None and math.isnan(want[15])
-    assert books.passivity_summary()["q"]["min_margin"] < 0 or oracle.tmin[0] >= 0
+    assert pas["q"]["min_margin"] < 0 or oracle.tmin[0] >= 0
 
 
 @pytest.mark.parametrize("child, flush", [(False, 0.1), (True, 0.1), (None, 0.0)],
