@@ -1,4 +1,4 @@
-"""Integration tests of the six built-in FMUs (issue 3).
+"""Integration tests of the six built-in FMUs.
 
 The FMUs are built once per session (``builtin_fmus`` fixture, conftest.py)
 and driven through fmpy's ``FMU2Slave`` (in this process), ``simulate_fmu``
