@@ -44,7 +44,7 @@ LIBRARY = {"FrictionCompensator": FrictionCompensator, "TendonJoint": TendonJoin
            "TeleopController": TeleopController, "Environment": Environment,
            "Manipulator": Manipulator, "Operator": Operator}
 
-#: DESIGN.md FMU contract: inputs, outputs, parameter defaults (names never renamed).
+#: The FMU contract (docs/fmu-reference.md): inputs, outputs, parameter defaults (names never renamed).
 CONTRACT = {
     "FrictionCompensator": (("q",), ("f_comp", "E"),
                             {"k_c1": 10000.0, "delta_c1": 1e-4, "k_c2": 1000.0, "delta_c2": 8e-4,

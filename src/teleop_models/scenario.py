@@ -51,9 +51,9 @@ SIGNALS = ("t", "x_ref", "x_m", "v_m", "q1", "v1", "q2", "v2",
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """The reference scenario of DESIGN.md, one dataclass per component.
+    """The reference scenario (the teleoperator probing foam), one dataclass per component.
 
-    Every default is DESIGN.md's, except the controller damping
+    Every default is the built-in FMUs', except the controller damping
     ``B = REFERENCE_B`` (see there why).
     """
 
@@ -165,7 +165,7 @@ def simulate_reference(config: ScenarioConfig | None = None) -> ScenarioResult:
     Parameters
     ----------
     config : ScenarioConfig, optional
-        Scenario; default: DESIGN.md's reference (eq. 27, 28; foam probe, 4 s).
+        Scenario; default: the reference (eq. 27, 28; foam probe, 4 s).
 
     Returns
     -------

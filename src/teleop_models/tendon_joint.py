@@ -297,7 +297,7 @@ class CallableTendon:
 # ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TendonJointParams:
-    """Parameters of eq. 6 (defaults: DESIGN.md reference plant)."""
+    """Parameters of eq. 6 (defaults: the reference plant, docs/fmu-reference.md)."""
 
     m1: float = field(default=0.1, metadata={"unit": "kg", "description": "actuator mass m1"})
     m2: float = field(default=0.3, metadata={"unit": "kg", "description": "joint mass m2"})
