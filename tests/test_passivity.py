@@ -61,7 +61,7 @@ def test_passivity_margin():
 # the checker alone
 # ----------------------------------------------------------------------------
 def test_checker_reference_plant_with_eq28():
-    """DESIGN plant (f_c1 = 0.55, f_c2 = 0.45 N, k_t = 10 kN/m, foam up to 3.7 N) with eq. 28."""
+    """The reference plant (f_c1 = 0.55, f_c2 = 0.45 N, k_t = 10 kN/m, foam up to 3.7 N) with eq. 28."""
     lag = tendon_lag(10000.0, 3.7, 0.45)
     assert lag == pytest.approx(0.46e-3, rel=1e-12)            # (3.7 + 2*0.45)/k_t
     assert tendon_lag(10000.0, 3.7, 0.45, peak_to_peak=False) == pytest.approx(0.415e-3, rel=1e-12)
