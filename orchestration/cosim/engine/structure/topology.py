@@ -726,24 +726,23 @@ def _times(ctx: _Context, stop: float | None, step: float | None) -> _Times | No
     return _Times(float(start), float(file_stop), float(step or file_step), scale)
 
 
-def _algorithm(ctx: _Context, algorithm: str | None) -> str:
+def _choice(ctx: _Context, key: str, override: str | None, known, default: str) -> str:
+    """``experiment.<key>`` (or its command-line override ``--<key>``), one of ``known``."""
     exp = ctx.doc.get("experiment") if isinstance(ctx.doc.get("experiment"), dict) else {}
-    value = algorithm if algorithm is not None else exp.get("algorithm", "gauss-seidel")
-    path = "--algorithm" if algorithm is not None else "$.experiment.algorithm"
-    if isinstance(value, str) and value not in ALGORITHMS:
-        ctx.add(path, f"unknown algorithm {value!r}; cosim knows {', '.join(ALGORITHMS)}",
-                did_you_mean(value, ALGORITHMS), command_line=algorithm is not None)
+    value = override if override is not None else exp.get(key, default)
+    path = f"--{key}" if override is not None else f"$.experiment.{key}"
+    if isinstance(value, str) and value not in known:
+        ctx.add(path, f"unknown {key} {value!r}; cosim knows {', '.join(known)}",
+                did_you_mean(value, known), command_line=override is not None)
     return value
+
+
+def _algorithm(ctx: _Context, algorithm: str | None) -> str:
+    return _choice(ctx, "algorithm", algorithm, ALGORITHMS, "gauss-seidel")
 
 
 def _coupling(ctx: _Context, coupling: str | None) -> str:
-    exp = ctx.doc.get("experiment") if isinstance(ctx.doc.get("experiment"), dict) else {}
-    value = coupling if coupling is not None else exp.get("coupling", "plain")
-    path = "--coupling" if coupling is not None else "$.experiment.coupling"
-    if isinstance(value, str) and value not in COUPLINGS:
-        ctx.add(path, f"unknown coupling {value!r}; cosim knows {', '.join(COUPLINGS)}",
-                did_you_mean(value, COUPLINGS), command_line=coupling is not None)
-    return value
+    return _choice(ctx, "coupling", coupling, COUPLINGS, "plain")
 
 
 def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], float] | None:
