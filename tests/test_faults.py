@@ -295,6 +295,48 @@ def test_file_size_limit_stops_the_run_with_whole_lines(env, tmp_path, writer):
     assert_tmp_clean(env)
 
 
+def test_formatter_child_survives_a_file_it_cannot_open(tmp_path):
+    """A stream the formatter cannot open is answered at once with the reason; the child
+    goes on serving the other streams and exits 0 at the end of its input."""
+    from array import array
+    from cosim.engine.observer import _csvformat as fmt
+    good = tmp_path / "good.csv"
+    good.write_text("time,y\n")
+    frames = b""
+    for sid, path in ((1, tmp_path / "missing" / "x.csv"), (2, good)):
+        spec = json.dumps({"path": str(path), "width": 2, "plan": None, "group": None}).encode()
+        frames += fmt.FRAME.pack(sid, 0, len(spec)) + spec
+    rows = array("d", [0.0, 1.5, 0.1, 2.5]).tobytes()
+    for sid in (1, 2):
+        frames += fmt.FRAME.pack(sid, 1, len(rows)) + rows + fmt.FRAME.pack(sid, 2, 0)
+    done = subprocess.run([sys.executable, "-I", "-S", fmt.__file__], input=frames,
+                          capture_output=True, timeout=60)
+    assert done.returncode == 0 and done.stderr == b""
+    answers, out = {}, done.stdout
+    while out:
+        sid, code, n = fmt.ACK.unpack_from(out)
+        answers[sid] = (code, out[fmt.ACK.size:fmt.ACK.size + n].decode())
+        out = out[fmt.ACK.size + n:]
+    assert answers[1][0] == 2 and "No such file or directory" in answers[1][1]   # ENOENT
+    assert answers[2] == (0, "")
+    assert good.read_text() == "time,y\n0,1.5\n0.1,2.5\n"
+
+
+def test_relative_output_after_a_change_of_folder(builtin_fmus, tmp_path, monkeypatch):
+    """The formatter child outlives a run and keeps the working folder it started in: a
+    relative output folder of a later run, after ``chdir``, is still that run's own."""
+    monkeypatch.setenv("COSIM_FMU_DIR", str(next(iter(builtin_fmus.values())).parent))
+    system = load_topology("teleop_foam", stop=0.2)
+    for folder in ("first", "second"):
+        (tmp_path / folder).mkdir()
+        monkeypatch.chdir(tmp_path / folder)
+        assert simulate(system, RunOptions(out_dir=Path("out"), format_child=True)).ok
+    for folder in ("first", "second"):
+        state = folder_state(tmp_path / folder / "out")
+        assert_consistent(state, 0.2)
+        assert state["results.csv"]["rows"] == 201     # t_0 and 200 steps, in each folder
+
+
 # --------------------------------------------------------------------------- one writer per folder
 def test_second_run_into_a_busy_folder_is_refused(env, tmp_path):
     out = tmp_path / "out"

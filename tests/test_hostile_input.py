@@ -383,8 +383,8 @@ def test_fuzz_command_lines(capsys, tmp_path, fmus, data, monkeypatch):
                "analyze": ["-o", "--env", "--set", "--fmin"],
                "sweep": ["-o", "--grid", "--stop", "--max-steps"], "nonsense": []}[command]
     argv = [command]
-    if data.draw(st.booleans()) or command != "sweep":
-        argv.append(data.draw(st.one_of(st.just(str(topo)), value)))
+    if data.draw(st.booleans()) or command != "sweep":      # ("" would run the default topology)
+        argv.append(data.draw(st.one_of(st.just(str(topo)), value.filter(bool))))
     for opt in data.draw(st.lists(st.sampled_from(options or ["-x"]), max_size=3)):
         argv += [opt, data.draw(value)]
     if command == "sweep":

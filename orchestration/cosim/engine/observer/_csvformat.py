@@ -181,6 +181,17 @@ class _File:
         os.close(self.fd)
 
 
+class _Failed(_File):
+    """A stream whose file could not be opened: nothing is written to it."""
+
+    def __init__(self, spec: dict):
+        self.group, self.chunks, self.last_t, self.fd = spec.get("group"), 0, None, None
+        self.failed = self.answered = False
+
+    def close(self) -> None:
+        pass
+
+
 def _answer(stdout, sid: int, errno: int, text: bytes) -> None:
     stdout.write(ACK.pack(sid, errno, len(text)) + text)
     stdout.flush()
@@ -222,7 +233,12 @@ def _serve() -> int:
         except EOFError:
             break
         if kind == 0:
-            files[sid] = _File(json.loads(payload))
+            spec = json.loads(payload)
+            try:
+                files[sid] = _File(spec)
+            except OSError as exc:           # answered at once; its rows are dropped
+                files[sid] = _Failed(spec)
+                _fail(files, sid, exc, stdout)
         elif kind == 1:
             f = files[sid]
             if f.failed:

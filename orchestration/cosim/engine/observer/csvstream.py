@@ -332,7 +332,9 @@ class ChildCSVStream(CSVStream):
         self._formatter = _Formatter.get()
         self._id = self._formatter.next_id
         self._formatter.next_id += 1
-        spec = {"path": str(self.path), "width": self.width, "plan": self.plan, "group": group}
+        # absolute: the formatter was started in the working folder of its first stream
+        spec = {"path": os.path.abspath(self.path), "width": self.width, "plan": self.plan,
+                "group": group}
         self._call(0, json.dumps(spec).encode())
         self._waiting = False
         self._reported = False      # the child's failure was raised already
