@@ -71,6 +71,8 @@ def refused(capsys, tmp_path, topology, *extra, where: str) -> str:
     (["--step", "1e-300"], "--step", "2e+300 base steps"),
     (["--step", "nan"], "--step", "> 0 s and finite"),
     (["--stop", "1e6"], "--stop", "pass --max-steps 1000000000"),
+    (["--max-steps", "9" * 400], "--max-steps", "must be between 1 and 1e15"),
+    (["--max-steps", "0"], "--max-steps", "must be between 1 and 1e15"),
 ])
 def test_absurd_times_on_the_command_line(capsys, tmp_path, fmus, args, where, text):
     err = refused(capsys, tmp_path, write(tmp_path, good_doc(fmus)), *args, where=where)
@@ -210,6 +212,22 @@ def test_output_that_is_a_file_or_under_a_file(capsys, tmp_path, fmus):
     code, _, err = cli(capsys, "graph", topo, "-o", afile / "x.png")
     assert code == 2 and "is a file, so the file" in err
     assert afile.read_text() == "keep me" and list(adir.iterdir()) == []
+
+
+def test_bad_input_found_after_loading_leaves_no_folder_and_no_old_run(capsys, tmp_path, fmus):
+    """These FMUs have no binary: the engine refuses them (exit 2) after the folder lock;
+    a folder it created is removed, an earlier run's files in an existing one are gone
+    (never an old summary.json beside nothing), other files stay."""
+    topo = write(tmp_path, good_doc(fmus))
+    code, _, err = cli(capsys, "run", topo, "-o", tmp_path / "new")
+    assert code == 2 and "component 'mass': cannot load" in err
+    assert not (tmp_path / "new").exists()
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("summary.json", "results.csv", "energy.csv", "notes.txt"):
+        (old / name).write_text("from an earlier run")
+    code, _, _ = cli(capsys, "run", topo, "-o", old)
+    assert code == 2 and sorted(p.name for p in old.iterdir()) == ["notes.txt"]
 
 
 def test_output_checked_before_any_fmu_is_built_or_loaded(capsys, tmp_path, monkeypatch):

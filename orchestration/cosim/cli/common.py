@@ -160,8 +160,8 @@ def _positive_int(text: str) -> int:
         n = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{n} must be >= 1")
+    if not 1 <= n <= 10**15:
+        raise argparse.ArgumentTypeError(f"{text[:30]!r} must be between 1 and 1e15")
     return n
 
 

@@ -768,7 +768,7 @@ def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], fl
 def _step_count(ctx: _Context, times: _Times, base: float, max_steps: int | None,
                 stop_given: bool, step_given: bool) -> None:
     """A problem when the run would take more than ``max_steps`` base steps."""
-    limit = MAX_STEPS if max_steps is None else max_steps
+    limit = float(MAX_STEPS if max_steps is None else min(max_steps, 10**300))
     n = (times.stop - times.start) / base
     if n <= limit * (1 + REL_TOL):
         return
