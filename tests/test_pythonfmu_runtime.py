@@ -48,7 +48,7 @@ if sys.argv[1] == "off":                    # the engine's release switched off
 from cosim.engine.execution import RunOptions, simulate
 from cosim.engine.structure.topology import load_topology
 r = simulate(load_topology("teleop_foam", stop=0.003), RunOptions(out_dir=Path(sys.argv[2])))
-print(r.status)
+print(r.status, flush=True)   # before an abort at exit can drop the pipe's buffer
 """
 
 
