@@ -132,12 +132,26 @@ class ParamSpec:
         SI unit ("" for strings and unitless values).
     description : str
         One line for modelDescription.xml.
+    choices : tuple of str
+        For a String parameter: its allowed values (empty: any string). They
+        are declared in modelDescription.xml twice, for people and for tools:
+        the description ends in ``(one of: a, b, c)``, and the
+        ``VendorAnnotations`` entry of the tool ``cosim`` lists them
+        (:func:`_allowed_values`; docs/fmus.md).
     """
 
     name: str
     start: float | str
     unit: str = ""
     description: str = ""
+    choices: tuple[str, ...] = ()
+
+    @property
+    def full_description(self) -> str:
+        """The description with the allowed values, ``text (one of: a, b, c)``."""
+        if not self.choices:
+            return self.description
+        return f"{self.description} (one of: {', '.join(self.choices)})".lstrip()
 
     @property
     def is_string(self) -> bool:
@@ -152,7 +166,8 @@ def params_from_dataclass(cls: type, exclude: tuple[str, ...] = ()) -> tuple[Par
     ----------
     cls : type
         Frozen parameter dataclass; each field's ``metadata`` carries
-        ``"unit"`` and ``"description"``.
+        ``"unit"`` and ``"description"``, a String field's also ``"choices"``
+        (its allowed values, when they are a fixed set).
     exclude : tuple of str
         Field names not exposed one-to-one (mapped by hand instead).
 
@@ -173,7 +188,8 @@ def params_from_dataclass(cls: type, exclude: tuple[str, ...] = ()) -> tuple[Par
                             f"string; exclude the field and map it in the FMU's build_model")
         start = default if isinstance(default, str) else float(default)
         specs.append(ParamSpec(f.name, start, f.metadata.get("unit", ""),
-                               f.metadata.get("description", "")))
+                               f.metadata.get("description", ""),
+                               tuple(f.metadata.get("choices", ()))))
     return tuple(specs)
 
 
@@ -201,6 +217,30 @@ def _unit_definitions(units: set[str]) -> Element:
         if exps is not None:
             SubElement(u, "BaseUnit", {k: str(v) for k, v in exps.items()})
     return node
+
+
+#: The tool name of the ``VendorAnnotations`` entry that lists String parameters' allowed values.
+ANNOTATION_TOOL = "cosim"
+
+
+def _allowed_values(root: Element, specs) -> None:
+    """Declare each String parameter's allowed values in ``VendorAnnotations`` (before
+    ``ModelVariables``, where FMI 2.0 puts it)::
+
+        <VendorAnnotations><Tool name="cosim">
+          <AllowedValues variable="model"><Value>free</Value>...</AllowedValues>
+        </Tool></VendorAnnotations>
+    """
+    chosen = [s for s in specs if s.is_string and s.choices]
+    if not chosen:
+        return
+    node = Element("VendorAnnotations")
+    tool = SubElement(node, "Tool", {"name": ANNOTATION_TOOL})
+    for spec in chosen:
+        entry = SubElement(tool, "AllowedValues", {"variable": spec.name})
+        for value in spec.choices:
+            SubElement(entry, "Value").text = value
+    root.insert(list(root).index(root.find("ModelVariables")), node)
 
 
 def _declare_dependencies(root: Element, feedthrough: Mapping[str, tuple[str, ...]] | None) -> None:
@@ -299,7 +339,7 @@ class BlockSlave(Fmi2Slave):
 
     def _register_parameters(self) -> None:
         for spec in self.parameters:
-            common = dict(description=spec.description, causality=Fmi2Causality.parameter,
+            common = dict(description=spec.full_description, causality=Fmi2Causality.parameter,
                           variability=Fmi2Variability.fixed,
                           getter=self._param_getter(spec.name), setter=self._param_setter(spec))
             if spec.is_string:
@@ -436,13 +476,15 @@ class BlockSlave(Fmi2Slave):
         return entry
 
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 (pythonfmu's signature)
-        """modelDescription.xml with a ``UnitDefinitions`` section for the declared units."""
+        """modelDescription.xml with a ``UnitDefinitions`` section for the declared units, the
+        outputs' feed-through and the String parameters' allowed values."""
         root = super().to_xml(model_options)
         units = {v.unit for v in self.vars.values() if isinstance(v, RealWithUnit) and v.unit}
         if units:
             index = list(root).index(root.find("CoSimulation")) + 1
             root.insert(index, _unit_definitions(units))
         _declare_dependencies(root, self.model_class.feedthrough)
+        _allowed_values(root, self.parameters)
         return root
 
     # -- FMI life cycle ------------------------------------------------------

@@ -30,7 +30,8 @@ ENVIRONMENT_MODELS = ("free", "kelvin_voigt", "hunt_crossley")
 class EnvironmentParams:
     """Parameters of the environment (defaults: the reference foam)."""
 
-    model: str = field(default="hunt_crossley", metadata={"unit": "", "description": "free, kelvin_voigt or hunt_crossley"})
+    model: str = field(default="hunt_crossley", metadata={"unit": "", "description": "environment model",
+                                                          "choices": ENVIRONMENT_MODELS})
     x_wall: float = field(default=0.01, metadata={"unit": "m", "description": "surface position; contact for x > x_wall"})
     k: float = field(default=1000.0, metadata={"unit": "N/m", "description": "stiffness (N/m^n for hunt_crossley)"})
     b: float = field(default=50.0, metadata={"unit": "N.s/m", "description": "damping (N.s/m^(n+1) for hunt_crossley)"})

@@ -38,7 +38,8 @@ class OperatorParams:
 
     k_h: float = field(default=3000.0, metadata={"unit": "N/m", "description": "hand stiffness"})
     b_h: float = field(default=30.0, metadata={"unit": "N.s/m", "description": "hand damping"})
-    trajectory: str = field(default="probe", metadata={"unit": "", "description": "probe or sine"})
+    trajectory: str = field(default="probe", metadata={"unit": "", "description": "reference trajectory",
+                                                       "choices": TRAJECTORIES})
     depth: float = field(default=0.036, metadata={"unit": "m", "description": "probe stroke"})
     period: float = field(default=4.0, metadata={"unit": "s", "description": "trajectory period"})
     offset: float = field(default=0.0, metadata={"unit": "m", "description": "reference offset"})

@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.cli.common import (add_overrides, check_outputs, err, fmt, load_system, progress_wanted,
-                              report_problems)
+from cosim.cli.common import (add_log_level, add_overrides, check_outputs, err, fmt, load_system,
+                              progress_wanted, report_problems)
 from cosim.cli.run import failure_text, interrupted_text
 from cosim.cli.verdicts import TAGS, hint_line, verdict_line
 from cosim.exit_codes import (EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INCONCLUSIVE, EXIT_OK,
@@ -193,4 +193,5 @@ def add_parser(sub) -> None:
                    help="an inconclusive verdict: halve every step (ratios kept) and run again, "
                         "until decided or 6 halvings")
     add_overrides(p)
+    add_log_level(p)
     p.set_defaults(func=command)

@@ -11,7 +11,11 @@ from typing import Sequence
 from cosim.exit_codes import EXIT_BAD_INPUT
 
 __all__ = ["err", "report_problems", "fmt", "table", "load_system", "add_overrides", "progress_wanted",
-           "default_topology", "output_problem", "check_outputs", "add_max_steps", "input_problem"]
+           "default_topology", "output_problem", "check_outputs", "add_max_steps", "input_problem",
+           "LOG_LEVELS", "add_log_level"]
+
+#: ``--log-level`` values (cosim-cli's, most severe first) and the :mod:`logging` level each shows.
+LOG_LEVELS = {"error": 40, "warning": 30, "info": 20, "debug": 10, "trace": 5}
 
 
 def err(text: str) -> None:
@@ -174,6 +178,13 @@ def add_max_steps(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-steps", type=_positive_int, metavar="N",
                    help="allow up to N base steps per run (default 1e8; a run that would take "
                         "more is refused before it starts)")
+
+
+def add_log_level(p: argparse.ArgumentParser) -> None:
+    """``--log-level LEVEL``: which FMU messages and which of ours are shown (``cosim.cli.main``)."""
+    p.add_argument("--log-level", choices=tuple(LOG_LEVELS), default="warning", metavar="LEVEL",
+                   help="messages shown on stderr, as cosim-cli: error, warning (default), info "
+                        "(also turns the FMUs' debug logging on), debug, trace")
 
 
 def progress_wanted(args) -> bool:

@@ -8,7 +8,16 @@ path, message, suggestion) to stderr, never a Python traceback. SIGINT and
 SIGTERM stop a command cleanly (:mod:`cosim.engine.interrupt`; exit 130 / 143);
 a file that cannot be read or written where no command expected it is reported
 with its name (exit 3). FMU messages at fmi2Warning or worse are printed with
-the component's name (``fmu warning:`` / ``fmu error:``).
+the component's name (``fmu warning:`` / ``fmu error:``); only ``--log-level
+error`` hides the warnings.
+
+``--log-level`` (run, check, sweep; cosim-cli's levels, default ``warning``):
+``error`` shows only errors (FMU errors, ours) and hides our warnings and the
+build progress; ``warning`` adds FMU and our warnings; ``info`` adds the FMUs'
+fmi2OK messages (with their debug logging turned on,
+:mod:`cosim.engine.fmi.slave`) and our ``cosim info:`` lines; ``debug`` and
+``trace`` add ``cosim debug:`` lines. Build progress (``building FMU NAME
+(k/n)...``, :mod:`cosim.teleop.builtin`) is shown at every level but ``error``.
 """
 
 from __future__ import annotations
@@ -21,7 +30,7 @@ import warnings
 from typing import Sequence
 
 from cosim import __version__
-from cosim.cli.common import err
+from cosim.cli.common import LOG_LEVELS, err
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["main", "build_parser", "COMMANDS"]
@@ -62,8 +71,9 @@ def _main(argv) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:          # --help, --version, usage errors (2)
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BAD_INPUT
-    with warnings.catch_warnings(), _fmu_messages():
-        warnings.showwarning = _show_warning
+    level = LOG_LEVELS[getattr(args, "log_level", None) or "warning"]
+    with warnings.catch_warnings(), _messages(level):
+        warnings.showwarning = _show_warning if level <= logging.WARNING else _drop_warning
         try:
             return args.func(args)
         except BrokenPipeError:        # `cosim inspect X | head`: the reader left; not an error of ours
@@ -84,26 +94,50 @@ def _silence_stdout() -> None:
         pass
 
 
-class _FMUFormatter(logging.Formatter):
+class _Formatter(logging.Formatter):
+    """``fmu warning: ...`` for FMU messages, ``cosim info: ...`` for ours; build progress as is."""
+
     def format(self, record) -> str:
-        kind = "warning" if record.levelno < logging.ERROR else "error"
-        return f"fmu {kind}: {record.getMessage()}"
+        if record.name == "cosim.build":
+            return record.getMessage()
+        kind = ("error" if record.levelno >= logging.ERROR else "warning"
+                if record.levelno >= logging.WARNING else "info"
+                if record.levelno >= logging.INFO else "debug")
+        who = "fmu" if record.name == "cosim.fmu" else "cosim"
+        return f"{who} {kind}: {record.getMessage()}"
 
 
-class _fmu_messages:
-    """FMU log messages (:data:`cosim.engine.fmi.slave.FMU_LOGGER`) to stderr, for the block."""
+class _messages:
+    """For the block: the ``cosim`` loggers (FMU messages ``cosim.fmu``, build progress
+    ``cosim.build``, ours) to stderr, at ``level`` (module docstring)."""
+
+    def __init__(self, level: int):
+        self.level = level
 
     def __enter__(self):
-        self.logger = logging.getLogger("cosim.fmu")
         self.handler = logging.StreamHandler(sys.stderr)
-        self.handler.setFormatter(_FMUFormatter())
-        self.logger.addHandler(self.handler)
-        self.propagate, self.logger.propagate = self.logger.propagate, False
+        self.handler.setFormatter(_Formatter())
+        self.saved = []
+        for name, level in (("cosim", self.level),
+                            ("cosim.build", logging.INFO if self.level <= logging.WARNING
+                             else logging.ERROR)):
+            logger = logging.getLogger(name)
+            self.saved.append((logger, logger.level, logger.propagate))
+            logger.setLevel(level)
+        root = self.saved[0][0]
+        root.addHandler(self.handler)
+        root.propagate = False
         return self
 
     def __exit__(self, *exc):
-        self.logger.removeHandler(self.handler)
-        self.logger.propagate = self.propagate
+        self.saved[0][0].removeHandler(self.handler)
+        for logger, level, propagate in self.saved:
+            logger.setLevel(level)
+            logger.propagate = propagate
+
+
+def _drop_warning(*args, **kwargs) -> None:
+    """``--log-level error``: our warnings are not shown."""
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:

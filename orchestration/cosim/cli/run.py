@@ -1,12 +1,14 @@
-"""``cosim run [TOPOLOGY]``: run a system, write results.csv, energy.csv, summary.json and plots."""
+"""``cosim run [TOPOLOGY]``: run a system, write results.csv, energy.csv, summary.json (and,
+with ``--plots``, results.png and energy.png)."""
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.cli.common import (add_overrides, check_outputs, default_topology, err, fmt, load_system,
-                              progress_wanted, report_problems, table)
+from cosim.cli.common import (add_log_level, add_overrides, check_outputs, default_topology, err, fmt,
+                              load_system, progress_wanted, report_problems, table)
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["add_parser", "command", "Outcome", "simulate_system", "summary_text", "failure_text",
@@ -21,13 +23,14 @@ class Outcome:
     bad_input: str | None = None     # a ConfigurationError found by the engine
 
 
-def simulate_system(system, out_dir: Path, progress: bool) -> Outcome:
-    """Run ``system`` into ``out_dir`` with its plots (:func:`cosim.api.simulate`); a
-    ConfigurationError becomes ``bad_input``."""
+def simulate_system(system, out_dir: Path, progress: bool, plots: bool = False) -> Outcome:
+    """Run ``system`` into ``out_dir``, with its plots when ``plots`` (:func:`cosim.api.simulate`);
+    a ConfigurationError becomes ``bad_input``."""
     from cosim.api import simulate
     from cosim.engine.errors import ConfigurationError
     try:
-        return Outcome(simulate(system, out=out_dir, progress=progress, memory=False).run_result)
+        return Outcome(simulate(system, out=out_dir, progress=progress, memory=False,
+                                        plots=plots).run_result)
     except ConfigurationError as exc:
         return Outcome(bad_input=str(exc))
 
@@ -103,7 +106,7 @@ def command(args) -> int:
     bad = None if args.output else check_outputs((out_dir, "--output", True))
     if bad is not None:
         return bad
-    outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
+    outcome = simulate_system(system, out_dir, progress=progress_wanted(args), plots=args.plots)
     if outcome.bad_input is not None:
         err(f"error: {outcome.bad_input}")
         return EXIT_BAD_INPUT
@@ -129,5 +132,9 @@ def add_parser(sub) -> None:
                    help="topology.json, a shipped name, an .ssp or an OspSystemStructure.xml "
                         "(default: the shipped teleop_foam)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME)")
+    p.add_argument("--plots", action=argparse.BooleanOptionalAction, default=False,
+                   help="also draw results.png and energy.png (default: no plots; drawing them "
+                        "takes longer than a shipped run)")
     add_overrides(p)
+    add_log_level(p)
     p.set_defaults(func=command)

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.cli.common import add_max_steps, check_outputs, err, progress_wanted, report_problems
+from cosim.cli.common import add_log_level, add_max_steps, check_outputs, err, progress_wanted, report_problems
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["add_parser", "command", "DEFAULT_METRICS"]
@@ -42,6 +42,7 @@ def add_parser(subparsers):
                    help="progress bar (default: when stderr is a terminal)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME-sweep)")
     add_max_steps(p)
+    add_log_level(p)
     p.set_defaults(func=command)
     return p
 

@@ -45,8 +45,9 @@ Output folder
 A run that writes files holds the folder's lock (:mod:`cosim.engine.outlock`)
 from before its FMUs load until its files are complete; another live run's
 lock is a :class:`~cosim.engine.outlock.FolderBusyError`. The folder's
-``results.csv``, ``energy.csv`` and ``summary.json`` are this run's or
-absent: those of an earlier run are removed when the lock is taken, and
+``results.csv``, ``energy.csv`` and ``summary.json`` (and the plots
+``results.png``, ``energy.png``, :mod:`cosim.engine.view.plots`) are this
+run's or absent: those of an earlier run are removed when the lock is taken, and
 ``summary.json`` is written to a temporary file and renamed into place, so it
 is complete JSON or not there.
 
@@ -506,7 +507,7 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
 
 
 #: The files of a run in its output folder (removed when a new run takes the folder).
-RUN_FILES = ("results.csv", "energy.csv", "summary.json")
+RUN_FILES = ("results.csv", "energy.csv", "summary.json", "results.png", "energy.png")
 
 
 def _lock(out: Path) -> FolderLock:

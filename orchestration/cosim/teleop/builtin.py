@@ -20,7 +20,16 @@ the recorded Python). :func:`fmu_path` rebuilds when
 the FMU is missing or that hash differs from the current sources (stale).
 Builds happen in a private temporary folder inside ``build_dir`` and end with
 an atomic :func:`os.replace`, under an advisory per-FMU lock, so two
-processes building at once never see a half-written FMU.
+processes building at once never see a half-written FMU. A relative
+``build_dir`` or ``$COSIM_FMU_DIR`` is taken against the current directory at
+the call (and made absolute before anything runs in another folder).
+
+Progress: each build is announced on the logger :data:`BUILD_LOGGER`
+(``cosim.build``, level INFO) as ``building FMU NAME (k/n)...`` before and
+``built FMU NAME in S s`` after, where ``n`` counts the built-in FMUs not
+yet built (or stale) when the first build of the process began; a library
+user sees nothing unless that logger has a handler (the command line shows
+these lines on stderr).
 """
 
 from __future__ import annotations
@@ -29,18 +38,20 @@ import contextlib
 import hashlib
 import importlib.machinery
 import json
+import logging
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 from typing import Iterator
 
 from cosim.teleop import fmu_loader
 
-__all__ = ["BUILTIN_FMUS", "BuildError", "default_build_dir", "fmu_path", "build_all",
+__all__ = ["BUILTIN_FMUS", "BUILD_LOGGER", "BuildError", "default_build_dir", "fmu_path", "build_all",
            "is_builtin", "source_hash"]
 
 #: Names of the built-in FMUs (model identifiers = script file names). ``SignalSum``
@@ -50,6 +61,9 @@ BUILTIN_FMUS: tuple[str, ...] = ("FrictionCompensator", "TendonJoint", "TeleopCo
 
 #: pythonfmu build options: get/set and serialise FMU state; no external tool needed.
 BUILD_OPTIONS: tuple[str, ...] = ("--handle-state", "--serialize-state", "--no-external-tool")
+
+#: Where build progress goes (module docstring).
+BUILD_LOGGER = logging.getLogger("cosim.build")
 
 _SCRIPTS_PACKAGE = "teleop_fmus"
 _MODELS_PACKAGE = "teleop_models"
@@ -74,7 +88,7 @@ def default_build_dir() -> Path:
     """
     env = os.environ.get("COSIM_FMU_DIR")
     if env:
-        return Path(env).expanduser()
+        return Path(env).expanduser().absolute()
     if sys.platform == "win32" and os.environ.get("LOCALAPPDATA"):
         return Path(os.environ["LOCALAPPDATA"]) / "cosim" / "fmus"
     cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
@@ -237,7 +251,7 @@ def fmu_path(name: str, build_dir: str | os.PathLike | None = None, force: bool 
         pythonfmu failed (its output is in the message).
     """
     _check_name(name)
-    out = Path(build_dir) if build_dir is not None else default_build_dir()
+    out = Path(build_dir).expanduser().absolute() if build_dir is not None else default_build_dir()
     out.mkdir(parents=True, exist_ok=True)
     target = out / f"{name}.fmu"
     digest = source_hash(name)
@@ -246,7 +260,26 @@ def fmu_path(name: str, build_dir: str | os.PathLike | None = None, force: bool 
     with _lock(out / f".{name}.lock"):
         if not force and _built_hash(target) == digest:  # another process built it meanwhile
             return target
-        return _build(name, out, digest)
+        k, n = _build_number(out, force)
+        BUILD_LOGGER.info("building FMU %s (%d/%d)...", name, k, n)
+        t0 = time.perf_counter()
+        built = _build(name, out, digest)
+        BUILD_LOGGER.info("built FMU %s in %.1f s", name, time.perf_counter() - t0)
+        return built
+
+
+#: Build numbering per build folder: the FMUs to build when the first build began, and builds done.
+_BUILDS: dict[Path, list] = {}
+
+
+def _build_number(out: Path, force: bool) -> tuple[int, int]:
+    """``(k, n)``: this is the k-th build into ``out`` of the n built-ins that needed one."""
+    entry = _BUILDS.get(out)
+    if entry is None or entry[0] >= entry[1]:
+        stale = [n for n in BUILTIN_FMUS if force or _built_hash(out / f"{n}.fmu") != source_hash(n)]
+        entry = _BUILDS[out] = [0, max(len(stale), 1)]
+    entry[0] += 1
+    return entry[0], entry[1]
 
 
 def build_all(build_dir: str | os.PathLike | None = None, force: bool = False) -> dict[str, Path]:

@@ -26,7 +26,10 @@ quantity is in SI units; every FMU passes `fmpy.validation.validate_fmu` with ze
 convention: positive displacement points from the operator toward the environment; every force `f_*`
 is the force that component applies at that port, positive in +x; power into a component at a port is
 effort x flow, and each `E*` output integrates it (J). Equation numbers refer to Mahvash & Okamura,
-IEEE T-RO 2007. `cosim inspect NAME` prints the same table for one FMU.
+IEEE T-RO 2007. A String parameter with a fixed set of values lists them at the end of its
+description, `(one of: ...)`; the FMU also declares them in its `VendorAnnotations` (docs/fmus.md),
+and `cosim run` refuses any other value before the FMUs start. `cosim inspect NAME` prints the same
+table for one FMU.
 """
 
 

@@ -28,14 +28,18 @@ stand in for an FMU, e.g. the pure-Python mock slaves of the tests.
 FMU log messages
 ----------------
 Every message an FMU logs goes into its slave's :attr:`FMUSlave.log` (the
-last 50); a message at ``fmi2Warning`` or worse is also logged at once on the
-Python logger :data:`FMU_LOGGER` (``cosim.fmu``: WARNING for fmi2Warning,
-ERROR above) as ``component 'NAME' [fmi2Error]: text``, and an
+last 50) and at once onto the Python logger :data:`FMU_LOGGER` (``cosim.fmu``)
+as ``component 'NAME' [fmi2Error]: text``, at the level :data:`FMU_LEVELS`
+gives its status (ERROR for fmi2Discard, fmi2Error, fmi2Fatal; WARNING for
+fmi2Warning; INFO for fmi2OK and fmi2Pending). An
 :class:`~cosim.engine.errors.FMUError` quotes the last warnings and errors
 (an FMU's reason for refusing, e.g. a parameter out of range). FMI 2.0 lets
 an FMU stay silent unless ``loggingOn`` is true at ``fmi2Instantiate``
 (PythonFMU's FMUs do), so the engine instantiates with ``loggingOn`` by
-default (:class:`cosim.engine.execution.RunOptions`).
+default (:class:`cosim.engine.execution.RunOptions`). When :data:`FMU_LOGGER`
+shows INFO at instantiation (the command line's ``--log-level info`` and
+below), :meth:`FMUSlave.instantiate` also calls
+``fmi2SetDebugLogging(fmi2True, 0, NULL)``: every log category on.
 """
 
 from __future__ import annotations
@@ -56,10 +60,14 @@ from cosim.engine.fmi import pythonfmu_runtime
 from cosim.engine.errors import ConfigurationError, FMUError, status_name
 
 __all__ = ["VariableInfo", "SlaveLike", "FMI2Calls", "FMUSlave", "read_variables",
-           "open_slave", "coerce_start_value", "FMU_LOGGER"]
+           "open_slave", "coerce_start_value", "FMU_LOGGER", "FMU_LEVELS"]
 
 #: The logger that FMU messages at fmi2Warning or worse go to (module docstring).
 FMU_LOGGER = logging.getLogger("cosim.fmu")
+
+#: The :mod:`logging` level of an FMU message by its fmi2Status (0 OK ... 5 Pending).
+FMU_LEVELS = (logging.INFO, logging.WARNING, logging.ERROR, logging.ERROR, logging.ERROR,
+              logging.INFO)
 
 _OK_MAX = 1          # fmi2Warning: anything above is a failure
 _SETTABLE = {"parameter", "input"}
@@ -129,12 +137,13 @@ def _log_message(env, instance_name, status, category, message):  # pragma: no c
     name, log = entry
     status = int(status)
     log.append((status, text))
-    if status >= 1:
-        try:
-            FMU_LOGGER.log(logging.WARNING if status == 1 else logging.ERROR,
-                           "component %r [%s]: %s", name, status_name(status), " ".join(text.split()))
-        except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
-            pass
+    try:
+        level = FMU_LEVELS[status] if 0 <= status < len(FMU_LEVELS) else logging.ERROR
+        if FMU_LOGGER.isEnabledFor(level):
+            FMU_LOGGER.log(level, "component %r [%s]: %s", name, status_name(status),
+                           " ".join(text.split()))
+    except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
+        pass
 
 
 def quoted_log(log: deque) -> str:
@@ -350,7 +359,8 @@ class FMUSlave:
 
     # ------------------------------------------------------------ life cycle
     def instantiate(self, logging_on: bool = False) -> None:
-        """``fmi2Instantiate`` (co-simulation, not visible)."""
+        """``fmi2Instantiate`` (co-simulation, not visible), with ``loggingOn``; then
+        ``fmi2SetDebugLogging`` on when :data:`FMU_LOGGER` shows INFO (module docstring)."""
         from fmpy.fmi2 import fmi2CoSimulation
         self._callbacks = _make_callbacks(self._log_key)
         uri = (self.unzip_dir / "resources").as_uri()
@@ -362,6 +372,8 @@ class FMUSlave:
         self.api.c = self._c = c
         self.fmu.component = c
         self._state = "instantiated"
+        if logging_on and FMU_LOGGER.isEnabledFor(logging.INFO):
+            self.api.call("fmi2SetDebugLogging", 1, 0, None)   # every category
 
     def setup_experiment(self, start: float, stop: float | None = None,
                          tolerance: float | None = None) -> None:

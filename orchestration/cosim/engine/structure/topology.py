@@ -54,6 +54,7 @@ from cosim.engine import archive
 from cosim.engine.algorithm.algorithms import ALGORITHMS
 from cosim.engine.algorithm.coupling import COUPLINGS
 from cosim.engine.catalog import catalog
+from cosim.engine.fmi import choices
 from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
@@ -228,6 +229,7 @@ def _jsonpath(parts: Iterable[Any]) -> str:
 class _FmuInfo:
     path: Path
     variables: dict  # name -> fmpy ScalarVariable
+    allowed: dict = field(default_factory=dict)  # String variable -> its allowed values
 
 
 @dataclass
@@ -485,7 +487,11 @@ def _load_fmu(ctx: _Context, name: str, fmu_path: Path, path: str,
         ctx.add(path, f"component {name!r}: {fmu_path.name} does not support co-simulation "
                 "(model exchange only)")
         return None
-    return _FmuInfo(fmu_path, {v.name: v for v in md.modelVariables})
+    try:
+        allowed = choices.allowed_values(fmu_path)
+    except Exception:   # noqa: BLE001 - fmpy read it; an odd annotation only loses the check
+        allowed = {}
+    return _FmuInfo(fmu_path, {v.name: v for v in md.modelVariables}, allowed)
 
 
 def _components(ctx: _Context) -> None:
@@ -604,6 +610,12 @@ def _parameter(ctx: _Context, comp: str, name: str, value: Any, path: str,
     converted, error = _convert(var, value, from_text)
     if error:
         ctx.add(path, f"parameter {comp}.{name} {error}", None, cmd)
+        return False, None
+    allowed = info.allowed.get(name)
+    if allowed and converted not in allowed:
+        ctx.add(path, f"parameter {comp}.{name} = {converted!r} is not one of the values "
+                f"{info.path.name} allows: {', '.join(allowed)}",
+                did_you_mean(converted, allowed), cmd)
         return False, None
     return True, converted
 
