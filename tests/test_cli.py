@@ -144,7 +144,7 @@ def test_all_problems_printed_one_per_line(tmp_path, capsys, md_fmus):
 
 
 # --------------------------------------------------------------------------- run
-def test_run_writes_results_energy_summary_and_plots(tmp_path, capsys, builtin_dir):
+def test_run_writes_results_energy_summary(tmp_path, capsys, builtin_dir):
     out_dir = tmp_path / "f5"
     code, out, err = run_cli(capsys, "run", "figure5", "-o", out_dir, "--stop", "0.5")
     assert code == 0, err
@@ -158,8 +158,7 @@ def test_run_writes_results_energy_summary_and_plots(tmp_path, capsys, builtin_d
     assert summary["sim_time"] == pytest.approx(0.5, abs=1e-12)
     assert summary["passivity"]["figure5"]["passed"] is True
     assert set(summary["bonds"]) == {"slave", "compensator", "environment"}
-    for png in ("results.png", "energy.png"):
-        assert (out_dir / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out_dir.glob("*.png"))           # plots only with --plots (test_cli_messages.py)
     # the summary table
     assert "figure5: ok, 0.5 s simulated" in out and "RTF" in out
     assert "passivity" in out and "environment" in out and "Traceback" not in err

@@ -486,13 +486,39 @@ class _Job:
     keep_runs: bool
     version: str
     max_steps: int | None = None
+    log_level: int | None = None     # the client's ``cosim`` logger level, for the worker's messages
 
 
 def _pack(spec: SweepSpec, doc: dict, file: Path, system: System) -> tuple[_Job, dict[str, Path]]:
     """The job of ``spec`` and its FMU files on this machine (sha256 -> path)."""
+    import logging
     packed, files = pack_topology(doc, file, system)
     return _Job(packed, spec.stop, spec.step, spec.algorithm, tuple(spec.sets), spec.metrics,
-                spec.record, spec.keep_runs, cosim_version(), spec.max_steps), files
+                spec.record, spec.keep_runs, cosim_version(), spec.max_steps,
+                logging.getLogger("cosim").getEffectiveLevel()), files
+
+
+def _worker_messages(level: int | None) -> None:
+    """In a worker process without handlers of its own: the ``cosim`` loggers (FMU messages
+    among them, :data:`cosim.engine.fmi.slave.FMU_LOGGER`) on stderr at the client's level,
+    as ``fmu error: component 'NAME' [fmi2Error]: ...`` (the client's own process keeps its
+    handlers)."""
+    import logging
+    import sys
+    logger = logging.getLogger("cosim")
+    if level is None or logger.handlers:
+        return
+
+    class _Format(logging.Formatter):
+        def format(self, record) -> str:
+            who = "fmu" if record.name == "cosim.fmu" else "cosim"
+            return f"{who} {record.levelname.lower()}: {record.getMessage()}"
+
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Format())
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    logger.propagate = False
 
 
 def run_point(spec: SweepSpec, point: dict) -> dict:
@@ -537,6 +563,7 @@ def _run_job(job: _Job, point: dict, files: dict[str, Path] | None = None,
         come back as bytes (``{relative path: bytes}``) when ``job.keep_runs``.
     """
     t0 = time.perf_counter()
+    _worker_messages(job.log_level)
     row = {"id": point_id(point), **point}
     private = run_dir is None
     if private:

@@ -19,8 +19,9 @@ the pythonfmu version, the build options and the loader's
 the recorded Python). :func:`fmu_path` rebuilds when
 the FMU is missing or that hash differs from the current sources (stale).
 Builds happen in a private temporary folder inside ``build_dir`` and end with
-an atomic :func:`os.replace`, under an advisory per-FMU lock, so two
-processes building at once never see a half-written FMU. A relative
+an atomic :func:`os.replace`, under an advisory lock on the build folder
+(``flock`` of the folder itself, so no lock file is left), so two processes
+building at once never see a half-written FMU. A relative
 ``build_dir`` or ``$COSIM_FMU_DIR`` is taken against the current directory at
 the call (and made absolute before anything runs in another folder).
 
@@ -170,19 +171,20 @@ def _built_hash(fmu: Path) -> str | None:
 
 
 @contextlib.contextmanager
-def _lock(path: Path) -> Iterator[None]:
-    """Advisory exclusive lock on ``path`` (a no-op where fcntl is missing)."""
+def _lock(folder: Path) -> Iterator[None]:
+    """Advisory exclusive lock on the build folder itself (no lock file is left behind;
+    a no-op where fcntl is missing)."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - Windows: the atomic rename alone keeps builds safe
         yield
         return
-    with open(path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)             # drops the lock
 
 
 def _stage(name: str, stage: Path, digest: str, loader: bool) -> list[Path]:
@@ -257,7 +259,7 @@ def fmu_path(name: str, build_dir: str | os.PathLike | None = None, force: bool 
     digest = source_hash(name)
     if not force and _built_hash(target) == digest:
         return target
-    with _lock(out / f".{name}.lock"):
+    with _lock(out):
         if not force and _built_hash(target) == digest:  # another process built it meanwhile
             return target
         k, n = _build_number(out, force)
