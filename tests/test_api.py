@@ -46,11 +46,12 @@ def parsed(path: Path) -> tuple[list[str], np.ndarray]:
 
 @pytest.fixture(scope="module")
 def cli_foam(tmp_path_factory, builtin_fmus) -> Path:
-    """``cosim run teleop_foam --stop 1.0 -o DIR``: the reference files."""
+    """``cosim run teleop_foam --stop 1.0 -o DIR --plots``: the reference files (those of ``cosim.run(out=...)``)."""
     folder = tmp_path_factory.mktemp("cli_foam")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("COSIM_FMU_DIR", str(next(iter(builtin_fmus.values())).parent))
-        assert main(["run", "teleop_foam", "--stop", "1.0", "-o", str(folder), "--no-progress"]) == 0
+        assert main(["run", "teleop_foam", "--stop", "1.0", "-o", str(folder), "--no-progress",
+                     "--plots"]) == 0
     return folder
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 import zipfile
 from pathlib import Path
@@ -117,6 +118,14 @@ def test_log_level_info_turns_fmu_logging_on(tmp_path, capsys, builtin_dir):
     names = {line.split("'")[1] for line in info}
     assert names and names <= set(load("figure5")["components"])
     assert all("[fmi2OK]" in line for line in info)
+    assert any(re.fullmatch(r"cosim info: figure5: 5 components set up in [\d.]+ s, 20 steps in "
+                            r"[\d.]+ s, ok", line) for line in err.splitlines()), err
+    assert not any(line.startswith("cosim debug:") for line in err.splitlines())
+    code, _, err = run_cli(capsys, "run", "figure5", "-o", tmp_path, "--stop", "0.002",
+                           "--log-level", "debug")
+    assert code == 0, err
+    debug = [line for line in err.splitlines() if line.startswith("cosim debug: component ")]
+    assert len(debug) == 5 and any("'foam': Environment.fmu instantiated" in line for line in debug)
 
 
 def test_log_level_is_one_of_cosim_clis_levels(capsys):

@@ -15,8 +15,10 @@ error`` hides the warnings.
 ``error`` shows only errors (FMU errors, ours) and hides our warnings and the
 build progress; ``warning`` adds FMU and our warnings; ``info`` adds the FMUs'
 fmi2OK messages (with their debug logging turned on,
-:mod:`cosim.engine.fmi.slave`) and our ``cosim info:`` lines; ``debug`` and
-``trace`` add ``cosim debug:`` lines. Build progress (``building FMU NAME
+:mod:`cosim.engine.fmi.slave`) and our ``cosim info:`` lines (a run's set-up
+and stepping times, :data:`cosim.engine.execution.LOG`); ``debug`` adds
+``cosim debug:`` lines (each FMU instantiated); ``trace`` shows what
+``debug`` shows (cosim has no finer messages). Build progress (``building FMU NAME
 (k/n)...``, :mod:`cosim.teleop.builtin`) is shown at every level but ``error``.
 """
 

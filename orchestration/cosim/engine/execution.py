@@ -65,6 +65,7 @@ booked nor recorded. Each passivity entry of ``summary.json`` carries its
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import shutil
@@ -86,6 +87,9 @@ from cosim.engine.outlock import FolderLock
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
+
+#: The engine's own messages: INFO one line per run (set-up and stepping times), DEBUG one per FMU.
+LOG = logging.getLogger("cosim.engine")
 
 __all__ = ["RunOptions", "RunResult", "simulate", "recorded_variables",
            "evaluate_e0"]
@@ -350,6 +354,9 @@ class _Run:
             slave.instantiate(self.options.logging_on)
             slave.setup_experiment(ex.start, ex.stop)
             slave.set_start_values(sy.components[name].parameters)
+            LOG.debug("component %r: %s instantiated, %d start values set", name,
+                      getattr(getattr(slave, "path", None), "name", type(slave).__name__),
+                      len(sy.components[name].parameters))
         return alg
 
     def initialize(self, alg: MasterAlgorithm) -> None:
@@ -620,6 +627,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
         algorithm=alg.name if alg else "", signal=signum, recording=run.memory)
+    LOG.info("%s: %d components set up in %.3f s, %d steps in %.3f s, %s", system.name,
+             len(run.slaves), setup_time, run.n_done, loop_time, status)
     if options.write_summary and run.out is not None:
         path = run.out / "summary.json"
         try:
