@@ -45,8 +45,9 @@ Output folder
 A run that writes files holds the folder's lock (:mod:`cosim.engine.outlock`)
 from before its FMUs load until its files are complete; another live run's
 lock is a :class:`~cosim.engine.outlock.FolderBusyError`. The folder's
-``results.csv``, ``energy.csv`` and ``summary.json`` are this run's or
-absent: those of an earlier run are removed when the lock is taken, and
+``results.csv``, ``energy.csv`` and ``summary.json`` (and the plots
+``results.png``, ``energy.png``, :mod:`cosim.engine.view.plots`) are this
+run's or absent: those of an earlier run are removed when the lock is taken, and
 ``summary.json`` is written to a temporary file and renamed into place, so it
 is complete JSON or not there.
 
@@ -64,6 +65,7 @@ booked nor recorded. Each passivity entry of ``summary.json`` carries its
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import shutil
@@ -85,6 +87,9 @@ from cosim.engine.outlock import FolderLock
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
+
+#: The engine's own messages: INFO one line per run (set-up and stepping times), DEBUG one per FMU.
+LOG = logging.getLogger("cosim.engine")
 
 __all__ = ["RunOptions", "RunResult", "simulate", "recorded_variables",
            "evaluate_e0"]
@@ -349,6 +354,9 @@ class _Run:
             slave.instantiate(self.options.logging_on)
             slave.setup_experiment(ex.start, ex.stop)
             slave.set_start_values(sy.components[name].parameters)
+            LOG.debug("component %r: %s instantiated, %d start values set", name,
+                      getattr(getattr(slave, "path", None), "name", type(slave).__name__),
+                      len(sy.components[name].parameters))
         return alg
 
     def initialize(self, alg: MasterAlgorithm) -> None:
@@ -506,7 +514,7 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
 
 
 #: The files of a run in its output folder (removed when a new run takes the folder).
-RUN_FILES = ("results.csv", "energy.csv", "summary.json")
+RUN_FILES = ("results.csv", "energy.csv", "summary.json", "results.png", "energy.png")
 
 
 def _lock(out: Path) -> FolderLock:
@@ -619,6 +627,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
         algorithm=alg.name if alg else "", signal=signum, recording=run.memory)
+    LOG.info("%s: %d components set up in %.3f s, %d steps in %.3f s, %s", system.name,
+             len(run.slaves), setup_time, run.n_done, loop_time, status)
     if options.write_summary and run.out is not None:
         path = run.out / "summary.json"
         try:
