@@ -17,7 +17,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "run": "cosim.api", "check": "cosim.api", "load": "cosim.api", "sweep": "cosim.api",
     "load_system": "cosim.api", "simulate": "cosim.api", "Result": "cosim.api",
-    "Check": "cosim.api", "verdict_of": "cosim.api",
+    "Check": "cosim.api", "verdict_of": "cosim.api", "Overrides": "cosim.api",
     "TopologyError": "cosim.engine.structure.topology", "Problem": "cosim.engine.structure.topology",
     "CosimError": "cosim.engine.errors", "ConfigurationError": "cosim.engine.errors",
     "FMUError": "cosim.engine.errors",

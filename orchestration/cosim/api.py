@@ -35,11 +35,12 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System
 from cosim.exit_codes import EXIT_ACTIVE, EXIT_FAILED, EXIT_OK
 
 __all__ = ["run", "check", "load", "sweep", "load_system", "simulate", "Result", "Check",
-           "verdict_of", "VERDICTS"]
+           "verdict_of", "VERDICTS", "Overrides", "overrides_of"]
 
 #: Verdicts of a passivity entry (``Result.verdicts``); ``Check.verdicts`` adds ``"failed"``.
 VERDICTS = ("passive", "active", "inconclusive")
@@ -146,20 +147,49 @@ def load(topology: str | os.PathLike | Mapping, *, base_dir: str | os.PathLike |
     return doc
 
 
-def load_system(topology, *, stop: float | None = None, step: float | None = None,
-                algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
-                energy: str | os.PathLike | None = None,
-                base_dir: str | os.PathLike | None = None,
-                max_steps: int | None = None, coupling: str | None = None) -> System:
+def overrides_of(overrides: Overrides | None = None, **given) -> Overrides:
+    """An :class:`~cosim.engine.structure.overrides.Overrides` from the API's keywords:
+    ``set`` (a mapping ``{"comp.var": value}`` or ``--set`` texts) becomes ``sets``,
+    the others are its fields (``begin``, ``stop``, ``duration``, ``step``,
+    ``interval``, ``algorithm``, ``coupling``, ``energy``, ``max_steps``) and
+    replace those of ``overrides``; None values keep them.
+
+    Raises
+    ------
+    TypeError
+        A keyword that is no override (with the list of those there are).
+    """
+    if "set" in given:
+        given["sets"] = _overrides(given.pop("set"))
+    given = {k: (_python(v) if k != "sets" else v) for k, v in given.items()
+             if v is not None and not (k == "sets" and v == ())}
+    return Overrides.of(overrides, **given)
+
+
+def load_system(topology, overrides: Overrides | None = None, *,
+                base_dir: str | os.PathLike | None = None, **given) -> System:
     """Validate a topology with its overrides: the :class:`~cosim.engine.structure.system.System` to run.
 
     Parameters
     ----------
     topology : str, path-like or dict
         See the module docstring.
-    stop, step : float, optional
-        Override ``experiment.stop`` / ``experiment.step`` (s); component steps
-        keep their ratio to the step.
+    overrides : Overrides, optional
+        Everything the run changes of the file, as one value
+        (:class:`~cosim.engine.structure.overrides.Overrides`); the keywords
+        below build one (and replace its fields).
+    begin, stop : float, optional
+        Override ``experiment.start`` t0 / ``experiment.stop`` (s), as ``-b`` / ``--stop``.
+    duration : float, optional
+        Simulated time (s): stop = t0 + duration, as ``-d``; with ``stop`` both
+        must agree.
+    step : float, optional
+        Override ``experiment.step`` (s); component steps keep their ratio to
+        it, and the file's output interval is kept when a multiple of the new
+        base step, else rescaled the same way (as ``--step``).
+    interval : float, optional
+        Output interval of the recorded rows (s), an integer multiple of the
+        base step (as ``--interval``).
     algorithm : str, optional
         ``"gauss-seidel"`` or ``"jacobi"``.
     set : mapping or sequence of str, optional
@@ -183,35 +213,40 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
     TopologyError
         Every problem found, each with its file, JSON path, message and a
         did-you-mean where one fits.
+    TypeError
+        A keyword that is no override.
     """
     from cosim.engine.formats.import_osp import is_osp, load_osp
     from cosim.engine.formats.import_ssp import is_ssp, load_ssp
     from cosim.engine.structure.topology import Problem, TopologyError, load_document, load_topology
-    kw = dict(stop=stop, step=step, algorithm=algorithm, sets=_overrides(set), max_steps=max_steps,
-              coupling=coupling)
+    ov = overrides_of(overrides, **given)
     if isinstance(topology, Mapping):
-        if energy is None:
-            return load_document(_document(topology), None, base_dir=base_dir, **kw)
+        if ov.energy is None:
+            return load_document(_document(topology), None, base_dir=base_dir, overrides=ov)
     elif is_ssp(topology):
-        return load_ssp(topology, energy=energy, **kw)
+        return load_ssp(topology, ov)
     elif is_osp(topology):
-        return load_osp(topology, energy=energy, **kw)
-    if energy is not None:
+        return load_osp(topology, ov)
+    if ov.energy is not None:
         raise TopologyError([Problem("--energy", "--energy is for .ssp and "
                                      "OspSystemStructure.xml inputs; a topology.json holds its "
                                      "own bonds, passivity and outputs", None,
                                      "put the sections into the topology file")])
-    return load_topology(topology, **kw)
+    return load_topology(topology, ov)
 
 
-def _system(topology, overrides: dict) -> System:
+def _system(topology, overrides: Overrides | None, base_dir, given: dict) -> System:
     """``topology`` itself when it is a System (no overrides allowed), else :func:`load_system`."""
     if isinstance(topology, System):
-        given = [k for k, v in overrides.items() if v is not None]
-        if given:
-            raise TypeError(f"a System is run as loaded; give {', '.join(given)} to load_system")
+        named = [k for k, v in given.items() if v is not None and v != ()]
+        if overrides is not None:
+            named += overrides.given()
+        if base_dir is not None:
+            named.append("base_dir")
+        if named:
+            raise TypeError(f"a System is run as loaded; give {', '.join(named)} to load_system")
         return topology
-    return load_system(topology, **overrides)
+    return load_system(topology, overrides, base_dir=base_dir, **given)
 
 
 # --------------------------------------------------------------------------- results
@@ -366,7 +401,8 @@ def _plots(system: System, out: Path) -> list[Path]:
 
 
 def simulate(system: System, *, out: str | os.PathLike | None = None, progress: bool = False,
-             memory: bool = True, record: bool = True, plots: bool = True) -> Result:
+             memory: bool = True, record: bool = True, plots: bool = True,
+             real_time: bool = False) -> Result:
     """Run a loaded :class:`~cosim.engine.structure.system.System` (:func:`load_system`).
 
     Parameters
@@ -386,6 +422,9 @@ def simulate(system: System, *, out: str | os.PathLike | None = None, progress: 
     plots : bool
         With ``out``: draw the plots ``cosim run`` draws (not after a stop signal,
         nor when a file could not be written).
+    real_time : bool
+        Pace the stepping to the wall clock and report its lateness in
+        ``summary["real_time"]`` (``--real-time``, docs/api.md).
 
     Raises
     ------
@@ -398,7 +437,7 @@ def simulate(system: System, *, out: str | os.PathLike | None = None, progress: 
     from cosim.engine.execution import RunOptions, RunResult, simulate as engine_simulate
     folder = Path(out) if out is not None else None
     options = RunOptions(out_dir=folder, progress=progress, record=record,
-                         memory=record and (memory or folder is None))
+                         memory=record and (memory or folder is None), real_time=real_time)
     try:
         result = engine_simulate(system, options)
     except ConfigurationError:
@@ -418,11 +457,9 @@ def _plottable(result) -> bool:
                                      and not isinstance(result.error, RecordingError))
 
 
-def run(topology, *, stop: float | None = None, step: float | None = None,
-        algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
-        out: str | os.PathLike | None = None, progress: bool = False,
-        energy: str | os.PathLike | None = None,
-        base_dir: str | os.PathLike | None = None, max_steps: int | None = None) -> Result:
+def run(topology, overrides: Overrides | None = None, *, out: str | os.PathLike | None = None,
+        progress: bool = False, base_dir: str | os.PathLike | None = None,
+        real_time: bool = False, **given) -> Result:
     """Run a topology; the rows in memory, files only with ``out``.
 
     Parameters
@@ -432,12 +469,20 @@ def run(topology, *, stop: float | None = None, step: float | None = None,
         schema (relative FMU paths against ``base_dir``, default the current
         directory), an SSP or OSP input; or a System from :func:`load_system`
         (then no overrides).
-    stop, step, algorithm, set, energy, base_dir, max_steps
-        As :func:`load_system`: ``set={"compensator.delta_c1": 2e-4}``.
+    overrides : Overrides, optional
+        As :func:`load_system`.
+    begin, stop, duration, step, interval, algorithm, coupling, set, energy, max_steps
+        Keywords of :func:`load_system`: ``set={"compensator.delta_c1": 2e-4}``.
+    base_dir : path-like, optional
+        As :func:`load_system`.
     out : path-like, optional
         Write the files of ``cosim run -o OUT`` there; default: no file.
     progress : bool
         A tqdm progress bar on stderr (default: nothing printed).
+    real_time : bool
+        Pace the run to the wall clock (``--real-time``): each macro step waits
+        until t_wall0 + (t - t0); ``summary["real_time"]`` reports the lateness
+        achieved (:class:`cosim.engine.pacing.Pacer`).
 
     Returns
     -------
@@ -450,9 +495,8 @@ def run(topology, *, stop: float | None = None, step: float | None = None,
     ConfigurationError
         The engine refused the system (nothing simulated).
     """
-    system = _system(topology, dict(stop=stop, step=step, algorithm=algorithm, set=set,
-                                    energy=energy, base_dir=base_dir, max_steps=max_steps))
-    return simulate(system, out=out, progress=progress)
+    system = _system(topology, overrides, base_dir, given)
+    return simulate(system, out=out, progress=progress, real_time=real_time)
 
 
 # --------------------------------------------------------------------------- check
@@ -514,14 +558,12 @@ class Check:
         return self.status == "ok" and all(v == "passive" for v in self.verdicts.values())
 
 
-def check(topology, *, stop: float | None = None, step: float | None = None,
-          algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
+def check(topology, overrides: Overrides | None = None, *,
           out: str | os.PathLike | None = None, progress: bool = False,
-          energy: str | os.PathLike | None = None,
-          base_dir: str | os.PathLike | None = None, max_steps: int | None = None) -> Check:
+          base_dir: str | os.PathLike | None = None, **given) -> Check:
     """Run a topology and judge every passivity entry (``cosim check``, one topology).
 
-    Parameters are those of :func:`run`; without ``out`` nothing is recorded
+    Parameters are those of :func:`run` (without ``real_time``); without ``out`` nothing is recorded
     (only the energy books run), with it the run's ``results.csv``,
     ``energy.csv`` and ``summary.json`` are kept there (no plots).
 
@@ -530,8 +572,7 @@ def check(topology, *, stop: float | None = None, step: float | None = None,
     TopologyError, ConfigurationError
         As :func:`run`.
     """
-    system = _system(topology, dict(stop=stop, step=step, algorithm=algorithm, set=set,
-                                    energy=energy, base_dir=base_dir, max_steps=max_steps))
+    system = _system(topology, overrides, base_dir, given)
     result = simulate(system, out=out, progress=progress, memory=False, record=out is not None,
                       plots=False)
     engine = result.run_result

@@ -10,7 +10,8 @@ from typing import Sequence
 
 from cosim.exit_codes import EXIT_BAD_INPUT
 
-__all__ = ["err", "report_problems", "fmt", "table", "load_system", "add_overrides", "progress_wanted",
+__all__ = ["err", "report_problems", "fmt", "table", "load_system", "overrides", "add_overrides",
+           "progress_wanted",
            "default_topology", "output_problem", "check_outputs", "add_max_steps", "input_problem"]
 
 
@@ -120,30 +121,54 @@ def check_outputs(*checks) -> int | None:
     return report_problems(TopologyError(problems)) if problems else None
 
 
+#: ``argparse`` destination -> :class:`~cosim.engine.structure.overrides.Overrides` field.
+_OVERRIDE_ARGS = {"begin": "begin", "stop": "stop", "duration": "duration", "step": "step",
+                  "interval": "interval", "algorithm": "algorithm", "coupling": "coupling",
+                  "set": "sets", "energy": "energy", "max_steps": "max_steps"}
+
+
+def overrides(args):
+    """The :class:`~cosim.engine.structure.overrides.Overrides` of a command's options
+    (those it does not have stay None)."""
+    from cosim.engine.structure.overrides import Overrides
+    given = {field: getattr(args, dest, None) for dest, field in _OVERRIDE_ARGS.items()}
+    given["sets"] = tuple(given["sets"] or ())
+    return Overrides(**given)
+
+
 def load_system(args, topology: str):
     """The System of a topology.json / shipped name, an SSP (``.ssp``, ``.ssd`` or
     unzipped folder) or an ``OspSystemStructure.xml`` (file or folder), with the
-    command-line overrides; ``--energy`` is the SSP/OSP energy side file
-    (:func:`cosim.api.load_system`)."""
+    command-line overrides (:func:`overrides`); ``--energy`` is the SSP/OSP energy
+    side file (:func:`cosim.api.load_system`)."""
     from cosim.api import load_system as load
     from cosim.engine.structure.topology import TopologyError
-    energy = getattr(args, "energy", None)
+    ov = overrides(args)
     bad = [p for p in (input_problem(str(topology), "TOPOLOGY"),
-                       input_problem(energy, "--energy") if energy is not None else None) if p]
+                       input_problem(str(ov.energy), "--energy") if ov.energy is not None else None)
+           if p]
     if bad:
         raise TopologyError(bad)
-    return load(topology, stop=getattr(args, "stop", None), step=getattr(args, "step", None),
-                algorithm=getattr(args, "algorithm", None), set=getattr(args, "set", None) or (),
-                energy=energy, max_steps=getattr(args, "max_steps", None),
-                coupling=getattr(args, "coupling", None))
+    return load(topology, ov)
 
 
 def add_overrides(p: argparse.ArgumentParser) -> None:
-    """The options ``run`` and ``check`` share: stop, step, algorithm, coupling, set, energy, progress."""
+    """The options ``run`` and ``check`` share: begin, stop, duration, step, interval,
+    algorithm, coupling, set, energy, progress, max-steps (cosim-cli's ``-b``, ``-d``)."""
+    p.add_argument("-b", "--begin", type=float, metavar="T",
+                   help="start time t0 (s), overrides experiment.start; time is t0 + n*step")
     p.add_argument("--stop", type=float, metavar="T", help="stop time (s), overrides experiment.stop")
+    p.add_argument("-d", "--duration", type=float, metavar="T",
+                   help="simulated time (s): stop = begin + duration; with --stop both must "
+                        "name the same stop time")
     p.add_argument("--step", type=float, metavar="H",
-                   help="communication step (s), overrides experiment.step; component steps keep "
-                        "their ratio to it")
+                   help="base communication step (s), overrides experiment.step; component "
+                        "steps keep their ratio to it, and the file's output interval is kept "
+                        "when it is a multiple of the new base step, else it keeps its ratio "
+                        "to the step too")
+    p.add_argument("--interval", type=float, metavar="H",
+                   help="output interval of results.csv (s), overrides outputs.interval; an "
+                        "integer multiple of the base step")
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
     p.add_argument("--coupling", metavar="C",
                    help="coupling at the declared bonds: plain, passive or nepce "

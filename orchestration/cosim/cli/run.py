@@ -21,13 +21,14 @@ class Outcome:
     bad_input: str | None = None     # a ConfigurationError found by the engine
 
 
-def simulate_system(system, out_dir: Path, progress: bool) -> Outcome:
+def simulate_system(system, out_dir: Path, progress: bool, real_time: bool = False) -> Outcome:
     """Run ``system`` into ``out_dir`` with its plots (:func:`cosim.api.simulate`); a
     ConfigurationError becomes ``bad_input``."""
     from cosim.api import simulate
     from cosim.engine.errors import ConfigurationError
     try:
-        return Outcome(simulate(system, out=out_dir, progress=progress, memory=False).run_result)
+        return Outcome(simulate(system, out=out_dir, progress=progress, memory=False,
+                                real_time=real_time).run_result)
     except ConfigurationError as exc:
         return Outcome(bad_input=str(exc))
 
@@ -39,6 +40,11 @@ def summary_text(system, result) -> str:
             f"{fmt(result.wall_time, '.3g')} s wall (RTF {fmt(result.rtf, '.3g')}), "
             f"{ex.algorithm}, base step {fmt(ex.step)} s")
     parts = [head]
+    if result.real_time is not None:
+        rt = result.real_time
+        parts[0] += (f"\nreal time: {rt['late_steps']} of {rt['steps']} steps late; |lateness| "
+                     f"median {fmt(rt['lateness_median'], '.3g')} s, p99 "
+                     f"{fmt(rt['lateness_p99'], '.3g')} s, max {fmt(rt['lateness_max'], '.3g')} s")
     if result.passivity:
         rows = [[name, p.get("verdict", "-"), fmt(p.get("min_margin"), ".4e"),
                  fmt(p.get("residual_bound"), ".4e", none="unbounded"),
@@ -103,7 +109,8 @@ def command(args) -> int:
     bad = None if args.output else check_outputs((out_dir, "--output", True))
     if bad is not None:
         return bad
-    outcome = simulate_system(system, out_dir, progress=progress_wanted(args))
+    outcome = simulate_system(system, out_dir, progress=progress_wanted(args),
+                              real_time=args.real_time)
     if outcome.bad_input is not None:
         err(f"error: {outcome.bad_input}")
         return EXIT_BAD_INPUT
@@ -130,4 +137,8 @@ def add_parser(sub) -> None:
                         "(default: the shipped teleop_foam)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME)")
     add_overrides(p)
+    p.add_argument("--real-time", action="store_true",
+                   help="pace the run to the wall clock (step n not before t_wall0 + n*step); "
+                        "summary.json's real_time reports each step's lateness (median, p99, "
+                        "max, s) and how many steps were late")
     p.set_defaults(func=command)

@@ -82,6 +82,7 @@ from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
 from cosim.engine.observer.verdict import CouplingErrorObserver, coverage, decide
 from cosim.engine.outlock import FolderLock
+from cosim.engine.pacing import Pacer
 from cosim.engine.fmi.slave import FMUSlave
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
@@ -124,6 +125,11 @@ class RunOptions:
         errors reach the user: :mod:`cosim.engine.fmi.slave`).
     write_summary : bool
         Write ``summary.json``.
+    real_time : bool
+        Pace the stepping to the wall clock (:class:`~cosim.engine.pacing.Pacer`:
+        macro step ``n`` is not left before ``w0 + n*h``) and report the
+        lateness achieved as ``RunResult.real_time`` (``summary.json``'s
+        ``"real_time"``). Off: the loop is not touched.
     """
     out_dir: Path | None
     progress: bool = False
@@ -135,6 +141,7 @@ class RunOptions:
     progress_callback: Callable[[float, float], None] | None = None
     logging_on: bool = True
     write_summary: bool = True
+    real_time: bool = False
 
 
 @dataclass
@@ -169,6 +176,16 @@ class RunResult:
         The files written (``None`` when not recorded).
     algorithm : str
         The master algorithm that ran (``"gauss-seidel"`` or ``"jacobi"``).
+    signal : int or None
+        The stop signal of an interrupted run.
+    recording : MemoryRecording or None
+        The rows kept in memory (``RunOptions.memory``).
+    real_time : dict or None
+        With ``RunOptions.real_time``: the pacing achieved
+        (:meth:`cosim.engine.pacing.Pacer.summary`: ``lateness_median``,
+        ``lateness_p99``, ``lateness_max`` of each macro step vs its deadline in
+        s, ``late_steps``, ``steps``); None otherwise (and absent from
+        ``summary.json``).
     """
     status: str
     error: CosimError | None
@@ -187,6 +204,7 @@ class RunResult:
     algorithm: str = ""
     signal: int | None = None
     recording: MemoryRecording | None = None
+    real_time: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -212,6 +230,8 @@ class RunResult:
         }
         if self.signal is not None:
             data["signal"] = interrupt.signal_name(self.signal)
+        if self.real_time is not None:
+            data["real_time"] = self.real_time
         return _json_safe(data)
 
 
@@ -328,6 +348,7 @@ class _Run:
         self.memory: MemoryRecording | None = None
         self.failed: dict[str, int] = {}
         self.n_done = 0
+        self.pacer = Pacer(system.experiment.step) if options.real_time else None
 
     # -- setup
     def setup(self, tmp: Path) -> MasterAlgorithm:
@@ -390,7 +411,8 @@ class _Run:
         self.coupling.observe(0, start)
         coupling = self.coupling.start()
         calls = ([self.guard.observe, books] + ([coupling] if coupling else [])
-                 + [r.observe for r in self.recorders])
+                 + [r.observe for r in self.recorders]
+                 + ([self.pacer] if self.pacer is not None else []))
         for r in self.recorders:      # after the books hold the t_0 state
             r.observe(0, start)
         bar = _progress_bar(N, opt.progress)
@@ -399,6 +421,8 @@ class _Run:
         step = alg.fast_step()
         t = start
         stop = interrupt.STATE       # a stop signal, looked at after every step (~20 ns)
+        if self.pacer is not None:
+            self.pacer.begin()
         try:
             for n in range(N):
                 step(n)
@@ -618,7 +642,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
-        algorithm=alg.name if alg else "", signal=signum, recording=run.memory)
+        algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
+        real_time=run.pacer.summary() if run.pacer is not None else None)
     if options.write_summary and run.out is not None:
         path = run.out / "summary.json"
         try:

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
+from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System
 from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_topology,
                                              parse_json)
@@ -75,7 +76,7 @@ class Draft:
         False when ``experiment.step`` was taken from ``--step`` because the
         file has no step size (the override must then not rescale it again).
     stop_from_file : bool
-        False when ``experiment.stop`` was taken from ``--stop``.
+        False when ``experiment.stop`` was taken from ``--stop`` (or ``--duration``).
     """
     doc: dict
     file: Path
@@ -92,6 +93,20 @@ class Draft:
     def problem(self, xpath: str, message: str, suggestion: str | None = None) -> None:
         """A problem of the foreign file itself (found while reading it)."""
         self.problems.append(Problem(xpath, message, self.label, suggestion))
+
+
+def given_stop(ov: Overrides, file_start: float) -> float | None:
+    """The stop time (s) the overrides give a file without one: ``stop``, else
+    ``begin`` (or ``file_start``) + ``duration``; None when they give none (or a
+    non-finite one)."""
+    import math
+    if ov.stop is not None:
+        return ov.stop
+    begin = ov.begin if ov.begin is not None else file_start
+    if ov.duration is None or not all(isinstance(x, (int, float)) and math.isfinite(x)
+                                      for x in (begin, ov.duration)):
+        return None
+    return begin + ov.duration
 
 
 def jsonpath(*parts: str | int) -> str:
@@ -176,22 +191,19 @@ def _remap(problem: Problem, draft: Draft, energy_file: str | None) -> Problem:
     return replace(problem, file=draft.label)
 
 
-def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | None = None,
-            step: float | None = None, algorithm: str | None = None,
-            sets: Sequence[str] = (), max_steps: int | None = None,
-            coupling: str | None = None) -> System:
+def resolve(draft: Draft, overrides: Overrides | None = None) -> System:
     """Validate a draft like a topology.json and return the :class:`System`.
 
     Parameters
     ----------
     draft : Draft
-    energy : path-like, optional
-        The energy side file (``--energy``); default :func:`energy_path_for`
-        of the input if that file exists.
-    stop, step, algorithm, sets, max_steps, coupling
-        As for :func:`cosim.engine.structure.topology.load_topology` (``--stop``, ``--step``,
-        ``--algorithm``, ``--set``, ``--max-steps``, ``--coupling``); ``step`` rescales every component step
-        (ratios kept) unless the file had no step at all.
+    overrides : Overrides, optional
+        As for :func:`cosim.engine.structure.topology.load_topology`
+        (``--stop``, ``--step``, ``--set``, ...); ``energy`` is the energy side
+        file (``--energy``; default :func:`energy_path_for` of the input if
+        that file exists). ``step`` rescales every component step (ratios
+        kept) unless the file had no step at all; a ``stop`` or ``step`` the
+        reader already put in place of a missing one is not applied twice.
 
     Raises
     ------
@@ -199,6 +211,8 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
         Every problem, each naming the foreign file and element (or the
         energy file and its JSON path, or the command-line option).
     """
+    ov = overrides if overrides is not None else Overrides()
+    energy = ov.energy
     if draft.problems:
         raise TopologyError(draft.problems)
     doc = dict(draft.doc)
@@ -215,10 +229,9 @@ def resolve(draft: Draft, *, energy: str | Path | None = None, stop: float | Non
         tmp_file = Path(tmp) / "topology.json"
         tmp_file.write_text(json.dumps(doc, indent=1), encoding="utf-8")
         try:
-            system = load_topology(tmp_file, stop=stop if draft.stop_from_file else None,
-                                   step=step if draft.step_from_file else None,
-                                   algorithm=algorithm, sets=sets, max_steps=max_steps,
-                                   coupling=coupling)
+            system = load_topology(tmp_file, replace(
+                ov, stop=ov.stop if draft.stop_from_file else None,
+                step=ov.step if draft.step_from_file else None))
         except TopologyError as exc:
             raise TopologyError([_remap(p, draft, energy_file) for p in exc.problems]) from None
     return replace(system, source=draft.file)

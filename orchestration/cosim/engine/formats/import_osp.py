@@ -38,7 +38,8 @@ from pathlib import Path
 from typing import Sequence
 from urllib.parse import unquote, urlparse
 
-from cosim.engine.formats.import_common import Draft, jsonpath, resolve
+from cosim.engine.formats.import_common import Draft, given_stop, jsonpath, resolve
+from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System
 from cosim.engine.structure.topology import Problem, TopologyError, model_description
 
@@ -87,7 +88,7 @@ class _Reader:
             el = el.find(self.tag(name)) if el is not None else None
         return el
 
-    def read(self, stop: float | None, step: float | None, algorithm: str | None) -> Draft:
+    def read(self, ov: Overrides) -> Draft:
         try:
             root = ET.parse(self.file).getroot()
         except ET.ParseError as exc:
@@ -102,7 +103,7 @@ class _Reader:
             return self.draft
         self.draft.doc["name"] = (self.file.parent.name if self.file.name == CONFIG_NAME
                                   else self.file.stem) or "osp"
-        self._experiment(root, stop, step, algorithm)
+        self._experiment(root, ov)
         self._simulators(root)
         self._connections(root)
         return self.draft
@@ -119,8 +120,7 @@ class _Reader:
                 return value, name
         return None, None
 
-    def _experiment(self, root: ET.Element, stop: float | None, step: float | None,
-                    algorithm: str | None) -> None:
+    def _experiment(self, root: ET.Element, ov: Overrides) -> None:
         start, _ = self._time(root, "StartTime")
         end, end_tag = self._time(root, "EndTime", "StopTime")
         base, base_tag = self._time(root, "BaseStepSize")
@@ -129,10 +129,10 @@ class _Reader:
         self.draft.origin("$.experiment.start", "/OspSystemStructure/StartTime")
         self.draft.origin("$.experiment.step", f"/OspSystemStructure/{base_tag or 'BaseStepSize'}")
         if end is None:
-            if stop is None:
+            exp["stop"] = given_stop(ov, exp["start"])
+            if exp["stop"] is None:
                 self.draft.problem("/OspSystemStructure/EndTime", "no EndTime in the file",
-                                   "pass --stop T (s)")
-            exp["stop"] = stop
+                                   "pass --stop T or --duration T (s)")
             self.draft.stop_from_file = False
         else:
             exp["stop"] = end
@@ -141,7 +141,7 @@ class _Reader:
         name = (algo.text or "").strip() if algo is not None else "fixedStep"
         if name == "fixedStep":
             exp["algorithm"] = "jacobi"
-        elif algorithm is None:
+        elif ov.algorithm is None:
             self.draft.problem("/OspSystemStructure/Algorithm",
                                f"algorithm {name!r}: cosim runs fixed-step masters only",
                                "pass --algorithm jacobi (libcosim's fixedStep) at BaseStepSize")
@@ -359,47 +359,39 @@ class _Reader:
             self.draft.doc["bonds"] = out
 
 
-def read_osp(path: str | Path, *, stop: float | None = None, step: float | None = None,
-             algorithm: str | None = None) -> Draft:
-    """The :class:`~cosim.engine.formats.import_common.Draft` of an OspSystemStructure.xml (or its folder)."""
+def read_osp(path: str | Path, overrides: Overrides | None = None) -> Draft:
+    """The :class:`~cosim.engine.formats.import_common.Draft` of an OspSystemStructure.xml (or its folder);
+    ``overrides`` give the stop time (and algorithm) where the file has none."""
     p = Path(path)
     if p.is_dir():
         p = p / CONFIG_NAME
     if not p.is_file():
         raise _fatal(str(path), "$", "file not found",
                      f"give an {CONFIG_NAME} or the folder holding it")
-    return _Reader(p).read(stop, step, algorithm)
+    return _Reader(p).read(overrides if overrides is not None else Overrides())
 
 
-def load_osp(path: str | Path, *, stop: float | None = None, step: float | None = None,
-             algorithm: str | None = None, sets: Sequence[str] = (),
-             energy: str | Path | None = None, max_steps: int | None = None,
-             coupling: str | None = None) -> System:
+def load_osp(path: str | Path, overrides: Overrides | None = None, **given) -> System:
     """Read an OspSystemStructure.xml and validate it like a topology.json.
 
     Parameters
     ----------
     path : str or Path
         The XML file, or the folder holding ``OspSystemStructure.xml``.
-    stop : float, optional
-        Stop time (s); overrides EndTime, required without one.
-    step : float, optional
-        Base step (s); rescales every simulator's step (ratios kept).
-    algorithm : str, optional
-        ``"jacobi"`` (default for ``fixedStep``) or ``"gauss-seidel"``.
-    sets : sequence of str
-        ``comp.var=value`` parameter overrides.
-    energy : path-like, optional
-        Energy side file (bonds, passivity, outputs); default
-        ``<stem>.energy.json`` beside the XML if it exists.
-    max_steps : int, optional
-        Most base steps (default :data:`cosim.engine.structure.topology.MAX_STEPS`).
+    overrides : Overrides, optional
+        :class:`~cosim.engine.structure.overrides.Overrides`: ``stop`` (or
+        ``duration``) replaces EndTime and is required without one; ``step``
+        rescales every simulator's step (ratios kept); ``algorithm`` is
+        ``"jacobi"`` (default for ``fixedStep``) or ``"gauss-seidel"``;
+        ``energy`` the side file (default ``<stem>.energy.json`` beside the
+        XML if it exists); the others as for a topology.json.
+    **given
+        Fields of :class:`Overrides` by keyword.
 
     Raises
     ------
     TopologyError
         Every problem, naming the file and the element (XPath-like).
     """
-    draft = read_osp(path, stop=stop, step=step, algorithm=algorithm)
-    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets,
-                   max_steps=max_steps, coupling=coupling)
+    ov = Overrides.of(overrides, **given)
+    return resolve(read_osp(path, ov), ov)

@@ -49,7 +49,8 @@ from typing import Sequence
 from urllib.parse import unquote, urlparse
 
 from cosim.engine import archive, interrupt
-from cosim.engine.formats.import_common import Draft, Origin, jsonpath, resolve
+from cosim.engine.formats.import_common import Draft, Origin, given_stop, jsonpath, resolve
+from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System
 from cosim.engine.structure.topology import Problem, TopologyError
 
@@ -197,7 +198,7 @@ class _Reader:
         self.root_path = "/ssd:SystemStructureDescription"
         self.hints: dict[str, float] = {}
 
-    def read(self, stop: float | None, step: float | None) -> Draft:
+    def read(self, ov: Overrides) -> Draft:
         root = _parse_xml(self.ssd, self.draft.label)
         if root.tag != _q("ssd:SystemStructureDescription"):
             self.draft.problem("/", f"the root element is {root.tag!r}, not "
@@ -212,7 +213,7 @@ class _Reader:
             return self.draft
         self._elements(system, sys_path)
         self._connections(system, sys_path)
-        self._experiment(root, stop, step)
+        self._experiment(root, ov)
         return self.draft
 
     # -- elements
@@ -359,7 +360,7 @@ class _Reader:
                                    "ssc:LinearTransformation")
 
     # -- experiment
-    def _experiment(self, root: ET.Element, stop: float | None, step: float | None) -> None:
+    def _experiment(self, root: ET.Element, ov: Overrides) -> None:
         de = root.find("ssd:DefaultExperiment", _NS)
         de_path = f"{self.root_path}/ssd:DefaultExperiment"
         exp: dict = {}
@@ -368,10 +369,10 @@ class _Reader:
         self.draft.origin("$.experiment.start", f"{de_path}/@startTime")
         file_stop = _number(de.get("stopTime")) if de is not None else None
         if file_stop is None:
-            if stop is None:
+            exp["stop"] = given_stop(ov, exp["start"])
+            if exp["stop"] is None:
                 self.draft.problem(f"{de_path}/@stopTime", "no stop time in the SSP",
-                                   "pass --stop T (s)")
-            exp["stop"] = stop
+                                   "pass --stop T or --duration T (s)")
             self.draft.stop_from_file = False
         else:
             exp["stop"] = file_stop
@@ -383,8 +384,8 @@ class _Reader:
                               "osp:Algorithm/osp:FixedStepAlgorithm/@baseStepSize")
         elif self.hints and len(self.hints) == len(self.draft.doc["components"]):
             exp["step"] = min(self.hints.values())
-        elif step is not None:
-            exp["step"] = step
+        elif ov.step is not None:
+            exp["step"] = ov.step
             self.draft.step_from_file = False
         else:
             self.draft.problem(de_path, "the SSP gives no step size (no osp:FixedStepAlgorithm "
@@ -424,42 +425,33 @@ def _problem(file: str, path: str, message: str) -> Problem:
 
 
 # --------------------------------------------------------------------------- entry points
-def read_ssp(path: str | Path, *, stop: float | None = None,
-             step: float | None = None) -> Draft:
+def read_ssp(path: str | Path, overrides: Overrides | None = None) -> Draft:
     """The :class:`~cosim.engine.formats.import_common.Draft` of an SSP (archive, folder or .ssd).
 
-    ``stop`` / ``step`` are used only where the SSP gives none.
+    The ``stop`` (or ``duration``) and ``step`` of ``overrides`` are used only where the SSP gives none.
     """
     ssd, label = _ssd_file(Path(path))
-    return _Reader(ssd, label).read(stop, step)
+    return _Reader(ssd, label).read(overrides if overrides is not None else Overrides())
 
 
-def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None = None,
-             algorithm: str | None = None, sets: Sequence[str] = (),
-             energy: str | Path | None = None, max_steps: int | None = None,
-             coupling: str | None = None) -> System:
+def load_ssp(path: str | Path, overrides: Overrides | None = None, **given) -> System:
     """Read an SSP 1.0 system and validate it like a topology.json.
 
     Parameters
     ----------
     path : str or Path
         An ``.ssp`` archive, an unzipped SSP folder or its ``SystemStructure.ssd``.
-    stop : float, optional
-        Stop time (s); overrides the DefaultExperiment's, required without one.
-    step : float, optional
-        Base step (s); rescales the file's steps (ratios kept), required when
-        the file has none.
-    algorithm : str, optional
-        ``"jacobi"`` or ``"gauss-seidel"`` (default: the ``org.teleop-cosim``
-        annotation's, else jacobi with an OSP fixed-step annotation, else
-        gauss-seidel).
-    sets : sequence of str
-        ``comp.var=value`` parameter overrides.
-    energy : path-like, optional
-        Energy side file (bonds, passivity, outputs); default
-        ``<name>.energy.json`` beside the input if it exists.
-    max_steps : int, optional
-        Most base steps (default :data:`cosim.engine.structure.topology.MAX_STEPS`).
+    overrides : Overrides, optional
+        :class:`~cosim.engine.structure.overrides.Overrides`: ``stop`` (or
+        ``duration``) replaces the DefaultExperiment's and is required without
+        one; ``step`` rescales the file's steps (ratios kept) and is required
+        when the file has none; ``algorithm`` defaults to the
+        ``org.teleop-cosim`` annotation's, else jacobi with an OSP fixed-step
+        annotation, else gauss-seidel; ``energy`` the side file (default
+        ``<name>.energy.json`` beside the input if it exists); the others as
+        for a topology.json.
+    **given
+        Fields of :class:`Overrides` by keyword.
 
     Returns
     -------
@@ -471,6 +463,5 @@ def load_ssp(path: str | Path, *, stop: float | None = None, step: float | None 
     TopologyError
         Every problem, naming the file and the element (XPath-like).
     """
-    draft = read_ssp(path, stop=stop, step=step)
-    return resolve(draft, energy=energy, stop=stop, step=step, algorithm=algorithm, sets=sets,
-                   max_steps=max_steps, coupling=coupling)
+    ov = Overrides.of(overrides, **given)
+    return resolve(read_ssp(path, ov), ov)

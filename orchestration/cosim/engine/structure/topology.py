@@ -20,7 +20,9 @@ did-you-mean suggestion):
 * experiment: ``stop <= start``, non-finite or non-positive times and steps
   (``NaN``, ``Infinity``, ``--stop inf``), a component step that is not an
   integer multiple of the base step (the smallest component step), an output
-  interval that is not a multiple of it, more base steps than
+  interval that is not a multiple of it, a run ``stop - start`` that is not a
+  whole number of base steps, ``--duration`` and ``--stop`` that disagree,
+  more base steps than
   :data:`MAX_STEPS` (``--max-steps N`` raises the bound), unknown algorithm;
 * connections: unknown component or variable, a ``from`` that is not an
   output, a ``to`` that is not an input, an input fed twice, type mismatch,
@@ -36,7 +38,13 @@ communication step of every component; a component may set its own ``step``.
 The run's base step (``System.experiment.step``) is the smallest component
 step, and every component step must be an integer multiple of it. A
 ``step=`` override (``cosim run --step H``) rescales every component step by
-``H / experiment.step``, so multi-rate ratios are kept.
+``H / experiment.step``, so multi-rate ratios are kept; the file's
+``outputs.interval`` is kept when it is an integer multiple of the new base
+step, else rescaled by the same factor (its ratio to the step kept). An
+``interval=`` override (``--interval``) replaces it and must be a multiple of
+the base step. ``begin=`` (``-b``) replaces ``experiment.start`` t0 and
+``duration=`` (``-d``) sets ``stop = t0 + duration``; time is t0 + n*h.
+All overrides travel as one :class:`~cosim.engine.structure.overrides.Overrides`.
 """
 
 from __future__ import annotations
@@ -57,6 +65,7 @@ from cosim.engine.catalog import catalog
 from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
+from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.timegrid import REL_TOL, integer_multiple
 
 __all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_document", "read_topology",
@@ -685,45 +694,73 @@ class _Times:
     stop: float
     default_step: float
     scale: float            # override step / file step (1 without override)
+    paths: dict = field(default_factory=dict)   # "start"/"stop"/"step" -> where each came from
 
 
-def _times(ctx: _Context, stop: float | None, step: float | None) -> _Times | None:
+def _seconds(ctx: _Context, value, where: str, positive: bool = False) -> bool:
+    """Whether ``value`` (s) is finite (and > 0 with ``positive``); a problem at ``where`` if not."""
+    cmd = where.startswith("--")
+    if positive and not (_finite(value) and value > 0):
+        ctx.add(where, f"the {where.lstrip('-')} must be > 0 s and finite, got {value!r}",
+                command_line=cmd)
+        return False
+    if not _finite(value):
+        ctx.add(where, f"{value!r} is not a finite number of seconds",
+                None if cmd else "give a plain number (JSON has no NaN or Infinity)",
+                command_line=cmd)
+        return False
+    return True
+
+
+def _stop_of(ctx: _Context, ov: Overrides, start: float, file_stop, start_path: str):
+    """(stop, where it came from) from ``--stop``, ``--duration`` or the file; (None, path) when bad."""
+    if ov.duration is None:
+        return (ov.stop, "--stop") if ov.stop is not None else (file_stop, "$.experiment.stop")
+    if not _seconds(ctx, ov.duration, "--duration", positive=True):
+        return None, "--duration"
+    stop = start + ov.duration
+    if ov.stop is not None and _finite(ov.stop) \
+            and abs(ov.stop - stop) > REL_TOL * max(1.0, abs(stop), abs(ov.stop)):
+        origin = "--begin" if start_path.startswith("--") else start_path
+        ctx.add("--duration", f"--duration {_fmt(ov.duration)} s from the start {_fmt(start)} s "
+                f"({origin}) ends at {_fmt(stop)} s, but --stop says {_fmt(ov.stop)} s",
+                "give --stop or --duration, not both, or values that agree", command_line=True)
+        return None, "--duration"
+    return stop, "--duration"
+
+
+def _times(ctx: _Context, ov: Overrides) -> _Times | None:
     exp = ctx.doc.get("experiment")
     if not isinstance(exp, dict):
         return None
-    start = exp.get("start", 0.0)
-    file_stop, file_step = exp.get("stop"), exp.get("step")
+    start, file_stop, file_step = exp.get("start", 0.0), exp.get("stop"), exp.get("step")
     if not all(isinstance(x, (int, float)) and not isinstance(x, bool)
                for x in (start, file_stop, file_step)):
         return None  # the schema reported it
-    ok = True
-    if stop is not None:
-        file_stop, stop_path = stop, "--stop"
-    else:
-        stop_path = "$.experiment.stop"
-    for value, where in ((start, "$.experiment.start"), (file_stop, stop_path),
-                         (file_step, "$.experiment.step")):
-        if not _finite(value):
-            ctx.add(where, f"{value!r} is not a finite number of seconds",
-                    "give a plain number (JSON has no NaN or Infinity)" if where[0] == "$"
-                    else None, command_line=where.startswith("--"))
-            ok = False
-    if step is not None and not (_finite(step) and step > 0):
-        ctx.add("--step", f"the step must be > 0 s and finite, got {step!r}",
-                command_line=True)
-        ok = False
+    start_path = "$.experiment.start"
+    if ov.begin is not None:
+        start, start_path = ov.begin, "--begin"
+    ok = all([_seconds(ctx, start, start_path),
+              _seconds(ctx, file_step, "$.experiment.step"),
+              ov.stop is None or _seconds(ctx, ov.stop, "--stop"),
+              ov.step is None or _seconds(ctx, ov.step, "--step", positive=True)])
     if not ok:
+        return None
+    stop, stop_path = _stop_of(ctx, ov, start, file_stop, start_path)
+    if stop is None or not _seconds(ctx, stop, stop_path):
         return None
     if file_step <= 0:
-        ok = False  # schema reported it
-    if not file_stop > start:
-        ctx.add(stop_path, f"stop = {_fmt(file_stop)} s must be greater than start = {_fmt(start)} s",
-                command_line=stop_path.startswith("--"))
-        ok = False
-    if not ok:
+        return None  # schema reported it
+    if not stop > start:
+        where = stop_path if stop_path.startswith("--") else start_path \
+            if start_path.startswith("--") else stop_path
+        ctx.add(where, f"stop = {_fmt(stop)} s must be greater than start = {_fmt(start)} s",
+                command_line=where.startswith("--"))
         return None
-    scale = step / file_step if step is not None else 1.0
-    return _Times(float(start), float(file_stop), float(step or file_step), scale)
+    scale = ov.step / file_step if ov.step is not None else 1.0
+    return _Times(float(start), float(stop), float(ov.step or file_step), scale,
+                  {"start": start_path, "stop": stop_path,
+                   "step": "--step" if ov.step is not None else "$.experiment.step"})
 
 
 def _choice(ctx: _Context, key: str, override: str | None, known, default: str) -> str:
@@ -775,14 +812,14 @@ def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], fl
     return (None if bad else (steps, base))
 
 
-def _step_count(ctx: _Context, times: _Times, base: float, max_steps: int | None,
-                stop_given: bool, step_given: bool) -> None:
+def _step_count(ctx: _Context, times: _Times, base: float, max_steps: int | None) -> None:
     """A problem when the run would take more than ``max_steps`` base steps."""
     limit = float(MAX_STEPS if max_steps is None else min(max_steps, 10**300))
     n = (times.stop - times.start) / base
     if n <= limit * (1 + REL_TOL):
         return
-    where = "--step" if step_given else "--stop" if stop_given else "$.experiment.stop"
+    where = next((times.paths[k] for k in ("step", "stop", "start")
+                  if times.paths[k].startswith("--")), "$.experiment.stop")
     count = f"{n:.3g}" if math.isfinite(n) else "more than 1e308"
     ctx.add(where, f"the run would take {count} base steps of {_fmt(base)} s from "
             f"{_fmt(times.start)} s to {_fmt(times.stop)} s, more than the {limit:.0f} allowed",
@@ -790,7 +827,34 @@ def _step_count(ctx: _Context, times: _Times, base: float, max_steps: int | None
             else "use a larger step or an earlier stop", command_line=where.startswith("--"))
 
 
-def _output_interval(ctx: _Context, times: _Times, base: float) -> float:
+def _span(ctx: _Context, times: _Times, base: float) -> None:
+    """A problem when ``stop - start`` is not an integer multiple of the base step
+    (time is t0 + n*h: the run must end on the grid)."""
+    span = times.stop - times.start
+    if integer_multiple(span, base) is not None or not math.isfinite(span / base):
+        return
+    given = [times.paths[k] for k in ("step", "stop", "start") if times.paths[k].startswith("--")]
+    where = given[0] if given else times.paths["stop"]
+    n = max(1, math.floor(span / base))
+    ctx.add(where, f"the run from {_fmt(times.start)} s to {_fmt(times.stop)} s "
+            f"({_fmt(span)} s) is not a whole number of base steps of {_fmt(base)} s"
+            + (f" (given: {', '.join(given)})" if len(given) > 1 else ""),
+            f"end at {_fmt(times.start + n * base)} or {_fmt(times.start + (n + 1) * base)} s",
+            command_line=where.startswith("--"))
+
+
+def _output_interval(ctx: _Context, times: _Times, base: float, override: float | None) -> float:
+    """The output interval (s): ``--interval``, else the file's (kept when it is a multiple
+    of the base step, else rescaled like the component steps when ``--step`` is given),
+    else ``experiment.step`` when a multiple of the base step, else the base step."""
+    if override is not None:
+        if not _seconds(ctx, override, "--interval", positive=True):
+            return base
+        if integer_multiple(override, base) is None:
+            ctx.add("--interval", f"--interval {_fmt(override)} s is not an integer multiple of "
+                    f"the base step {_fmt(base)} s", _multiples_hint(override, base),
+                    command_line=True)
+        return float(override)
     out = ctx.doc.get("outputs") if isinstance(ctx.doc.get("outputs"), dict) else {}
     interval = out.get("interval")
     if isinstance(interval, (int, float)) and not isinstance(interval, bool) \
@@ -800,6 +864,9 @@ def _output_interval(ctx: _Context, times: _Times, base: float) -> float:
         return base
     if not isinstance(interval, (int, float)) or isinstance(interval, bool) or interval <= 0:
         return times.default_step if integer_multiple(times.default_step, base) else base
+    if times.scale != 1.0 and integer_multiple(interval, base) is None \
+            and _finite(interval * times.scale):
+        interval = interval * times.scale      # --step: keep its ratio to the step
     if integer_multiple(interval, base) is None:
         ctx.add("$.outputs.interval", f"output interval {_fmt(interval)} s is not an integer "
                 f"multiple of the base step {_fmt(base)} s", _multiples_hint(interval, base))
@@ -1011,30 +1078,20 @@ def _outputs(ctx: _Context, interval: float) -> OutputSpec:
 
 
 # --------------------------------------------------------------------------- entry point
-def load_topology(path: str | Path, *, stop: float | None = None, step: float | None = None,
-                  algorithm: str | None = None, sets: Sequence = (),
-                  max_steps: int | None = None, coupling: str | None = None) -> System:
+def load_topology(path: str | Path, overrides: Overrides | None = None, **given) -> System:
     """Read, validate and resolve a topology file.
 
     Parameters
     ----------
     path : str or Path
         A ``topology.json``, or the name of a shipped topology (``"figure5"``).
-    stop : float, optional
-        Override ``experiment.stop`` (s).
-    step : float, optional
-        Override ``experiment.step`` (s); component steps keep their ratio to it.
-    algorithm : str, optional
-        Override ``experiment.algorithm`` (``"jacobi"`` or ``"gauss-seidel"``).
-    sets : sequence
-        Parameter overrides, each a text ``"component.variable=value"`` (``--set``;
-        the value is read as the variable's declared type: Real, Integer,
-        Boolean, String, Enumeration) or a pair ``("component.variable", value)``
-        of a Python value (problem path ``set['component.variable']``).
-    max_steps : int, optional
-        Most base steps the run may take (default :data:`MAX_STEPS`).
-    coupling : str, optional
-        Override ``experiment.coupling`` (``"plain"``, ``"passive"`` or ``"nepce"``).
+    overrides : Overrides, optional
+        What the run changes of the file (:class:`~cosim.engine.structure.overrides.Overrides`:
+        begin, stop, duration, step, interval, algorithm, coupling, sets,
+        max_steps; ``energy`` is for SSP/OSP inputs and ignored here).
+    **given
+        Fields of :class:`Overrides` by keyword (``stop=1.0``), replacing those
+        of ``overrides``.
 
     Returns
     -------
@@ -1047,10 +1104,12 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     ------
     TopologyError
         With every problem found (file, JSON path, message, suggestion).
+    TypeError
+        A keyword that is no field of :class:`Overrides`.
     """
+    ov = Overrides.of(overrides, **given)
     doc, file = read_topology(path)
-    return load_document(doc, file, stop=stop, step=step, algorithm=algorithm, sets=sets,
-                         max_steps=max_steps, coupling=coupling)
+    return load_document(doc, file, overrides=ov)
 
 
 def read_topology(path: str | Path) -> tuple[dict, Path]:
@@ -1066,9 +1125,7 @@ def read_topology(path: str | Path) -> tuple[dict, Path]:
 
 
 def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path | None = None,
-                  stop: float | None = None, step: float | None = None,
-                  algorithm: str | None = None, sets: Sequence = (),
-                  max_steps: int | None = None, coupling: str | None = None) -> System:
+                  overrides: Overrides | None = None, **given) -> System:
     """:func:`load_topology` of a document already read (:func:`read_topology`).
 
     Parameters
@@ -1083,9 +1140,10 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
     base_dir : str or Path, optional
         Folder that relative ``fmu`` paths are relative to (default: the
         folder of ``source``; the current directory without one).
-    stop, step, algorithm, sets, max_steps, coupling
+    overrides, **given
         As for :func:`load_topology`.
     """
+    ov = Overrides.of(overrides, **given)
     file = Path(source) if source is not None else None
     base = (Path(base_dir) if base_dir is not None else file.resolve().parent if file is not None
             else Path.cwd())
@@ -1094,14 +1152,15 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
     _non_finite(ctx)
     _components(ctx)
     params = _parameters(ctx)
-    _apply_sets(ctx, params, sets)
-    times = _times(ctx, stop, step)
-    algo = _algorithm(ctx, algorithm)
-    coupled = _coupling(ctx, coupling)
+    _apply_sets(ctx, params, ov.sets)
+    times = _times(ctx, ov)
+    algo = _algorithm(ctx, ov.algorithm)
+    coupled = _coupling(ctx, ov.coupling)
     steps = _component_steps(ctx, times) if times else None
     if steps:
-        _step_count(ctx, times, steps[1], max_steps, stop is not None, step is not None)
-    interval = _output_interval(ctx, times, steps[1]) if steps else None
+        _step_count(ctx, times, steps[1], ov.max_steps)
+        _span(ctx, times, steps[1])
+    interval = _output_interval(ctx, times, steps[1], ov.interval) if steps else None
     connections = _connections(ctx)
     bonds = _bonds(ctx)
     passivity = _passivity(ctx)
