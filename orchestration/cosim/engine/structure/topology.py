@@ -754,8 +754,9 @@ def _times(ctx: _Context, ov: Overrides) -> _Times | None:
     if not stop > start:
         where = stop_path if stop_path.startswith("--") else start_path \
             if start_path.startswith("--") else stop_path
-        ctx.add(where, f"stop = {_fmt(stop)} s must be greater than start = {_fmt(start)} s",
-                command_line=where.startswith("--"))
+        origin = lambda path: f" ({path})" if path.startswith("--") else ""
+        ctx.add(where, f"stop = {_fmt(stop)} s{origin(stop_path)} must be greater than start = "
+                f"{_fmt(start)} s{origin(start_path)}", command_line=where.startswith("--"))
         return None
     scale = ov.step / file_step if ov.step is not None else 1.0
     return _Times(float(start), float(stop), float(ov.step or file_step), scale,
