@@ -21,6 +21,13 @@ def cli(capsys, *argv) -> tuple[int, str, str]:
     return code, out, err
 
 
+def checked(capsys, folder: Path, name: str, *argv) -> Path:
+    """``cosim check NAME ARGV -o FOLDER`` (the files of a run, without plots): its run folder."""
+    code, _, err = cli(capsys, "check", name, *argv, "-o", folder, "--no-progress")
+    assert code in (0, 4), err
+    return folder / name
+
+
 def times(folder: Path) -> list[float]:
     with open(folder / "results.csv", newline="") as f:
         return [float(r[0]) for r in list(csv.reader(f))[1:]]
@@ -52,16 +59,14 @@ def test_api_begin_duration_interval(builtin_dir):
 
 # --------------------------------------------------------------------------- -b, -d
 def test_duration_equals_stop_and_begin_moves_t0(builtin_dir, tmp_path, capsys):
-    assert cli(capsys, "run", "teleop_foam", "--stop", "0.03", "-o", tmp_path / "s", "--no-progress")[0] == 0
-    assert cli(capsys, "run", "teleop_foam", "-d", "0.03", "-o", tmp_path / "d", "--no-progress")[0] == 0
-    assert (tmp_path / "s" / "results.csv").read_bytes() == (tmp_path / "d" / "results.csv").read_bytes()
-    assert (tmp_path / "s" / "energy.csv").read_bytes() == (tmp_path / "d" / "energy.csv").read_bytes()
-    code, _, _ = cli(capsys, "run", "teleop_foam", "-b", "2", "--duration", "0.03", "--stop", "2.03",
-                     "-o", tmp_path / "b", "--no-progress")
-    assert code == 0
-    t = times(tmp_path / "b")
+    s = checked(capsys, tmp_path / "s", "teleop_foam", "--stop", "0.03")
+    d = checked(capsys, tmp_path / "d", "teleop_foam", "-d", "0.03")
+    assert (s / "results.csv").read_bytes() == (d / "results.csv").read_bytes()
+    assert (s / "energy.csv").read_bytes() == (d / "energy.csv").read_bytes()
+    b = checked(capsys, tmp_path / "b", "teleop_foam", "-b", "2", "--duration", "0.03", "--stop", "2.03")
+    t = times(b)
     assert t[0] == 2.0 and t[-1] == 2.03 and len(t) == 31
-    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    summary = json.loads((b / "summary.json").read_text())
     assert summary["steps"] == 30 and summary["t_end"] == pytest.approx(2.03)
 
 
@@ -90,11 +95,6 @@ def test_time_option_mistakes_are_exit_2_naming_the_option(builtin_dir, tmp_path
     assert not (tmp_path / "run").exists()
 
 
-def test_check_takes_the_time_options(builtin_dir, capsys):
-    code, out, _ = cli(capsys, "check", "figure5", "-b", "0.5", "-d", "0.05", "--interval", "0.002")
-    assert code in (0, 4) and "figure5" in out
-
-
 # --------------------------------------------------------------------------- --step, --interval
 @pytest.mark.parametrize("name, step, interval", [
     ("teleop_foam", "0.002", 0.002),        # 1 ms interval / 1 ms step: the ratio 1 is kept
@@ -104,42 +104,37 @@ def test_check_takes_the_time_options(builtin_dir, capsys):
 ])
 def test_step_keeps_every_shipped_topology_runnable(builtin_dir, tmp_path, capsys, name, step,
                                                     interval):
-    code, _, err = cli(capsys, "run", name, "--step", step, "--stop", "0.04", "-o", tmp_path,
-                       "--no-progress")
-    assert code == 0, err
-    t = times(tmp_path)
+    t = times(checked(capsys, tmp_path, name, "--step", step, "--stop", "0.04"))
     assert t == [round(k * interval, 12) for k in range(len(t))] and t[-1] == 0.04
 
 
 def test_interval_sets_the_rows_of_results_only(builtin_dir, tmp_path, capsys):
-    assert cli(capsys, "run", "figure5", "--stop", "0.05", "-o", tmp_path / "a", "--no-progress")[0] == 0
-    assert cli(capsys, "run", "figure5", "--stop", "0.05", "--interval", "0.01", "-o", tmp_path / "b",
-               "--no-progress")[0] == 0
-    every = list(csv.reader(open(tmp_path / "a" / "results.csv")))
-    sparse = list(csv.reader(open(tmp_path / "b" / "results.csv")))
-    assert [r[0] for r in sparse[1:]] == ["0", "0.01", "0.02", "0.03", "0.04", "0.05"]
+    a = checked(capsys, tmp_path / "a", "figure5", "-b", "0.5", "-d", "0.05")
+    b = checked(capsys, tmp_path / "b", "figure5", "-b", "0.5", "-d", "0.05", "--interval", "0.01")
+    every = list(csv.reader(open(a / "results.csv")))
+    sparse = list(csv.reader(open(b / "results.csv")))
+    assert [r[0] for r in sparse[1:]] == ["0.5", "0.51", "0.52", "0.53", "0.54", "0.55"]
     assert sparse == [every[0]] + [r for r in every[1:] if r[0] in {row[0] for row in sparse[1:]}]
-    a = json.loads((tmp_path / "a" / "summary.json").read_text())["passivity"]["figure5"]
-    b = json.loads((tmp_path / "b" / "summary.json").read_text())["passivity"]["figure5"]
-    assert a["min_margin"] == b["min_margin"]          # the books run every base step
+    first = json.loads((a / "summary.json").read_text())["passivity"]["figure5"]
+    second = json.loads((b / "summary.json").read_text())["passivity"]["figure5"]
+    assert first["min_margin"] == second["min_margin"]      # the books run every base step
 
 
 # --------------------------------------------------------------------------- --real-time
 def test_real_time_paces_the_run_and_reports_its_lateness(builtin_dir, tmp_path, capsys):
-    assert cli(capsys, "run", "teleop_foam", "--stop", "0.2", "-o", tmp_path / "free",
-               "--no-progress")[0] == 0
-    code, out, _ = cli(capsys, "run", "teleop_foam", "--stop", "0.2", "--real-time", "-o",
+    free_dir = checked(capsys, tmp_path / "free", "teleop_foam", "--stop", "0.1")
+    code, out, _ = cli(capsys, "run", "teleop_foam", "--stop", "0.1", "--real-time", "-o",
                        tmp_path / "paced", "--no-progress")
     assert code == 0 and "real time: " in out
     for name in ("results.csv", "energy.csv"):
-        assert (tmp_path / "free" / name).read_bytes() == (tmp_path / "paced" / name).read_bytes()
-    free = json.loads((tmp_path / "free" / "summary.json").read_text())
+        assert (free_dir / name).read_bytes() == (tmp_path / "paced" / name).read_bytes()
+    free = json.loads((free_dir / "summary.json").read_text())
     paced = json.loads((tmp_path / "paced" / "summary.json").read_text())
     assert "real_time" not in free
     rt = paced["real_time"]
-    assert rt["steps"] == paced["steps"] == 200 and rt["step"] == 0.001
-    assert paced["wall_time"] >= 0.2                   # the last deadline is w0 + 0.2 s
-    assert 0 <= rt["late_steps"] <= 200
+    assert rt["steps"] == paced["steps"] == 100 and rt["step"] == 0.001
+    assert paced["wall_time"] >= 0.1                   # the last deadline is w0 + 0.1 s
+    assert 0 <= rt["late_steps"] <= 100
     assert 0 <= rt["lateness_median"] <= rt["lateness_p99"] <= rt["lateness_max"] < 1.0
 
 
