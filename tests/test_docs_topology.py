@@ -76,3 +76,26 @@ def test_theorem1_broken_numbers_are_those_of_its_runs(builtin_dir, option):
                         (upper, p["margin_upper"])):
         assert f"{value:.2e}" == f"{float(text):.2e}", (text, value)
     assert float(t_min) == pytest.approx(p["t_min"], abs=5e-4)
+
+
+def _actions(command: str) -> list[list[str]]:
+    """The option strings of each option of ``cosim COMMAND`` (one list per option)."""
+    import argparse
+
+    from cosim.cli.main import build_parser
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return [a.option_strings for a in sub.choices[command]._actions
+            if a.option_strings and "--help" not in a.option_strings]
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+def test_readme_names_every_option_of_run_and_check(command):
+    """Each option (by one of its names) is in the README's row of the command, or, for
+    ``check``, in the ``run`` row it refers to; ``--[no-]X`` names both forms."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8").replace("--[no-]", "--")
+    rows = [line for line in readme.splitlines() if line.startswith(("| `cosim run ", "| `cosim check "))]
+    row = next(r for r in rows if r.startswith(f"| `cosim {command} "))
+    text = row + (rows[0] if command == "check" else "")
+    missing = [names for names in _actions(command)
+               if not any(re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", text) for n in names)]
+    assert not missing, f"not in the README: {missing}"
