@@ -29,7 +29,6 @@ import json
 import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Sequence
 
 from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System

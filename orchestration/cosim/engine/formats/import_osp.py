@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Sequence
 from urllib.parse import unquote, urlparse
 
 from cosim.engine.formats.import_common import Draft, given_stop, jsonpath, resolve

@@ -45,7 +45,6 @@ import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Sequence
 from urllib.parse import unquote, urlparse
 
 from cosim.engine import archive, interrupt
