@@ -177,3 +177,37 @@ def test_pacer_waits_for_each_deadline_and_books_late_steps():
     assert (s["steps"], s["late_steps"]) == (5, 2)
     assert s["lateness_max"] == pytest.approx(0.0015, abs=1e-5) == s["lateness_p99"]
     assert s["lateness_median"] <= 1e-6
+
+
+# --------------------------------------------------------------------------- SSP and OSP inputs
+DATA = Path(__file__).resolve().parent / "data"
+SSP_FMUS = {"Operator", "TeleopController", "FrictionCompensator", "SignalSum", "TendonJoint",
+            "Environment"}
+
+
+def _ssp_without_stop(tmp: Path, fmus: dict) -> Path:
+    """The foreign SSP of the import tests with its DefaultExperiment's stopTime removed."""
+    import shutil
+    dest = tmp / "ssp"
+    shutil.copytree(DATA / "foreign_ssp", dest)
+    for name in SSP_FMUS:
+        shutil.copy(fmus[name], dest / "resources" / f"{name}.fmu")
+    ssd = dest / "SystemStructure.ssd"
+    text = ssd.read_text()
+    assert ' stopTime="0.3"' in text
+    ssd.write_text(text.replace(' stopTime="0.3"', "", 1))
+    return dest
+
+
+def test_an_ssp_without_stop_time_takes_duration_or_stop(builtin_fmus, builtin_dir, tmp_path, capsys):
+    folder = _ssp_without_stop(tmp_path, builtin_fmus)
+    code, _, err = cli(capsys, "check", folder)
+    assert code == 2 and "no stop time in the SSP (pass --stop T or --duration T (s))" in err
+    d = cosim.load_system(folder, cosim.Overrides(begin=0.1, duration=0.02))
+    assert (d.experiment.start, d.experiment.stop) == (0.1, pytest.approx(0.12))
+    s = cosim.load_system(folder, stop=0.12, begin=0.1).experiment
+    assert (s.start, s.stop, s.step) == (0.1, 0.12, d.experiment.step)   # 0.1 + 0.02 != 0.12 in binary
+    code, _, err = cli(capsys, "check", folder, "-b", "0.1", "-d", "0.02", "--stop", "0.2")
+    assert code == 2 and "--duration" in err and "but --stop says 0.2 s" in err
+    checked(capsys, tmp_path / "out", str(folder), "-b", "0.1", "-d", "0.02", "--interval", "0.005")
+    assert times(tmp_path / "out" / d.name) == [0.1, 0.105, 0.11, 0.115, 0.12]

@@ -202,7 +202,8 @@ def resolve(draft: Draft, overrides: Overrides | None = None) -> System:
         file (``--energy``; default :func:`energy_path_for` of the input if
         that file exists). ``step`` rescales every component step (ratios
         kept) unless the file had no step at all; a ``stop`` or ``step`` the
-        reader already put in place of a missing one is not applied twice.
+        reader already put in place of a missing one is not applied twice
+        (a ``stop`` given with ``duration`` is, so that the two are compared).
 
     Raises
     ------
@@ -229,7 +230,7 @@ def resolve(draft: Draft, overrides: Overrides | None = None) -> System:
         tmp_file.write_text(json.dumps(doc, indent=1), encoding="utf-8")
         try:
             system = load_topology(tmp_file, replace(
-                ov, stop=ov.stop if draft.stop_from_file else None,
+                ov, stop=ov.stop if draft.stop_from_file or ov.duration is not None else None,
                 step=ov.step if draft.step_from_file else None))
         except TopologyError as exc:
             raise TopologyError([_remap(p, draft, energy_file) for p in exc.problems]) from None
