@@ -39,6 +39,8 @@ def summary_text(system, result) -> str:
             f"{fmt(result.wall_time, '.3g')} s wall (RTF {fmt(result.rtf, '.3g')}), "
             f"{ex.algorithm}, base step {fmt(ex.step)} s")
     parts = [head]
+    if getattr(result, "stop_request", None) is not None:
+        parts.append(f"ended early: {result.stop_request}")
     if result.passivity:
         rows = [[name, p.get("verdict", "-"), fmt(p.get("min_margin"), ".4e"),
                  fmt(p.get("residual_bound"), ".4e", none="unbounded"),

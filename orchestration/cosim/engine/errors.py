@@ -10,6 +10,7 @@ Hierarchy::
     |-- FMUError            an FMI call returned fmi2Discard/Error/Fatal (run fails, CLI exit 3)
     |-- ConvergenceError    fixed-point iteration of an algebraic loop did not converge (exit 3)
     |-- NonFiniteError      an FMU output read NaN or +-inf (run stops, exit 3)
+    |-- StopRequested       an FMU asked to end the simulation (ends the run at that time)
     `-- ConfigurationError  the system cannot be run as described (CLI exit 2)
         `-- AlgebraicLoopError  direct-feedthrough cycle and no iteration allowed
 """
@@ -17,7 +18,7 @@ Hierarchy::
 from __future__ import annotations
 
 __all__ = ["CosimError", "FMUError", "ConvergenceError", "ConfigurationError", "RecordingError",
-           "NonFiniteError",
+           "NonFiniteError", "StopRequested",
            "AlgebraicLoopError", "STATUS_NAMES", "status_name"]
 
 #: ``fmi2Status`` names by value (FMI 2.0 standard, section 2.1.3).
@@ -107,6 +108,43 @@ class FMUError(CosimError):
         return {"type": type(self).__name__, "component": self.component,
                 "function": self.function, "status": self.status_name,
                 "time": self.time, "message": str(self)}
+
+
+class StopRequested(CosimError):
+    """An FMU asked to end the simulation (FMI 3.0 ``terminateSimulation``).
+
+    Not a failure of the FMU: ``time`` is the last communication point the
+    whole system completed, and every slave can still be terminated normally
+    (:mod:`cosim.engine.fmi.v3`).
+
+    Parameters
+    ----------
+    component : str
+        Instance name of the component that asked.
+    function : str
+        The FMI function that carried the request, e.g. ``"fmi3DoStep"``.
+    time : float
+        Simulation time (s) the run ends at.
+    message : str
+        Detail, e.g. the FMU's last log messages.
+    """
+
+    def __init__(self, component: str, function: str, time: float, message: str = ""):
+        self.component, self.function, self.time, self.message = component, function, time, message
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        text = (f"component {self.component!r} requested the end of the simulation "
+                f"({self.function}) at t = {self.time:.9g} s")
+        return text + (f": {self.message}" if self.message else "")
+
+    def __reduce__(self):
+        return (type(self), (self.component, self.function, self.time, self.message))
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (``summary.json``'s ``error``)."""
+        return {"type": type(self).__name__, "component": self.component,
+                "function": self.function, "time": self.time, "message": str(self)}
 
 
 class ConvergenceError(CosimError):

@@ -27,6 +27,12 @@ Errors
   ``results.csv`` keeps every step finished before the failure and
   ``summary.json`` names the component, FMI function, status and time (the
   CLI's exit 3).
+* :class:`~cosim.engine.errors.StopRequested` (an FMU asked to end the
+  simulation, :mod:`cosim.engine.fmi.v3`) ends the run normally
+  (``status == "ok"``, the CLI's exit 0) at the last communication point all
+  components completed: the files end with that row (written even when
+  ``outputs.interval`` would skip it), ``summary.json``'s ``t_end`` is its
+  time and its ``stop_request`` names the component, function and time.
 * A file that cannot be written (disk full) ends the run the same way with a
   :class:`~cosim.engine.errors.RecordingError` naming the file; the CSV files
   then end with a whole line, both at the same row
@@ -76,13 +82,13 @@ from typing import Callable, Mapping
 
 from cosim.engine import archive, interrupt
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
-from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
+from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError, StopRequested
 from cosim.engine.observer.finite import FiniteGuard
 from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
 from cosim.engine.observer.verdict import CouplingErrorObserver, coverage, decide
 from cosim.engine.outlock import FolderLock
-from cosim.engine.fmi.slave import FMUSlave
+from cosim.engine.fmi.importer import open_slave
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
 
@@ -169,6 +175,10 @@ class RunResult:
         The files written (``None`` when not recorded).
     algorithm : str
         The master algorithm that ran (``"gauss-seidel"`` or ``"jacobi"``).
+    stop_request : StopRequested or None
+        An FMU's request to end the simulation, which ended this run normally
+        (``status == "ok"``) at ``t_end`` before ``experiment.stop``
+        (``summary.json``'s ``stop_request``).
     """
     status: str
     error: CosimError | None
@@ -187,6 +197,7 @@ class RunResult:
     algorithm: str = ""
     signal: int | None = None
     recording: MemoryRecording | None = None
+    stop_request: StopRequested | None = None
 
     @property
     def ok(self) -> bool:
@@ -210,6 +221,8 @@ class RunResult:
                       (("results", self.results_csv), ("energy", self.energy_csv))},
             "error": self.error.to_dict() if self.error is not None else None,
         }
+        if self.stop_request is not None:
+            data["stop_request"] = self.stop_request.to_dict()
         if self.signal is not None:
             data["signal"] = interrupt.signal_name(self.signal)
         return _json_safe(data)
@@ -312,7 +325,7 @@ def _open_slaves(system: System, tmp: Path, factory=None, slaves: dict | None = 
                 dirs[key] = archive.extract(path, tmp / f"{len(dirs)}_{path.stem}")
             except archive.ArchiveError as exc:
                 raise ConfigurationError(f"components.{name}.fmu: {exc}") from None
-        slaves[name] = FMUSlave(name, path, unzip_dir=dirs[key])
+        slaves[name] = open_slave(name, path, unzip_dir=dirs[key])
     return slaves
 
 
@@ -328,6 +341,7 @@ class _Run:
         self.memory: MemoryRecording | None = None
         self.failed: dict[str, int] = {}
         self.n_done = 0
+        self.stop_request: StopRequested | None = None
 
     # -- setup
     def setup(self, tmp: Path) -> MasterAlgorithm:
@@ -400,20 +414,23 @@ class _Run:
         t = start
         stop = interrupt.STATE       # a stop signal, looked at after every step (~20 ns)
         try:
-            for n in range(N):
-                step(n)
-                n1 = n + 1
-                t = start + n1 * h
-                for f in calls:
-                    f(n1, t)
-                self.n_done = n1
-                if report and n1 % tick == 0:
-                    if bar is not None:
-                        bar.update(tick)
-                    if opt.progress_callback is not None:
-                        opt.progress_callback(t, sy.experiment.stop)
-                if stop.signum is not None:
-                    break
+            try:
+                for n in range(N):
+                    step(n)
+                    n1 = n + 1
+                    t = start + n1 * h
+                    for f in calls:
+                        f(n1, t)
+                    self.n_done = n1
+                    if report and n1 % tick == 0:
+                        if bar is not None:
+                            bar.update(tick)
+                        if opt.progress_callback is not None:
+                            opt.progress_callback(t, sy.experiment.stop)
+                    if stop.signum is not None:
+                        break
+            except StopRequested as exc:   # an FMU ended the run: at the last complete point
+                self.stop_request = exc
             n_end = self.n_done      # N, or the last step made before a stop signal
             for r in self.recorders:
                 r.finish(n_end, start + n_end * h)
@@ -618,7 +635,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
-        algorithm=alg.name if alg else "", signal=signum, recording=run.memory)
+        algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
+        stop_request=run.stop_request)
     if options.write_summary and run.out is not None:
         path = run.out / "summary.json"
         try:

@@ -419,9 +419,10 @@ def _extracted_dir(fmu: Path) -> Path:
 
 
 def _cached_slave(name: str, component):
-    """``simulate``'s slave factory: an :class:`~cosim.engine.fmi.slave.FMUSlave` on the cached copy."""
-    from cosim.engine.fmi.slave import FMUSlave
-    return FMUSlave(name, component.fmu, unzip_dir=_extracted_dir(component.fmu))
+    """``simulate``'s slave factory: the FMU's slave (:func:`~cosim.engine.fmi.importer.open_slave`)
+    on the cached copy."""
+    from cosim.engine.fmi.importer import open_slave
+    return open_slave(name, component.fmu, unzip_dir=_extracted_dir(component.fmu))
 
 
 def _load_metric(text: str) -> Callable[[Path, dict], dict]:

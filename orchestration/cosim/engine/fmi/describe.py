@@ -1,7 +1,11 @@
 """Human-readable description of an FMU's interface (``cosim inspect X.fmu``).
 
-Works for any FMI 2.0 (or 1.0/3.0, as far as fmpy reads it) FMU: it only
-reads ``modelDescription.xml`` with :func:`fmpy.read_model_description`.
+Works for any FMU fmpy reads (FMI 1.0, 2.0, 3.0): it only reads
+``modelDescription.xml`` with :func:`fmpy.read_model_description`. An FMI 3.0
+array variable's type shows its dimensions (``Float64[2]``, or ``Float64[n]``
+for a size held by the structural parameter ``n``); a line ``cosim: ...``
+says whether and how ``cosim run`` can use the FMU
+(:mod:`cosim.engine.fmi.importer`).
 """
 
 from __future__ import annotations
@@ -10,6 +14,8 @@ import os
 from typing import Iterable, Sequence
 
 from fmpy import read_model_description
+
+from cosim.engine.fmi.importer import interface_problem, major_version
 
 __all__ = ["describe_fmu", "variable_rows"]
 
@@ -25,6 +31,22 @@ def _unit(variable) -> str:
     return getattr(declared, "unit", None) or ""
 
 
+def _type(variable) -> str:
+    dims = getattr(variable, "dimensions", None) or []
+    return variable.type + "".join(
+        f"[{d.start if d.start is not None else getattr(d.variable, 'name', '?')}]" for d in dims)
+
+
+def _usability(md, file_name: str) -> str:
+    problem = interface_problem(md, file_name)
+    if problem:
+        return f"cosim: cannot run it: {problem}"
+    if major_version(md) == "3":
+        return ("cosim: runs it as FMI 3.0 co-simulation (Float64, Float32 as Real; Int8...UInt64 as "
+                "Integer); array, Binary and Clock variables cannot be set, connected or recorded")
+    return f"cosim: runs it as FMI {md.fmiVersion} co-simulation"
+
+
 def variable_rows(path: str | os.PathLike) -> list[tuple[str, ...]]:
     """The FMU's variables as rows of :data:`_COLUMNS` strings.
 
@@ -34,7 +56,7 @@ def variable_rows(path: str | os.PathLike) -> list[tuple[str, ...]]:
     md = read_model_description(os.fspath(path))
     variables = sorted(md.modelVariables,
                        key=lambda v: (_ORDER.get(v.causality, 9), v.valueReference))
-    return [(v.name, v.causality or "", v.variability or "", v.type, _unit(v),
+    return [(v.name, v.causality or "", v.variability or "", _type(v), _unit(v),
              "" if v.start is None else str(v.start), v.description or "") for v in variables]
 
 
@@ -75,12 +97,14 @@ def describe_fmu(path: str | os.PathLike) -> str:
         head.append(md.description)
     cs = md.coSimulation
     if cs is not None:
+        state = "State" if major_version(md) == "3" else "state"   # the file's spelling
         flags = [f"modelIdentifier={cs.modelIdentifier}",
-                 f"canGetAndSetFMUstate={str(bool(cs.canGetAndSetFMUstate)).lower()}",
-                 f"canSerializeFMUstate={str(bool(cs.canSerializeFMUstate)).lower()}",
+                 f"canGetAndSetFMU{state}={str(bool(cs.canGetAndSetFMUstate)).lower()}",
+                 f"canSerializeFMU{state}={str(bool(cs.canSerializeFMUstate)).lower()}",
                  f"needsExecutionTool={str(bool(cs.needsExecutionTool)).lower()}"]
         head.append("co-simulation: " + ", ".join(flags))
     if md.defaultExperiment is not None:
         de = md.defaultExperiment
         head.append(f"default experiment: start={de.startTime} stop={de.stopTime} step={de.stepSize}")
+    head.append(_usability(md, os.path.basename(os.fspath(path))))
     return "\n".join(head) + "\n\n" + _table(_COLUMNS, variable_rows(path))

@@ -115,32 +115,55 @@ class SlaveLike(Protocol):
 
 
 # --------------------------------------------------------------------------- logging
-_LOGS: dict[int, tuple[str, deque]] = {}
+_LOGS: dict[int, tuple[str, deque, Any]] = {}
 _next_log_key = [1]
 _QUOTED = 3          # warnings/errors an FMUError quotes
 
 
-def _log_message(env, instance_name, status, category, message):  # pragma: no cover - C callback
-    key = env or 0
+def register_log(name: str, names=status_name) -> tuple[int, deque]:
+    """A fresh log of the last 50 messages of instance ``name`` and its callback key.
+
+    ``names(status) -> str`` names a status in the FMU's FMI version
+    (``fmi2Warning``, ``fmi3Warning``). The key is the FMU's instance
+    environment; :func:`log_record` files a message under it.
+    """
+    key = _next_log_key[0]
+    _next_log_key[0] += 1
+    log: deque = deque(maxlen=50)
+    _LOGS[key] = (name, log, names)
+    return key, log
+
+
+def unregister_log(key: int) -> None:
+    """Forget the log of ``key`` (messages arriving later are dropped)."""
+    _LOGS.pop(key, None)
+
+
+def log_record(key, status, message) -> None:  # pragma: no cover - called from C callbacks
+    """File one FMU message (bytes) under ``key``; warnings and worse also go to :data:`FMU_LOGGER`."""
     text = message.decode("utf-8", "replace") if message else ""
-    entry = _LOGS.get(key)
+    entry = _LOGS.get(key or 0)
     if entry is None:
         return
-    name, log = entry
+    name, log, names = entry
     status = int(status)
     log.append((status, text))
     if status >= 1:
         try:
             FMU_LOGGER.log(logging.WARNING if status == 1 else logging.ERROR,
-                           "component %r [%s]: %s", name, status_name(status), " ".join(text.split()))
+                           "component %r [%s]: %s", name, names(status), " ".join(text.split()))
         except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
             pass
 
 
-def quoted_log(log: deque) -> str:
+def _log_message(env, instance_name, status, category, message):  # pragma: no cover - C callback
+    log_record(env, status, message)
+
+
+def quoted_log(log: deque, names=status_name) -> str:
     """The FMU's last warnings and errors (else its last message) as one line, or ""."""
     bad = [(st, text) for st, text in log if st >= 1][-_QUOTED:] or list(log)[-1:]
-    return " | ".join(f"[{status_name(st)}] {' '.join(text.split())}" for st, text in bad)
+    return " | ".join(f"[{names(st)}] {' '.join(text.split())}" for st, text in bad)
 
 
 def _make_callbacks(key: int):
@@ -271,6 +294,23 @@ def coerce_start_value(component: str, info: VariableInfo, value):
                              f"give a {info.type} value")
 
 
+def read_model_description(name: str, path: Path):
+    """fmpy's ``ModelDescription`` of the ``.fmu`` at ``path`` for component ``name``.
+
+    Raises
+    ------
+    ConfigurationError
+        The file does not exist or holds no readable modelDescription.xml.
+    """
+    from fmpy import read_model_description as read
+    if not path.exists():
+        raise ConfigurationError(f"component {name!r}: FMU file {str(path)!r} does not exist")
+    try:
+        return read(str(path), validate=False)
+    except Exception as exc:
+        raise ConfigurationError(f"component {name!r}: cannot read {str(path)!r}: {exc}") from exc
+
+
 class _IntGroup:
     """Integer/Boolean variables exchanged through an own ``c_int`` buffer."""
 
@@ -294,6 +334,8 @@ class FMUSlave:
     unzip_dir : path-like, optional
         An already extracted copy (shared by instances of the same FMU);
         default: extract to a temporary directory removed by :meth:`free`.
+    model_description : fmpy ModelDescription, optional
+        Already read (:func:`cosim.engine.fmi.importer.open_slave`); default: read here.
 
     Notes
     -----
@@ -302,16 +344,10 @@ class FMUSlave:
     (set_inputs, do_step, get_outputs)* -> terminate -> free``.
     """
 
-    def __init__(self, name: str, fmu_path, unzip_dir=None):
-        from fmpy import read_model_description
+    def __init__(self, name: str, fmu_path, unzip_dir=None, model_description=None):
         from fmpy.fmi2 import FMU2Slave
         path = Path(fmu_path)
-        if not path.exists():
-            raise ConfigurationError(f"component {name!r}: FMU file {str(path)!r} does not exist")
-        try:
-            md = read_model_description(str(path), validate=False)
-        except Exception as exc:
-            raise ConfigurationError(f"component {name!r}: cannot read {str(path)!r}: {exc}") from exc
+        md = model_description or read_model_description(name, path)
         if not str(md.fmiVersion).startswith("2.") or md.coSimulation is None:
             raise ConfigurationError(
                 f"component {name!r}: {str(path)!r} is not an FMI 2.0 co-simulation FMU "
@@ -325,10 +361,7 @@ class FMUSlave:
         self.takes_gil = str(md.generationTool or "").startswith("PythonFMU")
         self._own_dir = unzip_dir is None
         self.unzip_dir = Path(unzip_dir) if unzip_dir is not None else self._extract(name, path)
-        self._log_key = _next_log_key[0]
-        _next_log_key[0] += 1
-        self.log: deque = deque(maxlen=50)
-        _LOGS[self._log_key] = (name, self.log)
+        self._log_key, self.log = register_log(name)
         try:
             fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self.unzip_dir),
                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
@@ -460,7 +493,7 @@ class FMUSlave:
                 pythonfmu_runtime.release(self.fmu.dll)   # before exit, see that module
             self.fmu.freeLibrary()
         finally:
-            _LOGS.pop(self._log_key, None)
+            unregister_log(self._log_key)
             self._cleanup_dir()
 
     @staticmethod
@@ -638,5 +671,6 @@ class FMUSlave:
 
 
 def open_slave(name: str, fmu_path, unzip_dir=None) -> FMUSlave:
-    """Load an FMU as :class:`FMUSlave` (not yet instantiated)."""
+    """Load an FMI 2.0 FMU as :class:`FMUSlave` (not yet instantiated); any FMI
+    version: :func:`cosim.engine.fmi.importer.open_slave`."""
     return FMUSlave(name, fmu_path, unzip_dir)

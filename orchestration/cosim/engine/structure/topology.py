@@ -54,6 +54,7 @@ from cosim.engine import archive
 from cosim.engine.algorithm.algorithms import ALGORITHMS
 from cosim.engine.algorithm.coupling import COUPLINGS
 from cosim.engine.catalog import catalog
+from cosim.engine.fmi.importer import INT_RANGES, SCALAR_TYPES, engine_variables, interface_problem
 from cosim.engine.structure import expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
@@ -477,15 +478,11 @@ def _load_fmu(ctx: _Context, name: str, fmu_path: Path, path: str,
         ctx.add(path, f"component {name!r}: cannot read the model description of "
                 f"{_short_path(fmu_path)}: {exc}")
         return None
-    if md.fmiVersion != "2.0":
-        ctx.add(path, f"component {name!r}: {fmu_path.name} is FMI {md.fmiVersion}; "
-                "cosim runs FMI 2.0 co-simulation FMUs")
+    problem = interface_problem(md, fmu_path.name)
+    if problem:
+        ctx.add(path, f"component {name!r}: {problem}")
         return None
-    if md.coSimulation is None:
-        ctx.add(path, f"component {name!r}: {fmu_path.name} does not support co-simulation "
-                "(model exchange only)")
-        return None
-    return _FmuInfo(fmu_path, {v.name: v for v in md.modelVariables})
+    return _FmuInfo(fmu_path, engine_variables(md))
 
 
 def _components(ctx: _Context) -> None:
@@ -518,7 +515,10 @@ def _convert(var, value: Any, from_text: bool) -> tuple[Any, str | None]:
             value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
             return None, f"must be an integer (Integer), got {value!r}"
-        if not _INT32[0] <= value <= _INT32[1]:
+        fmi3 = INT_RANGES.get(getattr(var, "fmi_type", None))
+        if fmi3 is not None and not fmi3[0] <= value <= fmi3[1]:
+            return None, f"= {value} is outside the range [{fmi3[0]}, {fmi3[1]}] of an FMI {var.fmi_type}"
+        if fmi3 is None and not _INT32[0] <= value <= _INT32[1]:
             return None, f"= {value} is outside the 32-bit range of an FMI Integer"
         return _bounded(var, value)
     if kind == "Boolean":
@@ -883,6 +883,9 @@ def _compatible(ctx: _Context, base: str, sources, target, conn: dict, gain, off
     ok = True
     for k, (sref, svar) in enumerate(sources):
         where = f"{base}.from[{k}]" if isinstance(conn.get("from"), list) else f"{base}.from"
+        if _not_scalar(ctx, where, sref, svar) or _not_scalar(ctx, f"{base}.to", tref, tvar):
+            ok = False
+            continue
         if svar.type != tvar.type:
             ctx.add(where, f"type mismatch: {sref} is {svar.type} but {tref} is {tvar.type}")
             ok = False
@@ -1004,10 +1007,21 @@ def _outputs(ctx: _Context, interval: float) -> OutputSpec:
         if found and found[0] in first:
             ctx.add(path, f"{text} is recorded twice (also $.outputs.variables[{first[found[0]]}])",
                     "list each variable once")
+        elif found and _not_scalar(ctx, path, *found):
+            pass
         elif found:
             first[found[0]] = k
             refs.append(found[0])
     return OutputSpec(interval, tuple(refs))
+
+
+def _not_scalar(ctx: _Context, path: str, ref: VarRef, var) -> bool:
+    """Report (and say True for) an array, Binary or Clock variable of an FMI 3.0 FMU."""
+    if var.type in SCALAR_TYPES:
+        return False
+    ctx.add(path, f"{ref} is a {var.type} variable; cosim connects and records scalar variables only",
+            "see the FMI 3.0 section of docs/fmus.md")
+    return True
 
 
 # --------------------------------------------------------------------------- entry point
