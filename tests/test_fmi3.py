@@ -11,7 +11,8 @@ the FMI 2.0 FMUs are the hand-written C FMUs of ``tests/cfmu``. Checks:
   the lag-gain loop follows its closed form to 1e-12;
 * a stop request (``terminateSimulation``) ends the run normally at the last complete point, as fmpy does;
 * bad input (model exchange only, arrays, out-of-range Int64, FMI 1.0) is exit 2 naming the JSON path;
-  an FMU error is exit 3 with the FMU's own message and the component's name.
+  an FMU error is exit 3 with the FMU's own message and the component's name;
+* an FMI 3.0 FMU made with PythonFMU3 (``tests/foreign/fmi3/PyLag3.py``) runs next to FMI 2.0 FMUs.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import importlib.util
 import json
 import math
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -331,3 +334,35 @@ def test_inspect_shows_fmi3_types_dimensions_and_what_cosim_does(fmus, capsys):
     me = _variant(fmus, "me_inspect", lambda t: t.replace("<CoSimulation ", "<ModelExchange "))
     code, out, _ = run_cli(capsys, "inspect", me)
     assert code == 0 and "cosim: cannot run it: Lag3.fmu is an FMI 3.0 FMU without co-simulation" in out
+
+
+# --------------------------------------------------------------------------- PythonFMU3
+@pytest.fixture(scope="module")
+def pylag3(tmp_path_factory) -> Path:
+    """PyLag3.fmu, built with PythonFMU3 (skipped when it is not installed)."""
+    pytest.importorskip("pythonfmu3")
+    out = tmp_path_factory.mktemp("pyfmu3")
+    subprocess.run([sys.executable, "-m", "pythonfmu3", "build", "-f",
+                    str(HERE / "foreign" / "fmi3" / "PyLag3.py"), "-d", str(out)],
+                   check=True, capture_output=True, text=True, timeout=300)
+    return out / "PyLag3.fmu"
+
+
+def test_pythonfmu3_fmu_next_to_fmi2_fmus_in_a_fresh_process(pylag3, fmus, tmp_path):
+    """A PythonFMU3 FMU feeding an FMI 2.0 Gain, run by ``python -m cosim run`` in its own
+    process: exit 0, PyLag3's columns equal fmpy's alone (it has no input here) and
+    gain.y = kg x + c at every row."""
+    import fmpy
+    doc = {"name": "py3", "components": {"p": {"fmu": str(pylag3), "parameters": {"T": 0.3}},
+                                         "gain": {"fmu": str(fmus["Gain"]),
+                                                  "parameters": {"k": 0.5, "c": 1.0}}},
+           "connections": [{"from": "p.x", "to": "gain.u"}],
+           "experiment": {"start": 0.0, "stop": 1.0, "step": H}}
+    proc = subprocess.run([sys.executable, "-m", "cosim", "run", str(write_topology(tmp_path, doc)),
+                           "-o", str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    got = read_results(tmp_path / "out")
+    ref = fmpy.simulate_fmu(str(pylag3), stop_time=1.0, output_interval=H, start_values={"T": 0.3})
+    for v in ("x", "steps", "above"):
+        assert got[f"p.{v}"] == [float(x) for x in ref[v]], v
+    assert got["gain.y"] == [0.5 * x + 1.0 for x in got["p.x"]]
