@@ -366,3 +366,27 @@ def test_pythonfmu3_fmu_next_to_fmi2_fmus_in_a_fresh_process(pylag3, fmus, tmp_p
     for v in ("x", "steps", "above"):
         assert got[f"p.{v}"] == [float(x) for x in ref[v]], v
     assert got["gain.y"] == [0.5 * x + 1.0 for x in got["p.x"]]
+
+
+# --------------------------------------------------------------------------- export
+def test_osp_and_ssp_exports_of_fmi3_components_run_back_identically(fmus, tmp_path, capsys):
+    """OSP and SSP write FMI 3.0 parameters as typed Real/Integer values; running the export
+    gives the topology's results byte for byte (OSP couples as Jacobi). The network FMU takes
+    FMI 2.0 members only: exit 2 naming the component."""
+    doc = {"name": "mixed", "components": {"a": {"fmu": str(fmus["Lag3"]),
+                                                 "parameters": {"x0": 1.0, "offset": 3}},
+                                           "b": {"fmu": str(fmus["Lag3"])}},
+           "connections": [{"from": "a.x", "to": "b.u"}],
+           "experiment": {"start": 0.0, "stop": 1.0, "step": H, "algorithm": "jacobi"}}
+    topo = write_topology(tmp_path, doc)
+    assert run_cli(capsys, "run", topo, "-o", tmp_path / "ref")[0] == 0
+    want = (tmp_path / "ref" / "results.csv").read_bytes()
+    for fmt, target, runnable in (("osp", tmp_path / "osp", tmp_path / "osp" / "OspSystemStructure.xml"),
+                                  ("ssp", tmp_path / "net.ssp", tmp_path / "net.ssp")):
+        code, _, err = run_cli(capsys, "export", topo, "--format", fmt, "-o", target)
+        assert code == 0, err
+        code, _, err = run_cli(capsys, "run", runnable, "-o", tmp_path / f"run_{fmt}")
+        assert code == 0, err
+        assert (tmp_path / f"run_{fmt}" / "results.csv").read_bytes() == want, fmt
+    code, _, err = run_cli(capsys, "export", topo, "--format", "fmu", "-o", tmp_path / "net.fmu")
+    assert code == 2 and "components.a.fmu: Lag3.fmu is FMI 3.0; the network FMU takes FMI 2.0" in err

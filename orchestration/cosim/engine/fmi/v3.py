@@ -246,6 +246,7 @@ class FMI3Slave(FMUSlave):
         self._flags = (c_bool(), c_bool(), c_bool(), c_double())
         self._flag_refs = tuple(byref(x) for x in self._flags)
         self._fDoStep = self.f["fmi3DoStep"]
+        self._fSet64, self._fGet64 = self.f["fmi3SetFloat64"], self.f["fmi3GetFloat64"]
         self.set_inputs = self._noop
         self.get_outputs = self._noop
 
@@ -381,13 +382,15 @@ class FMI3Slave(FMUSlave):
                if n else None)   # buf is kept alive by self._U / self._Y
         groups = tuple(_Group(t, [v for v, _ in g], [i for _, i in g], _ctype(t))
                        for t, g in by_type.items())
+        for g in groups:
+            g.set_fn, g.get_fn = self.f[g.set_name], self.f[g.get_name]
         return (n, vr, ptr, groups)
 
     def _set_all(self) -> None:
         n, vr, ptr, groups = self._in
-        f, c = self.f, self._c
+        c = self._c
         if n:
-            st = f["fmi3SetFloat64"](c, vr, n, ptr, n)
+            st = self._fSet64(c, vr, n, ptr, n)
             if st > _OK_MAX:
                 raise self.fail("fmi3SetFloat64", st, self.time)
         U = self._U
@@ -395,20 +398,20 @@ class FMI3Slave(FMUSlave):
             buf, kind = g.buf, g.kind
             for k, i in enumerate(g.index):
                 buf[k] = _to_c(kind, U[i])
-            st = f[g.set_name](c, g.vr, g.n, buf, g.n)
+            st = g.set_fn(c, g.vr, g.n, buf, g.n)
             if st > _OK_MAX:
                 raise self.fail(g.set_name, st, self.time)
 
     def _get_all(self) -> None:
         n, vr, ptr, groups = self._out
-        f, c = self.f, self._c
+        c = self._c
         if n:
-            st = f["fmi3GetFloat64"](c, vr, n, ptr, n)
+            st = self._fGet64(c, vr, n, ptr, n)
             if st > _OK_MAX:
                 raise self.fail("fmi3GetFloat64", st, self.time)
         Y = self._Y
         for g in groups:
-            st = f[g.get_name](c, g.vr, g.n, g.buf, g.n)
+            st = g.get_fn(c, g.vr, g.n, g.buf, g.n)
             if st > _OK_MAX:
                 raise self.fail(g.get_name, st, self.time)
             buf = g.buf

@@ -635,6 +635,10 @@ def _read_descriptions(members: Iterable[Member], fmus: dict[str, Path]) -> dict
         except Exception as exc:  # noqa: BLE001 - fmpy raises several kinds
             raise FmuExportError(f"components.{m.name}.fmu: cannot read "
                                  f"{str(fmus[m.name])!r} ({exc})") from exc
+        if not str(out[m.name].fmiVersion).startswith("2."):
+            raise FmuExportError(f"components.{m.name}.fmu: {fmus[m.name].name} is FMI "
+                                 f"{out[m.name].fmiVersion}; the network FMU takes FMI 2.0 members "
+                                 "only (export the system as OSP or SSP instead)")
     return out
 
 

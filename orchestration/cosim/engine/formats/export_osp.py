@@ -148,8 +148,10 @@ def bond_mappings(system: System) -> list[BondMapping]:
 
 
 def _variables(fmu: Path) -> dict:
+    """Name -> variable with the engine's type (an FMI 3.0 Float64 is Real, :mod:`cosim.engine.fmi.importer`)."""
     from fmpy import read_model_description
-    return {v.name: v for v in read_model_description(str(fmu)).modelVariables}
+    from cosim.engine.fmi.importer import engine_variables
+    return engine_variables(read_model_description(str(fmu)))
 
 
 def _initial_value(parent: ET.Element, comp: str, name: str, value, variables: dict) -> None:
