@@ -15,13 +15,16 @@ The engine's variable model has the FMI 2.0 types; FMI 3.0's map onto them
 FMI 3.0                                   engine        on the signal bus (a C double)
 ========================================  ============  ===============================
 Float64, Float32                          Real          Float32 rounded to float on set
-Int8, UInt8, Int16, UInt16, Int32,        Integer       rounded half to even on set;
-UInt32, Int64, UInt64                                   exact up to 2**53 in magnitude
+Int8, UInt8, Int16, UInt16, Int32,        Integer       rounded half to even on set (not
+UInt32, Int64, UInt64                                   range-checked per step); exact up
+                                                        to 2**53 in magnitude
 Boolean                                   Boolean       nonzero is true
 Enumeration (Int64 calls)                 Enumeration   as Integer
 String                                    String        start values, get/set by name
 ========================================  ============  ===============================
 
+fmpy resolves every function of the FMI 3.0 API when it loads the library, so
+an FMU whose binary lacks one is refused at load (exit 2, "cannot load").
 Connections check the engine type, so an Int32 output may feed an Int64 input
 (or an FMI 2.0 Integer input). Array variables (``<Dimension>``), Binary and
 Clock variables keep their own type (``"Float64 array"``, ``"Binary"``,
