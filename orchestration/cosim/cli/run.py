@@ -49,6 +49,8 @@ def summary_text(system, result) -> str:
         parts[0] += (f"\nreal time: {rt['late_steps']} of {rt['steps']} steps late; |lateness| "
                      f"median {fmt(rt['lateness_median'], '.3g')} s, p99 "
                      f"{fmt(rt['lateness_p99'], '.3g')} s, max {fmt(rt['lateness_max'], '.3g')} s")
+    if getattr(result, "stop_request", None) is not None:
+        parts.append(f"ended early: {result.stop_request}")
     if result.passivity:
         rows = [[name, p.get("verdict", "-"), fmt(p.get("min_margin"), ".4e"),
                  fmt(p.get("residual_bound"), ".4e", none="unbounded"),

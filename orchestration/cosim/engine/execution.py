@@ -27,6 +27,12 @@ Errors
   ``results.csv`` keeps every step finished before the failure and
   ``summary.json`` names the component, FMI function, status and time (the
   CLI's exit 3).
+* :class:`~cosim.engine.errors.StopRequested` (an FMU asked to end the
+  simulation, :mod:`cosim.engine.fmi.v3`) ends the run normally
+  (``status == "ok"``, the CLI's exit 0) at the last communication point all
+  components completed: the files end with that row (written even when
+  ``outputs.interval`` would skip it), ``summary.json``'s ``t_end`` is its
+  time and its ``stop_request`` names the component, function and time.
 * A file that cannot be written (disk full) ends the run the same way with a
   :class:`~cosim.engine.errors.RecordingError` naming the file; the CSV files
   then end with a whole line, both at the same row
@@ -78,14 +84,14 @@ from typing import Callable, Mapping
 
 from cosim.engine import archive, interrupt
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
-from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
+from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError, StopRequested
 from cosim.engine.observer.finite import FiniteGuard
 from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
 from cosim.engine.observer.verdict import CouplingErrorObserver, coverage, decide
 from cosim.engine.outlock import FolderLock
 from cosim.engine.pacing import Pacer
-from cosim.engine.fmi.slave import FMUSlave
+from cosim.engine.fmi.importer import open_slave
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
 
@@ -191,6 +197,10 @@ class RunResult:
         ``lateness_p99``, ``lateness_max`` of each macro step vs its deadline in
         s, ``late_steps``, ``steps``); None otherwise (and absent from
         ``summary.json``).
+    stop_request : StopRequested or None
+        An FMU's request to end the simulation, which ended this run normally
+        (``status == "ok"``) at ``t_end`` before ``experiment.stop``
+        (``summary.json``'s ``stop_request``).
     """
     status: str
     error: CosimError | None
@@ -210,6 +220,7 @@ class RunResult:
     signal: int | None = None
     recording: MemoryRecording | None = None
     real_time: dict | None = None
+    stop_request: StopRequested | None = None
 
     @property
     def ok(self) -> bool:
@@ -233,6 +244,8 @@ class RunResult:
                       (("results", self.results_csv), ("energy", self.energy_csv))},
             "error": self.error.to_dict() if self.error is not None else None,
         }
+        if self.stop_request is not None:
+            data["stop_request"] = self.stop_request.to_dict()
         if self.signal is not None:
             data["signal"] = interrupt.signal_name(self.signal)
         if self.real_time is not None:
@@ -337,7 +350,7 @@ def _open_slaves(system: System, tmp: Path, factory=None, slaves: dict | None = 
                 dirs[key] = archive.extract(path, tmp / f"{len(dirs)}_{path.stem}")
             except archive.ArchiveError as exc:
                 raise ConfigurationError(f"components.{name}.fmu: {exc}") from None
-        slaves[name] = FMUSlave(name, path, unzip_dir=dirs[key])
+        slaves[name] = open_slave(name, path, unzip_dir=dirs[key])
     return slaves
 
 
@@ -354,6 +367,7 @@ class _Run:
         self.failed: dict[str, int] = {}
         self.n_done = 0
         self.pacer = Pacer(system.experiment.step) if options.real_time else None
+        self.stop_request: StopRequested | None = None
 
     # -- setup
     def setup(self, tmp: Path) -> MasterAlgorithm:
@@ -432,20 +446,23 @@ class _Run:
         if self.pacer is not None:
             self.pacer.begin()
         try:
-            for n in range(N):
-                step(n)
-                n1 = n + 1
-                t = start + n1 * h
-                for f in calls:
-                    f(n1, t)
-                self.n_done = n1
-                if report and n1 % tick == 0:
-                    if bar is not None:
-                        bar.update(tick)
-                    if opt.progress_callback is not None:
-                        opt.progress_callback(t, sy.experiment.stop)
-                if stop.signum is not None:
-                    break
+            try:
+                for n in range(N):
+                    step(n)
+                    n1 = n + 1
+                    t = start + n1 * h
+                    for f in calls:
+                        f(n1, t)
+                    self.n_done = n1
+                    if report and n1 % tick == 0:
+                        if bar is not None:
+                            bar.update(tick)
+                        if opt.progress_callback is not None:
+                            opt.progress_callback(t, sy.experiment.stop)
+                    if stop.signum is not None:
+                        break
+            except StopRequested as exc:   # an FMU ended the run: at the last complete point
+                self.stop_request = exc
             n_end = self.n_done      # N, or the last step made before a stop signal
             for r in self.recorders:
                 r.finish(n_end, start + n_end * h)
@@ -651,7 +668,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
         algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
-        real_time=run.pacer.summary() if run.pacer is not None else None)
+        real_time=run.pacer.summary() if run.pacer is not None else None,
+        stop_request=run.stop_request)
     LOG.info("%s: %d components set up in %.3f s, %d steps in %.3f s, %s", system.name,
              len(run.slaves), setup_time, run.n_done, loop_time, status)
     if options.write_summary and run.out is not None:
