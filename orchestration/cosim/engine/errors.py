@@ -10,6 +10,7 @@ Hierarchy::
     |-- FMUError            an FMI call returned fmi2Discard/Error/Fatal (run fails, CLI exit 3)
     |-- ConvergenceError    fixed-point iteration of an algebraic loop did not converge (exit 3)
     |-- NonFiniteError      an FMU output read NaN or +-inf (run stops, exit 3)
+    |-- StopRequested       an FMU asked to end the run (fmi2Discard + fmi2Terminated; ends it normally)
     `-- ConfigurationError  the system cannot be run as described (CLI exit 2)
         `-- AlgebraicLoopError  direct-feedthrough cycle and no iteration allowed
 """
@@ -17,7 +18,7 @@ Hierarchy::
 from __future__ import annotations
 
 __all__ = ["CosimError", "FMUError", "ConvergenceError", "ConfigurationError", "RecordingError",
-           "NonFiniteError",
+           "NonFiniteError", "StopRequested",
            "AlgebraicLoopError", "STATUS_NAMES", "status_name"]
 
 #: ``fmi2Status`` names by value (FMI 2.0 standard, section 2.1.3).
@@ -107,6 +108,40 @@ class FMUError(CosimError):
         return {"type": type(self).__name__, "component": self.component,
                 "function": self.function, "status": self.status_name,
                 "time": self.time, "message": str(self)}
+
+
+class StopRequested(CosimError):
+    """An FMU asked to end the simulation: a legal end of the run, not a failure.
+
+    FMI 2.0 (section 4.2.3): ``fmi2DoStep`` returned ``fmi2Discard`` and
+    ``fmi2GetBooleanStatus(fmi2Terminated)`` is true. The run ends at the
+    communication point the refused step started from (every component is
+    there); the FMU's ``fmi2LastSuccessfulTime`` is reported as well.
+
+    Parameters
+    ----------
+    component : str
+        Instance name of the FMU that asked.
+    time : float
+        Communication point (s) of the refused ``fmi2DoStep``.
+    last_successful_time : float
+        The FMU's ``fmi2LastSuccessfulTime`` (s); ``time`` if it gives none.
+    """
+
+    reason = "stop requested by FMU"
+
+    def __init__(self, component: str, time: float, last_successful_time: float):
+        self.component, self.time = component, time
+        self.last_successful_time = last_successful_time
+        super().__init__(f"component {component!r}: {self.reason} at t = {time:.9g} s")
+
+    def __reduce__(self):
+        return (type(self), (self.component, self.time, self.last_successful_time))
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (``summary.json``'s ``ended_by``)."""
+        return {"component": self.component, "time": self.time,
+                "last_successful_time": self.last_successful_time, "reason": self.reason}
 
 
 class ConvergenceError(CosimError):

@@ -32,6 +32,16 @@ Errors
   then end with a whole line, both at the same row
   (:mod:`cosim.engine.observer.csvstream`).
 
+Stop requests
+-------------
+An FMU may end the run (FMI 2.0 section 4.2.3: ``fmi2DoStep`` returns
+``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true). The
+run then ends normally (``status == "ok"``) at the communication point the
+refused step started from, where every component is: the files keep every
+row up to and including it (its row is there when it falls on
+``outputs.interval``), and ``summary.json``'s ``ended_by`` names the
+component, that time, the FMU's ``fmi2LastSuccessfulTime`` and the reason.
+
 Signals
 -------
 SIGINT and SIGTERM stop the run between two steps (:mod:`cosim.engine.interrupt`):
@@ -76,7 +86,8 @@ from typing import Callable, Mapping
 
 from cosim.engine import archive, interrupt
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
-from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError
+from cosim.engine.errors import (ConfigurationError, CosimError, FMUError, RecordingError,
+                                 StopRequested)
 from cosim.engine.observer.finite import FiniteGuard
 from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
@@ -169,6 +180,15 @@ class RunResult:
         The files written (``None`` when not recorded).
     algorithm : str
         The master algorithm that ran (``"gauss-seidel"`` or ``"jacobi"``).
+    signal : int or None
+        The stop signal that interrupted the run.
+    recording : MemoryRecording or None
+        The recorded rows (``RunOptions.memory``).
+    ended_by : dict or None
+        An FMU's stop request that ended the run normally (``status == "ok"``,
+        ``t_end`` the communication point the refused step started from):
+        ``{"component", "time", "last_successful_time", "reason"}``
+        (:class:`~cosim.engine.errors.StopRequested`); None otherwise.
     """
     status: str
     error: CosimError | None
@@ -187,6 +207,7 @@ class RunResult:
     algorithm: str = ""
     signal: int | None = None
     recording: MemoryRecording | None = None
+    ended_by: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -210,6 +231,8 @@ class RunResult:
                       (("results", self.results_csv), ("energy", self.energy_csv))},
             "error": self.error.to_dict() if self.error is not None else None,
         }
+        if self.ended_by is not None:
+            data["ended_by"] = self.ended_by
         if self.signal is not None:
             data["signal"] = interrupt.signal_name(self.signal)
         return _json_safe(data)
@@ -227,14 +250,15 @@ def _json_safe(x):
 
 # --------------------------------------------------------------------------- helpers
 def recorded_variables(system: System, slaves: Mapping) -> tuple[VarRef, ...]:
-    """``outputs.variables``, or every Real/Integer/Boolean output of every component."""
+    """``outputs.variables``, or every output of every component (Real, Integer,
+    Boolean, Enumeration, String)."""
     if system.outputs.variables:
         return tuple(system.outputs.variables)
     refs = []
     for name in system.components:
         for v, info in slaves[name].variables.items():
             if info.causality == "output" and info.type in ("Real", "Integer", "Boolean",
-                                                            "Enumeration"):
+                                                            "Enumeration", "String"):
                 refs.append(VarRef(name, v))
     return tuple(refs)
 
@@ -328,6 +352,7 @@ class _Run:
         self.memory: MemoryRecording | None = None
         self.failed: dict[str, int] = {}
         self.n_done = 0
+        self.ended_by: StopRequested | None = None   # an FMU's stop request ended the run
 
     # -- setup
     def setup(self, tmp: Path) -> MasterAlgorithm:
@@ -400,23 +425,27 @@ class _Run:
         t = start
         stop = interrupt.STATE       # a stop signal, looked at after every step (~20 ns)
         try:
-            for n in range(N):
-                step(n)
-                n1 = n + 1
-                t = start + n1 * h
-                for f in calls:
-                    f(n1, t)
-                self.n_done = n1
-                if report and n1 % tick == 0:
-                    if bar is not None:
-                        bar.update(tick)
-                    if opt.progress_callback is not None:
-                        opt.progress_callback(t, sy.experiment.stop)
-                if stop.signum is not None:
-                    break
-            n_end = self.n_done      # N, or the last step made before a stop signal
+            try:
+                for n in range(N):
+                    step(n)
+                    n1 = n + 1
+                    t = start + n1 * h
+                    for f in calls:
+                        f(n1, t)
+                    self.n_done = n1
+                    if report and n1 % tick == 0:
+                        if bar is not None:
+                            bar.update(tick)
+                        if opt.progress_callback is not None:
+                            opt.progress_callback(t, sy.experiment.stop)
+                    if stop.signum is not None:
+                        break
+            except StopRequested as request:
+                self.ended_by = request   # the bus may hold values of the refused step
+            n_end = self.n_done      # N, or the last step made before a stop signal or request
             for r in self.recorders:
-                r.finish(n_end, start + n_end * h)
+                if self.ended_by is None:
+                    r.finish(n_end, start + n_end * h)
                 r.end_writing()
             for r in self.recorders:
                 r.close()      # inside the timed loop: the files are complete when it returns
@@ -618,7 +647,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
-        algorithm=alg.name if alg else "", signal=signum, recording=run.memory)
+        algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
+        ended_by=run.ended_by.to_dict() if run.ended_by is not None else None)
     if options.write_summary and run.out is not None:
         path = run.out / "summary.json"
         try:

@@ -7,6 +7,11 @@ transformation); a plain one (one source, gain 1, offset 0) is a copy. The
 index plans (:attr:`Bus.transfers`) are made here once; the code that moves
 the values is generated from them (:mod:`cosim.engine.algorithm.codegen`), so
 a macro step does no dictionary look-up and no allocation beyond Python floats.
+
+A String variable's slot holds the number of its text in the run's
+:class:`~cosim.engine.observer._csvformat.StringTable` (:attr:`Bus.strings`),
+so a String connection (String to String, one source, no gain or offset) is a
+copy too.
 """
 
 from __future__ import annotations
@@ -42,6 +47,10 @@ class Bus:
         ``general``: ``((u, (y, ...), gain, offset), ...)``.
     sources : dict of VarRef to tuple of VarRef
         Per connected input, its sources.
+    types : dict of VarRef to str
+        The FMI type of every variable in ``Y`` and ``U``.
+    strings : StringTable
+        The texts whose numbers the String slots hold.
     """
 
     def __init__(self, system: System, slaves: Mapping, observed: Sequence[VarRef] = ()):
@@ -63,6 +72,7 @@ class Bus:
             for src in conn.sources:
                 self._info(slaves, src, f"{where}.from")
                 wanted[src.component][src.variable] = None
+            self._check_strings(slaves, conn, info, where)
         for ref in observed:
             self._info(slaves, ref, "observed variable")
             wanted[ref.component][ref.variable] = None
@@ -83,6 +93,10 @@ class Bus:
             self.inputs[name] = ins
             for v in ins:
                 self.u_slot[VarRef(name, v)] = len(self.u_slot)
+        self.types = {ref: slaves[ref.component].variables[ref.variable].type
+                      for ref in (*self.y_slot, *self.u_slot)}
+        from cosim.engine.observer._csvformat import StringTable
+        self.strings = StringTable()
         self.Y = (ctypes.c_double * max(1, len(self.y_slot)))()
         self.U = (ctypes.c_double * max(1, len(self.u_slot)))()
         self.transfers = {name: self._plan(name) for name in system.components}
@@ -100,6 +114,21 @@ class Bus:
                                      f"{ref.variable!r}{hint}")
         return slave.variables[ref.variable]
 
+    @staticmethod
+    def _check_strings(slaves, conn: Connection, info, where: str) -> None:
+        """A String input only from one String output (no gain, offset or sum), and back."""
+        types = [slaves[s.component].variables[s.variable].type for s in conn.sources]
+        if info.type != "String" and "String" not in types:
+            return
+        if info.type != "String" or set(types) != {"String"}:
+            pairs = ", ".join(f"{s} ({t})" for s, t in zip(conn.sources, types))
+            raise ConfigurationError(
+                f"{where}: cannot connect {pairs} to {conn.target} ({info.type}); a String "
+                f"variable connects only to a String variable")
+        if len(conn.sources) != 1 or conn.gain != 1.0 or conn.offset != 0.0:
+            raise ConfigurationError(f"{where}: {conn.target} is a String input; it takes one "
+                                     f"String source, without gain or offset")
+
     def _plan(self, name: str):
         copies, general = [], []
         for v in self.inputs[name]:
@@ -115,6 +144,9 @@ class Bus:
     def bind(self, slaves: Mapping) -> None:
         """Bind every slave's hot-path calls to its slices of ``Y`` and ``U``."""
         for name, slave in slaves.items():
+            texts = any(self.types[VarRef(name, v)] == "String"
+                        for v in (*self.inputs[name], *self.reads[name]))
             slave.bind(self.inputs[name], [self.u_slot[VarRef(name, v)] for v in self.inputs[name]],
                        self.U, self.reads[name],
-                       [self.y_slot[VarRef(name, v)] for v in self.reads[name]], self.Y)
+                       [self.y_slot[VarRef(name, v)] for v in self.reads[name]], self.Y,
+                       **({"strings": self.strings} if texts else {}))

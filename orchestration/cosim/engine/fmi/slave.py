@@ -20,7 +20,9 @@ every variable anyone reads. A component's Real inputs are a contiguous slice
 of ``U`` and its Real reads a contiguous slice of ``Y``, so ``fmi2SetReal`` /
 ``fmi2GetReal`` work directly on the bus through a pointer to the slice's first element.
 Integer and Boolean variables go through a small own ``c_int`` buffer and are
-converted (round-half-even / nonzero) on the way.
+converted (round-half-even / nonzero) on the way; a String variable's slot
+holds the number of its text in the run's string table
+(:class:`cosim.engine.observer._csvformat.StringTable`).
 
 Any object with the same attributes and methods (see :class:`SlaveLike`) can
 stand in for an FMU, e.g. the pure-Python mock slaves of the tests.
@@ -53,7 +55,7 @@ from typing import Any, Mapping, Protocol, Sequence
 
 from cosim.engine import archive, interrupt
 from cosim.engine.fmi import pythonfmu_runtime
-from cosim.engine.errors import ConfigurationError, FMUError, status_name
+from cosim.engine.errors import ConfigurationError, FMUError, StopRequested, status_name
 
 __all__ = ["VariableInfo", "SlaveLike", "FMI2Calls", "FMUSlave", "read_variables",
            "open_slave", "coerce_start_value", "FMU_LOGGER"]
@@ -184,11 +186,31 @@ class FMI2Calls:
         self.time: float | None = None   # last communication point (s)
 
     def fail(self, function: str, status: int, time: float | None = None) -> FMUError:
-        """The :class:`FMUError` for a failed call (quotes the FMU's last log message)."""
+        """The :class:`FMUError` for a failed call (quotes the FMU's last log message).
+
+        An ``fmi2DoStep`` that returned ``fmi2Discard`` while the FMU reports
+        ``fmi2Terminated`` is no failure: :class:`StopRequested` instead.
+        """
+        if function == "fmi2DoStep" and int(status) == 2:
+            stop = self.stop_request(self.time if time is None else time)
+            if stop is not None:
+                return stop
         quoted = quoted_log(self.log)
         msg = f"FMU log: {quoted}" if quoted else ""
         return FMUError(self.component, function, int(status),
                         self.time if time is None else time, msg)
+
+    def stop_request(self, time: float) -> StopRequested | None:
+        """:class:`StopRequested` if ``fmi2GetBooleanStatus(fmi2Terminated)`` is true, else None."""
+        flag, last = c_int(0), c_double(time)
+        try:
+            if self.f["fmi2GetBooleanStatus"](self.c, 3, byref(flag)) > _OK_MAX or not flag.value:
+                return None
+            if self.f["fmi2GetRealStatus"](self.c, 2, byref(last)) > _OK_MAX:
+                last.value = time
+        except Exception:  # noqa: BLE001 - an FMU without the status functions
+            return None
+        return StopRequested(self.component, time, last.value)
 
     def call(self, function: str, *args) -> int:
         """Call ``function(c, *args)``; raise :class:`FMUError` on Discard/Error/Fatal."""
@@ -280,6 +302,33 @@ class _IntGroup:
         self.buf = (c_int * self.n)()
         self.index = tuple(index)
         self.boolean = boolean
+
+
+class _StrGroup:
+    """String variables: texts through ``c_char_p``, numbers of a StringTable on the bus."""
+
+    def __init__(self, vrs, index, table):
+        self.n = len(vrs)
+        self.vr = (c_uint * self.n)(*vrs)
+        self.buf = (c_char_p * self.n)()
+        self.index = tuple(index)
+        self.table = table
+
+    def set(self, slave, U) -> None:
+        raw = self.table.raw
+        for k, i in enumerate(self.index):
+            self.buf[k] = raw[int(U[i])]
+        st = slave.api.f["fmi2SetString"](slave._c, self.vr, self.n, self.buf)
+        if st > _OK_MAX:
+            raise slave.api.fail("fmi2SetString", st, slave.time)
+
+    def get(self, slave, Y) -> None:
+        st = slave.api.f["fmi2GetString"](slave._c, self.vr, self.n, self.buf)
+        if st > _OK_MAX:
+            raise slave.api.fail("fmi2GetString", st, slave.time)
+        number = self.table.number
+        for k, i in enumerate(self.index):
+            Y[i] = number((self.buf[k] or b"").decode("utf-8", "replace"))
 
 
 class FMUSlave:
@@ -482,7 +531,7 @@ class FMUSlave:
 
     # ------------------------------------------------------------ hot path
     def bind(self, inputs: Sequence[str], u_index: Sequence[int], U,
-             reads: Sequence[str], y_index: Sequence[int], Y) -> None:
+             reads: Sequence[str], y_index: Sequence[int], Y, strings=None) -> None:
         """Wire the slave to the engine's buffers.
 
         Parameters
@@ -493,8 +542,11 @@ class FMUSlave:
         reads, y_index : the variables :meth:`get_outputs` reads, and their
             slots in ``Y`` (Real ones contiguous ascending).
         Y : ctypes ``c_double`` array
+        strings : StringTable, optional
+            The numbers String slots hold (needed when a String variable is bound).
         """
         self._U, self._Y = U, Y
+        self._strings = strings
         self._in = self._groups(inputs, u_index, U, "input")
         self._out = self._groups(reads, y_index, Y, "read")
         self.set_inputs = self._pick(self._in, self._set_real, self._set_all)
@@ -506,12 +558,14 @@ class FMUSlave:
         other = {}
         for n, i in zip(names, index):
             info = self.variables[n]
-            if info.type in ("Integer", "Enumeration", "Boolean"):
-                other.setdefault(info.type == "Boolean", []).append((info.vr, i))
+            if info.type in ("Integer", "Enumeration", "Boolean", "String"):
+                key = "s" if info.type == "String" else info.type == "Boolean"
+                other.setdefault(key, []).append((info.vr, i))
             elif info.type != "Real":
                 raise ConfigurationError(
                     f"component {self.name!r}: {n!r} is a {info.type} variable; only Real, "
-                    f"Integer and Boolean variables can be connected or observed")
+                    f"Integer, Boolean, Enumeration and String variables can be connected "
+                    f"or observed")
         slots = [i for _, i in real]
         if slots and slots != list(range(slots[0], slots[0] + len(slots))):
             raise ValueError("Real slots of a slave must be contiguous")  # engine bug guard
@@ -519,7 +573,9 @@ class FMUSlave:
         rvr = (c_uint * n)(*[v for v, _ in real]) if n else None
         ptr = (ctypes.cast(ctypes.addressof(buf) + 8 * slots[0], ctypes.POINTER(c_double))
                if n else None)   # buf is kept alive by self._U / self._Y
-        ints = tuple(_IntGroup([v for v, _ in g], [i for _, i in g], boolean)
+        ints = tuple(_StrGroup([v for v, _ in g], [i for _, i in g], self._strings)
+                     if boolean == "s" else
+                     _IntGroup([v for v, _ in g], [i for _, i in g], boolean)
                      for boolean, g in other.items())
         return (n, rvr, ptr, ints)
 
@@ -549,6 +605,9 @@ class FMUSlave:
             self._set_real()
         U = self._U
         for g in self._in[3]:
+            if isinstance(g, _StrGroup):
+                g.set(self, U)
+                continue
             buf = g.buf
             for k, i in enumerate(g.index):
                 buf[k] = (U[i] != 0.0) if g.boolean else round(U[i])
@@ -562,6 +621,9 @@ class FMUSlave:
             self._get_real()
         Y = self._Y
         for g in self._out[3]:
+            if isinstance(g, _StrGroup):
+                g.get(self, Y)
+                continue
             fn, name = (self._fGetBool, "fmi2GetBoolean") if g.boolean else (self._fGetInt, "fmi2GetInteger")
             st = fn(self._c, g.vr, g.n, g.buf)
             if st > _OK_MAX:

@@ -22,6 +22,9 @@ Python it stands for)::
     ["-", a, b]          a - b          (a, b expressions)
     ["+", a, b]          a + b
     ["nan"]              nan
+    ["i", a]             int(a)         (an Integer, Enumeration or Boolean value: ``3``, not ``3.0``)
+    ["s", key, a]        the String number int(a) of the string table ``key``
+                         (:func:`register_strings`; inline formatting only), CSV-quoted
 
 No plan: the columns are ``raw[1:]``.
 
@@ -59,7 +62,55 @@ import struct
 import sys
 from array import array
 
-__all__ = ["format_rows", "compile_plan", "expression"]
+__all__ = ["format_rows", "compile_plan", "expression", "StringTable", "register_strings",
+           "unregister_strings"]
+
+
+class _CSVText(str):
+    """A CSV field already quoted: ``%r`` gives it as it is."""
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
+class StringTable:
+    """The String values of a run, numbered: a String variable's bus slot holds its number.
+
+    Every distinct text is kept once (``texts``), with its UTF-8 bytes for
+    ``fmi2SetString`` and its CSV field (always in double quotes, a quote
+    doubled: RFC 4180), so the numbers stay valid for the whole run.
+    """
+
+    def __init__(self):
+        self.texts: list[str] = []
+        self.raw: list[bytes] = []
+        self.csv: list[_CSVText] = []
+        self._number: dict[str, int] = {}
+        self.number("")        # number 0: the text of a slot not yet written
+
+    def number(self, text: str) -> float:
+        """The number of ``text`` (added if new), as the float the bus holds."""
+        k = self._number.get(text)
+        if k is None:
+            k = self._number[text] = len(self.texts)
+            self.texts.append(text)
+            self.raw.append(text.encode("utf-8"))
+            self.csv.append(_CSVText('"' + text.replace('"', '""') + '"'))
+        return float(k)
+
+
+_TABLES: dict[int, StringTable] = {}
+
+
+def register_strings(table: StringTable) -> int:
+    """Make ``table`` known to column plans (their ``["s", key, a]``); returns ``key``."""
+    _TABLES[id(table)] = table
+    return id(table)
+
+
+def unregister_strings(key: int) -> None:
+    """Forget the table ``key`` (after its files are complete)."""
+    _TABLES.pop(key, None)
 
 
 def _expr(op, at) -> str:
@@ -72,6 +123,10 @@ def _expr(op, at) -> str:
             return f"({_expr(args[0], at)} {name} {_expr(args[1], at)})"
         if name == "nan" and not args:
             return "NAN"
+        if name == "i" and len(args) == 1:
+            return f"int({_expr(args[0], at)})"
+        if name == "s" and len(args) == 2 and args[0] in _TABLES:
+            return f"S{args[0]}.csv[int({_expr(args[1], at)})]"
     raise ValueError(f"bad column plan operation {op!r}")
 
 
@@ -87,7 +142,8 @@ def compile_plan(plan):
         return None
     exprs = [_expr(op, lambda i: f"r[{i}]") for op in plan]
     body = "(" + ", ".join(exprs) + ",)" if exprs else "()"
-    env = {"NAN": float("nan"), "FMT": _row_format(len(exprs))}
+    env = {"NAN": float("nan"), "FMT": _row_format(len(exprs)),
+           **{f"S{key}": table for key, table in _TABLES.items()}}
     fn = eval("lambda r: " + body, env)  # noqa: S307 - built from checked ops
     fn.ncols = len(exprs)
     # the same expressions on row i of a flat list, straight into the row's text

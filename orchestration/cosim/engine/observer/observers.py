@@ -19,10 +19,24 @@ from pathlib import Path
 from typing import Sequence
 
 from cosim.engine.observer.books import EnergyBooks
+from cosim.engine.observer._csvformat import register_strings, unregister_strings
 from cosim.engine.observer.csvstream import RowBlock, new_group, open_csv_stream
 from cosim.engine.structure.system import VarRef
 
-__all__ = ["Observer", "EnergyBooks", "BlockRecording"]
+__all__ = ["Observer", "EnergyBooks", "BlockRecording", "column_plan"]
+
+
+def column_plan(bus, ref: VarRef, offset: int = 1) -> list:
+    """The ``results.csv`` column plan of ``ref`` (:mod:`cosim.engine.observer._csvformat`).
+
+    Real: the value; Integer, Enumeration, Boolean: the value as an integer
+    (``3``, ``1``); String: the text (CSV-quoted) from the bus's string table.
+    """
+    value = ["v", offset + bus.y_slot[ref]]
+    kind = getattr(bus, "types", {}).get(ref, "Real")
+    if kind == "String":
+        return ["s", register_strings(bus.strings), value]
+    return value if kind == "Real" else ["i", value]
 
 
 class Observer(abc.ABC):
@@ -74,10 +88,13 @@ class BlockRecording(Observer):
         width = 1 + ny + books.n_recorded
         results = ["time"] + [str(v) for v in variables]
         energy = ["time"] + books.columns()
+        plan = [column_plan(bus, v) for v in variables]
+        self._strings = None
+        if any(op[0] == "s" for op in plan):      # the texts live in this process
+            child, self._strings = False, plan[[op[0] for op in plan].index("s")][1]
         opts = dict(child=child, flush_interval=flush_interval, width=width, group=new_group())
         self._streams = (
-            open_csv_stream(self.path, results, **opts,
-                            plan=[["v", 1 + bus.y_slot[v]] for v in variables]),
+            open_csv_stream(self.path, results, **opts, plan=plan),
             open_csv_stream(self.energy_path, energy, **opts,
                             plan=books.energy_plan(1, 1 + ny)))
         self._block = RowBlock(self._streams, sources, flush_interval)
@@ -120,5 +137,7 @@ class BlockRecording(Observer):
                     s.close()
                 except OSError as exc:
                     errors.append(exc)
+            if self._strings is not None:
+                unregister_strings(self._strings)
             if errors:
                 raise errors[0]
