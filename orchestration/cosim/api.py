@@ -150,7 +150,8 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
                 algorithm: str | None = None, set: Mapping | Sequence[str] | None = None,
                 energy: str | os.PathLike | None = None,
                 base_dir: str | os.PathLike | None = None,
-                max_steps: int | None = None, coupling: str | None = None) -> System:
+                max_steps: int | None = None, coupling: str | None = None,
+                inputs: str | os.PathLike | None = None) -> System:
     """Validate a topology with its overrides: the :class:`~cosim.engine.structure.system.System` to run.
 
     Parameters
@@ -177,6 +178,9 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
     coupling : str, optional
         Override ``experiment.coupling``: ``"plain"``, ``"passive"`` or ``"nepce"``
         (``docs/coupling.md``).
+    inputs : path-like, optional
+        For a single ``.fmu``: a CSV of input values over time, as fmpy's
+        ``simulate_fmu(input=...)`` (:mod:`cosim.engine.formats.single_fmu`).
 
     Raises
     ------
@@ -189,6 +193,13 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
     from cosim.engine.structure.topology import Problem, TopologyError, load_document, load_topology
     kw = dict(stop=stop, step=step, algorithm=algorithm, sets=_overrides(set), max_steps=max_steps,
               coupling=coupling)
+    from cosim.engine.formats.single_fmu import is_fmu, load_fmu
+    if not isinstance(topology, Mapping) and is_fmu(topology) and energy is None:
+        return load_fmu(topology, inputs=inputs, **kw)
+    if inputs is not None:
+        raise TopologyError([Problem("--input", "--input is for a single .fmu", None,
+                                     "give the FMU file as TOPOLOGY, or connect a source "
+                                     "component in the topology")])
     if isinstance(topology, Mapping):
         if energy is None:
             return load_document(_document(topology), None, base_dir=base_dir, **kw)

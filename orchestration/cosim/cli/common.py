@@ -135,7 +135,7 @@ def load_system(args, topology: str):
     return load(topology, stop=getattr(args, "stop", None), step=getattr(args, "step", None),
                 algorithm=getattr(args, "algorithm", None), set=getattr(args, "set", None) or (),
                 energy=energy, max_steps=getattr(args, "max_steps", None),
-                coupling=getattr(args, "coupling", None))
+                coupling=getattr(args, "coupling", None), inputs=getattr(args, "input", None))
 
 
 def add_overrides(p: argparse.ArgumentParser) -> None:

@@ -39,6 +39,10 @@ def summary_text(system, result) -> str:
             f"{fmt(result.wall_time, '.3g')} s wall (RTF {fmt(result.rtf, '.3g')}), "
             f"{ex.algorithm}, base step {fmt(ex.step)} s")
     parts = [head]
+    ended = getattr(result, "ended_by", None)
+    if ended:
+        parts[0] += (f"\nended at t = {fmt(result.t_end, '.9g')} s: {ended['reason']} "
+                     f"({ended['component']!r})")
     if result.passivity:
         rows = [[name, p.get("verdict", "-"), fmt(p.get("min_margin"), ".4e"),
                  fmt(p.get("residual_bound"), ".4e", none="unbounded"),
@@ -126,8 +130,11 @@ def add_parser(sub) -> None:
     """Register ``cosim run``."""
     p = sub.add_parser("run", help="run a topology (default: the teleoperator probing foam)")
     p.add_argument("topology", nargs="?", metavar="TOPOLOGY",
-                   help="topology.json, a shipped name, an .ssp or an OspSystemStructure.xml "
-                        "(default: the shipped teleop_foam)")
+                   help="topology.json, a shipped name, an .ssp, an OspSystemStructure.xml or "
+                        "one .fmu run alone (default: the shipped teleop_foam)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME)")
+    p.add_argument("--input", metavar="CSV",
+                   help="for a single .fmu: input values over time (a 'time' column, then "
+                        "input names), held or interpolated as fmpy does")
     add_overrides(p)
     p.set_defaults(func=command)

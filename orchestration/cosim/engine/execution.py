@@ -327,6 +327,9 @@ def _open_slaves(system: System, tmp: Path, factory=None, slaves: dict | None = 
         if factory is not None:
             slaves[name] = factory(name, comp)
             continue
+        if hasattr(comp.fmu, "open_slave"):     # a source that is no FMU (an input table)
+            slaves[name] = comp.fmu.open_slave(name)
+            continue
         path = Path(comp.fmu)
         if not path.exists():
             raise ConfigurationError(f"components.{name}.fmu: file {str(path)!r} does not exist")

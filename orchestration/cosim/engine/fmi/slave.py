@@ -126,7 +126,12 @@ def _log_message(env, instance_name, status, category, message):  # pragma: no c
     key = env or 0
     text = message.decode("utf-8", "replace") if message else ""
     entry = _LOGS.get(key)
-    if entry is None:
+    if entry is None:        # not ours: fmpy's own instances (see _make_callbacks)
+        try:
+            from fmpy.fmi2 import printLogMessage
+            printLogMessage(env, instance_name, status, category, message)
+        except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
+            pass
         return
     name, log = entry
     status = int(status)
@@ -145,13 +150,20 @@ def quoted_log(log: deque) -> str:
     return " | ".join(f"[{status_name(st)}] {' '.join(text.split())}" for st, text in bad)
 
 
+#: The one logger thunk, never freed: fmpy's logger proxy keeps the last logger it
+#: wrapped in one C global, which fmpy's own default callbacks then call too.
+_LOGGER: list = []
+
+
 def _make_callbacks(key: int):
     """A fresh ``fmi2CallbackFunctions`` whose logger stores into ``_LOGS[key]``."""
     from fmpy import calloc, free
     from fmpy.fmi2 import (fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                            fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(_log_message)
+    if not _LOGGER:
+        _LOGGER.append(fmi2CallbackLoggerTYPE(_log_message))
+    cb.logger = _LOGGER[0]
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     cb.componentEnvironment = key

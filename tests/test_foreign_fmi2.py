@@ -1,0 +1,249 @@
+"""Foreign FMI 2.0 FMUs under ``cosim run``, value for value against fmpy.
+
+The FMUs are written in C here (``tests/foreign/fmi2``: ``Stopper`` asks to
+end the run at t = 0.37 s, ``Ports`` has an input and an output of every
+type), compiled with ``cc`` once per test session.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.cli.main import main
+
+HERE = Path(__file__).parent
+
+
+def _builder():
+    spec = importlib.util.spec_from_file_location("foreign_fmi2_build",
+                                                  HERE / "foreign" / "fmi2" / "build.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="session")
+def foreign(tmp_path_factory) -> dict[str, Path]:
+    build = _builder()
+    if build.compiler() is None:
+        pytest.skip("no C compiler 'cc' on PATH: the foreign test FMUs cannot be built")
+    out = tmp_path_factory.mktemp("foreign_fmi2")
+    return {name: build.build_fmu(name, out) for name in build.MODELS}
+
+
+def run(capsys, *argv) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def read_rows(path: Path) -> tuple[list[str], list[list[str]]]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+def fmpy_rows(result) -> list[tuple]:
+    """fmpy's rows without the repeated last row it samples at a stop request."""
+    rows = [tuple(r) for r in result.tolist()]
+    while len(rows) > 1 and rows[-1] == rows[-2]:
+        rows.pop()
+    return rows
+
+
+def assert_columns_equal(header, rows, result, prefix):
+    """Every column fmpy recorded equals ours exactly (as text-read numbers)."""
+    expected = fmpy_rows(result)
+    assert len(rows) == len(expected)
+    col = {name: k for k, name in enumerate(header)}
+    for j, name in enumerate(result.dtype.names):
+        k = col["time" if name == "time" else f"{prefix}.{name}"]
+        ours = [float(r[k]) for r in rows]
+        theirs = [float(e[j]) for e in expected]
+        if name == "time":      # written with %.15g: the grid t0 + n h without round-off noise
+            assert ours == pytest.approx(theirs, rel=0, abs=1e-12)
+        elif result.dtype[name].kind == "f":
+            # fmpy steps by t_(n+1) - t_n, we by h: the step sizes differ in the last bit,
+            # so an integrating FMU's Real outputs may differ by a few ulp
+            assert ours == pytest.approx(theirs, rel=1e-14, abs=1e-300), name
+        else:                   # Integer, Enumeration, Boolean: exactly, written as integers
+            assert ours == theirs and all(r[k].lstrip("-").isdigit() for r in rows), name
+
+
+def test_stop_request_ends_the_run_normally_as_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    code, out, err = run(capsys, "run", foreign["Stopper"], "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    assert "ended at t = 0.37 s: stop requested by FMU ('Stopper')" in out
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert header == ["time", "Stopper.x", "Stopper.steps"]
+    assert len(rows) == 38 and rows[-1][0] == "0.37"           # every row up to and including 0.37 s
+    assert [r[2] for r in rows] == [str(k) for k in range(38)]  # an Integer written as an integer
+    assert_columns_equal(header, rows, simulate_fmu(str(foreign["Stopper"])), "Stopper")
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["t_end"] == pytest.approx(0.37, abs=1e-15)
+    assert summary["ended_by"] == {"component": "Stopper", "time": summary["t_end"],
+                                   "last_successful_time": summary["t_end"],
+                                   "reason": "stop requested by FMU"}
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_stop_request_in_a_network_and_string_connection(foreign, tmp_path, capsys, algorithm):
+    topo = {"name": "pair", "experiment": {"start": 0.0, "stop": 1.0, "step": 0.01,
+                                           "algorithm": algorithm},
+            "components": {"s": {"fmu": str(foreign["Stopper"])},
+                           "a": {"fmu": str(foreign["Ports"]), "parameters": {}},
+                           "b": {"fmu": str(foreign["Ports"])}},
+            "connections": [{"from": "a.s_out", "to": "b.s_in"}, {"from": "a.i_out", "to": "b.i_in"},
+                            {"from": "a.e_out", "to": "b.e_in"}, {"from": "a.b_out", "to": "b.b_in"}],
+            "outputs": {"variables": ["s.x", "a.s_out", "b.s_out", "b.i_out", "b.b_out", "b.e_out"]}}
+    path = tmp_path / "pair.json"
+    path.write_text(json.dumps(topo))
+    code, out, err = run(capsys, "run", path, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1][0] == "0.37" and len(rows) == 38
+    # b's String input is a's String output: at t_n b has stepped n times on a's texts
+    a_s = [r[header.index("a.s_out")] for r in rows]
+    assert a_s == [f'"hello", n={n}' for n in range(38)]
+    lag = 0 if algorithm == "gauss-seidel" else 1
+    for n, r in enumerate(rows):
+        src = a_s[0] if n == 0 else a_s[n - lag]    # t_0: set in initialisation mode
+        assert r[header.index("b.s_out")] == f'"{src}", n={n}'
+    assert all(r[header.index("b.b_out")] == "0" for r in rows)   # not (not b_in): a Boolean as 0/1
+    assert all(r[header.index("b.e_out")] in ("1", "2", "3") for r in rows)
+    raw = (tmp_path / "o" / "results.csv").read_text().splitlines()[1]
+    assert '"""hello"", n=0"' in raw                               # RFC 4180 quoting
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["ended_by"]["component"] == "s"
+
+
+def test_ports_alone_matches_fmpy_every_type(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy import read_model_description, extract
+    fmu = str(foreign["Ports"])
+    code, _, err = run(capsys, "run", fmu, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert header == ["time", "Ports.r_out", "Ports.i_out", "Ports.b_out", "Ports.e_out",
+                      "Ports.s_out"]
+    assert [r[0] for r in rows] == ["0", "0.1", "0.2", "0.3", "0.4", "0.5"]   # DefaultExperiment
+    assert_columns_equal(header, rows, simulate_fmu(fmu), "Ports")
+    assert rows[2][2] == "8" and rows[2][3] == "1" and rows[2][4] == "2"   # integers, not 8.0
+    # fmpy records no String; its FMU2Slave read after each step gives the same texts
+    md = read_model_description(fmu)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    texts = [slave.getString([1])[0].decode()]
+    for n in range(5):
+        slave.doStep(n * 0.1, 0.1)
+        texts.append(slave.getString([1])[0].decode())
+    slave.terminate()
+    slave.freeInstance()
+    assert [r[5] for r in rows] == texts
+
+
+def test_input_csv_matches_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    from fmpy.util import read_csv
+    table = tmp_path / "in.csv"
+    # a ramp with a jump at 0.2 s (repeated time) and discrete inputs changing on the grid
+    # (fmpy adds a communication point at a discrete change between grid points)
+    table.write_text("time,r_in,i_in,b_in,e_in\n0,0,1,0,1\n0.2,1,1,0,1\n0.2,2,5,1,3\n"
+                     "0.3,2.5,6,1,3\n0.45,2.7,6,1,3\n0.5,3,7,1,2\n")
+    fmu = str(foreign["Ports"])
+    code, _, err = run(capsys, "run", fmu, "--input", table, "-o", tmp_path / "o",
+                       "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    ref = simulate_fmu(fmu, input=read_csv(str(table)))
+    assert_columns_equal(header, rows, ref, "Ports")
+    assert len(set(float(r[1]) for r in rows)) == len(rows)      # the input did change r_out
+
+
+def test_builtin_fmu_alone_with_input_matches_fmpy(builtin_fmus, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    from fmpy.util import read_csv
+    fmu = str(builtin_fmus["Environment"])
+    table = tmp_path / "probe.csv"
+    table.write_text("time,x,v\n0,0,0.05\n0.2,0.01,0.05\n0.4,0.02,0.05\n0.4,0.02,0\n")
+    code, _, err = run(capsys, "run", fmu, "--input", table, "--stop", "0.5", "--step", "0.01",
+                       "--set", "Environment.model=kelvin_voigt", "-o", tmp_path / "o",
+                       "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    ref = simulate_fmu(fmu, input=read_csv(str(table)), stop_time=0.5, output_interval=0.01,
+                       start_values={"model": "kelvin_voigt"})
+    name = header[1].split(".")[0]
+    assert_columns_equal(header, rows, ref, name)
+    assert max(float(r[header.index(f"{name}.f_e")]) for r in rows) > 0   # it was in contact
+
+
+def test_exported_network_fmu_runs_alone(builtin_dir, tmp_path, capsys):
+    net = tmp_path / "Net.fmu"
+    code, _, err = run(capsys, "export", "teleop_foam", "--format", "fmu", "-o", net,
+                       "--stop", "0.05")
+    assert code == 0, err
+    code, out, err = run(capsys, "run", net, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert len(rows) == 51 and rows[-1][0] == "0.05"
+    assert all(np.isfinite([float(x) for x in r]).all() for r in rows)
+
+
+@pytest.mark.parametrize("src, dst, types", [("a.s_out", "b.r_in", ("String", "Real")),
+                                             ("a.i_out", "b.s_in", ("Integer", "String"))])
+def test_string_to_other_type_connection_is_refused(foreign, tmp_path, capsys, src, dst, types):
+    topo = {"name": "bad", "experiment": {"start": 0.0, "stop": 0.1, "step": 0.1},
+            "components": {"a": {"fmu": str(foreign["Ports"])}, "b": {"fmu": str(foreign["Ports"])}},
+            "connections": [{"from": "a.r_out", "to": "b.r_in"}, {"from": src, "to": dst}]}
+    topo["connections"] = topo["connections"][1:]
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(topo))
+    code, _, err = run(capsys, "run", path, "-o", tmp_path / "o", "--no-progress")
+    assert code == 2
+    assert f"$.connections[0].from: type mismatch: {src} is {types[0]} but {dst} is {types[1]}" in err
+    assert "Traceback" not in err and not (tmp_path / "o").exists()
+
+
+def test_string_connection_refused_by_the_engine_too(foreign):
+    """A System built without the loader (Python API) gets the same refusal from the bus."""
+    from cosim.engine.errors import ConfigurationError
+    from cosim.engine.execution import RunOptions, simulate
+    from cosim.engine.structure.system import (Component, Connection, Experiment, OutputSpec,
+                                               System, VarRef)
+    sy = System("bad", Experiment(0.0, 0.1, 0.1, "gauss-seidel"),
+                {n: Component(n, foreign["Ports"], {}) for n in "ab"},
+                (Connection((VarRef("a", "s_out"),), VarRef("b", "r_in")),), (), (),
+                OutputSpec(None, ()))
+    with pytest.raises(ConfigurationError, match=r"connections\[0\]: cannot connect a.s_out "
+                                                 r"\(String\) to b.r_in \(Real\)"):
+        simulate(sy, RunOptions(None))
+
+
+@pytest.mark.parametrize("text, where", [
+    ("time,r_in\n0,1\n0.1,zz\n", "row 3, column 'r_in': 'zz' is not a number"),
+    ("time,r_inn\n0,1\n", "row 1, column 'r_inn': not an input of the FMU; did you mean 'r_in'"),
+    ("t,r_in\n0,1\n", "row 1, column 't': the first column must be 'time'"),
+    ("time,r_in\n0.2,1\n0.1,2\n", "row 3, column 'time': time 0.1 s is before the row above"),
+    ("time,r_in\n0,1,2\n", "row 2: 3 values, the header has 2"),
+    ("time,s_in\n0,1\n", "row 1, column 's_in': a String input cannot be read"),
+    ("time,r_in\n0,nan\n", "row 2, column 'r_in': 'nan' is not a finite number"),
+])
+def test_bad_input_file_exit_2_names_file_row_column(foreign, tmp_path, capsys, text, where):
+    table = tmp_path / "in.csv"
+    table.write_text(text)
+    code, _, err = run(capsys, "run", foreign["Ports"], "--input", table, "-o", tmp_path / "o")
+    assert code == 2
+    assert f"--input: {table}, {where}" in err
+    assert "Traceback" not in err
