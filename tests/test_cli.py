@@ -34,7 +34,10 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 
 class Failing(Fmi2Slave):
-    """x = t (s); refuses (fmi2Discard) every step that would end after t_fail (s)."""
+    """x = t (s); fails (an exception: fmi2Error) every step that would end after t_fail (s).
+
+    (Returning False would be fmi2Discard with fmi2Terminated true: a stop request.)
+    """
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -45,8 +48,10 @@ class Failing(Fmi2Slave):
                                     variability=Fmi2Variability.tunable))
 
     def do_step(self, current_time, step_size):
+        if current_time + step_size > self.t_fail + 1e-12:
+            raise RuntimeError(f"step to {current_time + step_size} s is after t_fail")
         self.x = current_time + step_size
-        return current_time + step_size <= self.t_fail + 1e-12
+        return True
 '''
 
 
