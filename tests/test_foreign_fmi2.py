@@ -247,3 +247,17 @@ def test_bad_input_file_exit_2_names_file_row_column(foreign, tmp_path, capsys, 
     assert code == 2
     assert f"--input: {table}, {where}" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("memory", [True, False])
+def test_python_api_gives_integers_and_texts(foreign, tmp_path, memory):
+    import cosim
+    from cosim.api import simulate
+    system = cosim.load_system(str(foreign["Ports"]))
+    res = simulate(system, out=tmp_path / "o", memory=memory, plots=False)
+    table = res.results
+    assert table.dtype["Ports.i_out"].kind == "i" and table.dtype["Ports.s_out"].kind == "O"
+    assert table["Ports.i_out"].tolist() == [6, 7, 8, 9, 10, 11]
+    assert table["Ports.b_out"].tolist() == [1] * 6
+    assert table["Ports.s_out"].tolist() == [f'"hello", n={n}' for n in range(6)]
+    assert table["Ports.r_out"].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]

@@ -236,13 +236,34 @@ def verdict_of(entry: Mapping) -> str:
 
 
 def _read_csv(path: Path):
-    """A results/energy CSV file as a structured array (every value parsed exactly)."""
+    """A results/energy CSV file as a structured array (every value parsed exactly).
+
+    A column of integers only (Integer, Enumeration, Boolean values; a Real is
+    always written with a ``.``, an exponent, ``nan`` or ``inf``) is int64; one
+    that is not all numbers (a String variable) holds its texts (object).
+    """
     import numpy as np
     with open(path, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, ["time"])
-        rows = [tuple(map(float, r)) for r in reader if len(r) == len(header)]
-    return np.array(rows, dtype=[(h, "f8") for h in header])
+        rows = [r for r in reader if len(r) == len(header)]
+    cols = list(zip(*rows)) if rows else [()] * len(header)
+    kinds = ["f8"] + [_kind(c) for c in cols[1:]]
+    convert = {"f8": float, "i8": int, "O": str}
+    data = [tuple(convert[k](x) for k, x in zip(kinds, r)) for r in rows]
+    return np.array(data, dtype=[(h, k) for h, k in zip(header, kinds)])
+
+
+def _kind(texts) -> str:
+    """``i8``, ``f8`` or ``O`` for one column's texts (:func:`_read_csv`)."""
+    if texts and all(t.lstrip("-").isdigit() for t in texts):
+        return "i8"
+    try:
+        for t in texts:
+            float(t)
+    except ValueError:
+        return "O"
+    return "f8"
 
 
 @dataclass

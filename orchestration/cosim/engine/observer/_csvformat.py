@@ -60,10 +60,10 @@ import os
 import signal
 import struct
 import sys
+import weakref
 from array import array
 
-__all__ = ["format_rows", "compile_plan", "expression", "StringTable", "register_strings",
-           "unregister_strings"]
+__all__ = ["format_rows", "compile_plan", "expression", "StringTable", "register_strings"]
 
 
 class _CSVText(str):
@@ -99,18 +99,15 @@ class StringTable:
         return float(k)
 
 
-_TABLES: dict[int, StringTable] = {}
+_TABLES = weakref.WeakValueDictionary()      # key -> StringTable, while its run holds it
 
 
 def register_strings(table: StringTable) -> int:
-    """Make ``table`` known to column plans (their ``["s", key, a]``); returns ``key``."""
+    """Make ``table`` known to column plans (their ``["s", key, a]``) while anything holds
+    it (the run's bus, a compiled plan); returns ``key``."""
     _TABLES[id(table)] = table
     return id(table)
 
-
-def unregister_strings(key: int) -> None:
-    """Forget the table ``key`` (after its files are complete)."""
-    _TABLES.pop(key, None)
 
 
 def _expr(op, at) -> str:

@@ -81,11 +81,16 @@ class MemoryRecording(Observer):
         self.observe = self._block.observer(self.every)   # the per-step call, generated
         self.results_header = ["time"] + [str(v) for v in variables]
         self.energy_header = ["time"] + books.columns()
-        self._plans = ([["v", 1 + bus.y_slot[v]] for v in variables],
+        from cosim.engine.observer.observers import column_plan
+        self._strings = bus.strings if hasattr(bus, "strings") else None   # keeps the texts
+        self._plans = ([column_plan(bus, v) for v in variables],
                        books.energy_plan(1, 1 + ny))
         rows = 1024 if steps is None else steps // self.every + 2
-        self._tables = [np.empty(rows, dtype=[(name, "f8") for name in header])
-                        for header in (self.results_header, self.energy_header)]
+        kinds = {"i": "i8", "s": "O"}
+        self._tables = [np.empty(rows, dtype=[(name, kinds.get(op[0], "f8")) for name, op in
+                                              zip(header, [["v"]] + list(plan))])
+                        for header, plan in zip((self.results_header, self.energy_header),
+                                                self._plans)]
         self._n = 0
         self._finished = False
 
@@ -158,8 +163,10 @@ def plan_columns(raw, plan: Sequence) -> list:
     plan : sequence of list
         One expression per column over raw indices: ``["v", i]``, ``["-", a, b]``
         (``a``, ``b`` expressions), ``["nan"]``; each evaluated column-wise with the
-        IEEE operations it spells, in the order it spells them (the formatter's bits).
+        IEEE operations it spells, in the order it spells them (the formatter's bits);
+        ``["i", a]`` as int64, ``["s", key, a]`` as the texts (an object array).
     """
+    from cosim.engine.observer._csvformat import _TABLES
     import numpy as np
 
     def column(op):
@@ -170,5 +177,10 @@ def plan_columns(raw, plan: Sequence) -> list:
             return column(args[0]) - column(args[1])
         if name == "nan":
             return np.full(len(raw), np.nan)
+        if name == "i":
+            return column(args[0]).astype(np.int64)
+        if name == "s":
+            texts = _TABLES[args[0]].texts
+            return np.array([texts[int(k)] for k in column(args[1]).tolist()], dtype=object)
         raise ValueError(f"bad column plan operation {op!r}")
     return [column(op) for op in plan]

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Sequence
 
 from cosim.engine.observer.books import EnergyBooks
-from cosim.engine.observer._csvformat import register_strings, unregister_strings
+from cosim.engine.observer._csvformat import register_strings
 from cosim.engine.observer.csvstream import RowBlock, new_group, open_csv_stream
 from cosim.engine.structure.system import VarRef
 
@@ -89,9 +89,8 @@ class BlockRecording(Observer):
         results = ["time"] + [str(v) for v in variables]
         energy = ["time"] + books.columns()
         plan = [column_plan(bus, v) for v in variables]
-        self._strings = None
         if any(op[0] == "s" for op in plan):      # the texts live in this process
-            child, self._strings = False, plan[[op[0] for op in plan].index("s")][1]
+            child = False
         opts = dict(child=child, flush_interval=flush_interval, width=width, group=new_group())
         self._streams = (
             open_csv_stream(self.path, results, **opts, plan=plan),
@@ -137,7 +136,5 @@ class BlockRecording(Observer):
                     s.close()
                 except OSError as exc:
                     errors.append(exc)
-            if self._strings is not None:
-                unregister_strings(self._strings)
             if errors:
                 raise errors[0]
