@@ -93,6 +93,18 @@ def test_stop_request_ends_the_run_normally_as_fmpy(foreign, tmp_path, capsys):
                                    "reason": "stop requested by FMU"}
 
 
+def test_refusal_with_an_error_logged_is_a_failure(foreign, tmp_path, capsys):
+    """fmi2Discard + fmi2Terminated after the FMU logged fmi2Error in that step: exit 3
+    (PythonFMU reports fmi2Terminated after every refused step)."""
+    code, _, err = run(capsys, "run", foreign["Stopper"], "--set", "Stopper.as_error=true",
+                       "-o", tmp_path / "o", "--no-progress")
+    assert code == 3
+    assert "fmi2DoStep returned fmi2Discard at t = 0.37 s" in err and "[fmi2Error] stop requested" in err
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["status"] == "failed" and "ended_by" not in summary
+    assert len(read_rows(tmp_path / "o" / "results.csv")[1]) == 38
+
+
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_stop_request_in_a_network_and_string_connection(foreign, tmp_path, capsys, algorithm):
     topo = {"name": "pair", "experiment": {"start": 0.0, "stop": 1.0, "step": 0.01,

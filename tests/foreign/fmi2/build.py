@@ -32,6 +32,7 @@ MODELS = {
         ("x0", "Real", 2, "parameter", "fixed", 1.0),
         ("t_stop", "Real", 3, "parameter", "fixed", 0.37),
         ("steps", "Integer", 0, "output", "discrete", None),
+        ("as_error", "Boolean", 0, "parameter", "fixed", False),
     ]),
     "Ports": ("ports.c", _MODE, (0.5, 0.1), [
         ("r_in", "Real", 0, "input", "continuous", 0.5),

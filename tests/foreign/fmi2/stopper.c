@@ -5,6 +5,7 @@
  * fmi2LastSuccessfulTime = t (FMI 2.0 section 4.2.3).
  *   Real:    0 x (output), 1 a (parameter, 1/s), 2 x0 (parameter), 3 t_stop (parameter, s)
  *   Integer: 0 steps (output: steps made)
+ *   Boolean: 0 as_error (parameter: log the stop at fmi2Error, i.e. refuse because of a fault)
  */
 #define NR 4
 #define NI 1
@@ -16,7 +17,7 @@ static void model_init(Inst *m) { m->r[0] = m->r[2]; m->i[0] = 0; }
 static fmi2Status model_step(Inst *m, double h) {
     if (m->time >= m->r[3] - 1e-9) {
         m->terminated = 1;
-        LOG(m, fmi2OK, "stop requested at t = %g s", m->time);
+        LOG(m, m->b[0] ? fmi2Error : fmi2OK, "stop requested at t = %g s", m->time);
         return fmi2Discard;
     }
     m->r[0] *= exp(-m->r[1] * h);

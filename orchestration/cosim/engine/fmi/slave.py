@@ -117,7 +117,7 @@ class SlaveLike(Protocol):
 
 
 # --------------------------------------------------------------------------- logging
-_LOGS: dict[int, tuple[str, deque]] = {}
+_LOGS: dict[int, tuple[str, deque, Any]] = {}    # key -> (component, its log, its FMUSlave)
 _next_log_key = [1]
 _QUOTED = 3          # warnings/errors an FMUError quotes
 
@@ -133,9 +133,12 @@ def _log_message(env, instance_name, status, category, message):  # pragma: no c
         except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
             pass
         return
-    name, log = entry
+    name, log, slave = entry
     status = int(status)
     log.append((status, text))
+    api = getattr(slave, "api", None)
+    if status >= 3 and api is not None:   # where an error came: a step refused then fails
+        api.error_times.append(getattr(slave, "time", None))
     if status >= 1:
         try:
             FMU_LOGGER.log(logging.WARNING if status == 1 else logging.ERROR,
@@ -196,12 +199,16 @@ class FMI2Calls:
         self.log = log
         self.c = None                    # fmi2Component
         self.time: float | None = None   # last communication point (s)
+        self.error_times: deque = deque(maxlen=8)   # where the FMU logged fmi2Error or worse
 
     def fail(self, function: str, status: int, time: float | None = None) -> FMUError:
         """The :class:`FMUError` for a failed call (quotes the FMU's last log message).
 
         An ``fmi2DoStep`` that returned ``fmi2Discard`` while the FMU reports
-        ``fmi2Terminated`` is no failure: :class:`StopRequested` instead.
+        ``fmi2Terminated`` is no failure, :class:`StopRequested` instead, unless
+        the FMU logged an error (``fmi2Error`` or worse) in that step: PythonFMU
+        reports ``fmi2Terminated`` after every refused step, also when its
+        slave refused because something went wrong.
         """
         if function == "fmi2DoStep" and int(status) == 2:
             stop = self.stop_request(self.time if time is None else time)
@@ -213,7 +220,11 @@ class FMI2Calls:
                         self.time if time is None else time, msg)
 
     def stop_request(self, time: float) -> StopRequested | None:
-        """:class:`StopRequested` if ``fmi2GetBooleanStatus(fmi2Terminated)`` is true, else None."""
+        """:class:`StopRequested` if ``fmi2GetBooleanStatus(fmi2Terminated)`` is true and the
+        FMU logged no error in the step from ``time`` (s), else None."""
+        if any(e is not None and abs(e - time) <= 1e-9 * max(1.0, abs(time))
+               for e in self.error_times):
+            return None
         flag, last = c_int(0), c_double(time)
         try:
             if self.f["fmi2GetBooleanStatus"](self.c, 3, byref(flag)) > _OK_MAX or not flag.value:
@@ -389,7 +400,7 @@ class FMUSlave:
         self._log_key = _next_log_key[0]
         _next_log_key[0] += 1
         self.log: deque = deque(maxlen=50)
-        _LOGS[self._log_key] = (name, self.log)
+        _LOGS[self._log_key] = (name, self.log, self)
         try:
             fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self.unzip_dir),
                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
