@@ -273,3 +273,21 @@ def test_python_api_gives_integers_and_texts(foreign, tmp_path, memory):
     assert table["Ports.b_out"].tolist() == [1] * 6
     assert table["Ports.s_out"].tolist() == [f'"hello", n={n}' for n in range(6)]
     assert table["Ports.r_out"].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+
+
+def test_without_default_experiment_the_grid_is_fmpys(foreign, tmp_path, capsys):
+    import re
+    import zipfile
+    from fmpy import simulate_fmu
+    bare = tmp_path / "Bare.fmu"
+    with zipfile.ZipFile(foreign["Ports"]) as src, zipfile.ZipFile(bare, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(rb"\s*<DefaultExperiment[^>]*/>", b"", data)
+            dst.writestr(item, data)
+    code, _, err = run(capsys, "run", bare, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert len(rows) == 501 and rows[-1][0] == "1"        # stop 1 s, fmpy's auto_interval 2 ms
+    assert_columns_equal(header, rows, simulate_fmu(str(bare)), "Ports")

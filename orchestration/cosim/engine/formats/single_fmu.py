@@ -2,9 +2,10 @@
 
 :func:`load_fmu` makes the :class:`~cosim.engine.structure.system.System` of
 one ``.fmu``: one component named after the model, the experiment from the
-FMU's ``DefaultExperiment`` (as fmpy: start ``startTime`` or 0, stop
-``stopTime`` or start + 1 s, step ``stepSize`` or (stop - start) / 500; each
-overridden by ``stop``/``step``), every output recorded, inputs at their start
+FMU's ``DefaultExperiment`` (as fmpy's ``simulate_fmu``: start ``startTime``
+or 0, stop ``stopTime`` or start + 1 s, step the co-simulation
+``fixedInternalStepSize``, else ``stepSize``, else ``fmpy.util.auto_interval``
+of the duration, 500 to 1000 steps; ``stop``/``step`` override them), every output recorded, inputs at their start
 values. With an input file (:func:`read_input_csv`) the inputs follow it as in
 fmpy (``fmpy.simulation.Input``): a CSV whose first column is ``time`` (s,
 non-decreasing; a repeated time is a jump) and whose other columns name
@@ -95,8 +96,14 @@ def load_fmu(path, *, stop=None, step=None, algorithm=None, sets=None, max_steps
     t_stop = float(ex.stopTime) if ex is not None and ex.stopTime is not None else start + 1.0
     if stop is not None:
         t_stop = float(stop)
-    h = (float(ex.stepSize) if ex is not None and ex.stepSize is not None
-         else (t_stop - start) / 500.0)
+    fixed = getattr(md.coSimulation, "fixedInternalStepSize", None)
+    if fixed is not None:
+        h = float(fixed)
+    elif ex is not None and ex.stepSize is not None:
+        h = float(ex.stepSize)
+    else:
+        from fmpy.util import auto_interval
+        h = float(auto_interval(t_stop - start))
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
     doc = {"name": name,
            "experiment": {"start": start, "stop": t_stop, "step": h,
