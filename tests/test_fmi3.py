@@ -234,7 +234,7 @@ def test_stop_request_ends_the_run_normally_where_fmpy_stops(fmus, tmp_path, cap
            "outputs": {"interval": 4 * H, "variables": ["lag.x", "lag.steps"]}}
     code, out, err = run_cli(capsys, "run", write_topology(tmp_path, doc), "-o", tmp_path / "out")
     assert code == 0, err
-    assert "component 'lag' requested the end of the simulation (fmi3DoStep) at t = 0.5 s" in out
+    assert "ended at t = 0.5 s: stop requested by FMU ('lag')" in out
     got = read_results(tmp_path / "out")
     ref = fmpy.simulate_fmu(str(fmus["Lag3"]), stop_time=2.0, output_interval=H, start_values=params,
                             output=["x", "steps"])
@@ -242,8 +242,8 @@ def test_stop_request_ends_the_run_normally_where_fmpy_stops(fmus, tmp_path, cap
     assert got["lag.x"][-1] == ref["x"][-1]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert (summary["status"], summary["t_end"], summary["error"]) == ("ok", 0.5, None)
-    assert {k: summary["stop_request"][k] for k in ("type", "component", "function", "time")} == \
-        {"type": "StopRequested", "component": "lag", "function": "fmi3DoStep", "time": 0.5}
+    assert {k: summary["ended_by"][k] for k in ("reason", "component", "function", "time")} == \
+        {"reason": "stop requested by FMU", "component": "lag", "function": "fmi3DoStep", "time": 0.5}
 
 
 def test_stop_request_with_discard_ends_at_the_last_step_made(fmus, tmp_path, capsys):
@@ -259,7 +259,7 @@ def test_stop_request_with_discard_ends_at_the_last_step_made(fmus, tmp_path, ca
     got = read_results(tmp_path / "out")
     assert got["time"][-1] == 0.5 - H and got["b.steps"][-1] == 31
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert (summary["status"], summary["t_end"], summary["stop_request"]["time"]) == ("ok", 0.5 - H, 0.5 - H)
+    assert (summary["status"], summary["t_end"], summary["ended_by"]["time"]) == ("ok", 0.5 - H, 0.5 - H)
 
 
 # --------------------------------------------------------------------------- failures and bad input

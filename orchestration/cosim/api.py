@@ -151,7 +151,8 @@ def overrides_of(overrides: Overrides | None = None, **given) -> Overrides:
     """An :class:`~cosim.engine.structure.overrides.Overrides` from the API's keywords:
     ``set`` (a mapping ``{"comp.var": value}`` or ``--set`` texts) becomes ``sets``,
     the others are its fields (``begin``, ``stop``, ``duration``, ``step``,
-    ``interval``, ``algorithm``, ``coupling``, ``energy``, ``max_steps``) and
+    ``interval``, ``algorithm``, ``coupling``, ``energy``, ``max_steps``,
+    ``inputs``) and
     replace those of ``overrides``; None values keep them.
 
     Raises
@@ -207,6 +208,9 @@ def load_system(topology, overrides: Overrides | None = None, *,
     coupling : str, optional
         Override ``experiment.coupling``: ``"plain"``, ``"passive"`` or ``"nepce"``
         (``docs/coupling.md``).
+    inputs : path-like, optional
+        For a single ``.fmu``: a CSV of input values over time, as fmpy's
+        ``simulate_fmu(input=...)`` (:mod:`cosim.engine.formats.single_fmu`).
 
     Raises
     ------
@@ -220,6 +224,13 @@ def load_system(topology, overrides: Overrides | None = None, *,
     from cosim.engine.formats.import_ssp import is_ssp, load_ssp
     from cosim.engine.structure.topology import Problem, TopologyError, load_document, load_topology
     ov = overrides_of(overrides, **given)
+    from cosim.engine.formats.single_fmu import is_fmu, load_fmu
+    if not isinstance(topology, Mapping) and is_fmu(topology) and ov.energy is None:
+        return load_fmu(topology, ov)
+    if ov.inputs is not None:
+        raise TopologyError([Problem("--input", "--input is for a single .fmu", None,
+                                     "give the FMU file as TOPOLOGY, or connect a source "
+                                     "component in the topology")])
     if isinstance(topology, Mapping):
         if ov.energy is None:
             return load_document(_document(topology), None, base_dir=base_dir, overrides=ov)
@@ -260,13 +271,34 @@ def verdict_of(entry: Mapping) -> str:
 
 
 def _read_csv(path: Path):
-    """A results/energy CSV file as a structured array (every value parsed exactly)."""
+    """A results/energy CSV file as a structured array (every value parsed exactly).
+
+    A column of integers only (Integer, Enumeration, Boolean values; a Real is
+    always written with a ``.``, an exponent, ``nan`` or ``inf``) is int64; one
+    that is not all numbers (a String variable) holds its texts (object).
+    """
     import numpy as np
     with open(path, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, ["time"])
-        rows = [tuple(map(float, r)) for r in reader if len(r) == len(header)]
-    return np.array(rows, dtype=[(h, "f8") for h in header])
+        rows = [r for r in reader if len(r) == len(header)]
+    cols = list(zip(*rows)) if rows else [()] * len(header)
+    kinds = ["f8"] + [_kind(c) for c in cols[1:]]
+    convert = {"f8": float, "i8": int, "O": str}
+    data = [tuple(convert[k](x) for k, x in zip(kinds, r)) for r in rows]
+    return np.array(data, dtype=[(h, k) for h, k in zip(header, kinds)])
+
+
+def _kind(texts) -> str:
+    """``i8``, ``f8`` or ``O`` for one column's texts (:func:`_read_csv`)."""
+    if texts and all(t.lstrip("-").isdigit() for t in texts):
+        return "i8"
+    try:
+        for t in texts:
+            float(t)
+    except ValueError:
+        return "O"
+    return "f8"
 
 
 @dataclass

@@ -127,7 +127,8 @@ def check_outputs(*checks) -> int | None:
 #: ``argparse`` destination -> :class:`~cosim.engine.structure.overrides.Overrides` field.
 _OVERRIDE_ARGS = {"begin": "begin", "stop": "stop", "duration": "duration", "step": "step",
                   "interval": "interval", "algorithm": "algorithm", "coupling": "coupling",
-                  "set": "sets", "energy": "energy", "max_steps": "max_steps"}
+                  "set": "sets", "energy": "energy", "max_steps": "max_steps",
+                  "input": "inputs"}
 
 
 def overrides(args):

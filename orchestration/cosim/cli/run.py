@@ -49,8 +49,10 @@ def summary_text(system, result) -> str:
         parts[0] += (f"\nreal time: {rt['late_steps']} of {rt['steps']} steps late; |lateness| "
                      f"median {fmt(rt['lateness_median'], '.3g')} s, p99 "
                      f"{fmt(rt['lateness_p99'], '.3g')} s, max {fmt(rt['lateness_max'], '.3g')} s")
-    if getattr(result, "stop_request", None) is not None:
-        parts.append(f"ended early: {result.stop_request}")
+    ended = getattr(result, "ended_by", None)
+    if ended:
+        parts[0] += (f"\nended at t = {fmt(result.t_end, '.9g')} s: {ended['reason']} "
+                     f"({ended['component']!r})")
     if result.passivity:
         rows = [[name, p.get("verdict", "-"), fmt(p.get("min_margin"), ".4e"),
                  fmt(p.get("residual_bound"), ".4e", none="unbounded"),
@@ -139,12 +141,15 @@ def add_parser(sub) -> None:
     """Register ``cosim run``."""
     p = sub.add_parser("run", help="run a topology (default: the teleoperator probing foam)")
     p.add_argument("topology", nargs="?", metavar="TOPOLOGY",
-                   help="topology.json, a shipped name, an .ssp or an OspSystemStructure.xml "
-                        "(default: the shipped teleop_foam)")
+                   help="topology.json, a shipped name, an .ssp, an OspSystemStructure.xml or "
+                        "one .fmu run alone (default: the shipped teleop_foam)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME)")
     p.add_argument("--plots", action=argparse.BooleanOptionalAction, default=False,
                    help="also draw results.png and energy.png (default: no plots; drawing them "
                         "takes longer than a shipped run)")
+    p.add_argument("--input", metavar="CSV",
+                   help="for a single .fmu: input values over time (a 'time' column, then "
+                        "input names), held or interpolated as fmpy does")
     add_overrides(p)
     add_log_level(p)
     p.add_argument("--real-time", action="store_true",

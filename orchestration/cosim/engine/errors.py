@@ -10,7 +10,7 @@ Hierarchy::
     |-- FMUError            an FMI call returned fmi2Discard/Error/Fatal (run fails, CLI exit 3)
     |-- ConvergenceError    fixed-point iteration of an algebraic loop did not converge (exit 3)
     |-- NonFiniteError      an FMU output read NaN or +-inf (run stops, exit 3)
-    |-- StopRequested       an FMU asked to end the simulation (ends the run at that time)
+    |-- StopRequested       an FMU asked to end the simulation (ends the run normally at that time)
     `-- ConfigurationError  the system cannot be run as described (CLI exit 2)
         `-- AlgebraicLoopError  direct-feedthrough cycle and no iteration allowed
 """
@@ -111,40 +111,51 @@ class FMUError(CosimError):
 
 
 class StopRequested(CosimError):
-    """An FMU asked to end the simulation (FMI 3.0 ``terminateSimulation``).
+    """An FMU asked to end the simulation: a legal end of the run, not a failure.
 
-    Not a failure of the FMU: ``time`` is the last communication point the
-    whole system completed, and every slave can still be terminated normally
-    (:mod:`cosim.engine.fmi.v3`).
+    FMI 2.0 (section 4.2.3): ``fmi2DoStep`` returned ``fmi2Discard`` and
+    ``fmi2GetBooleanStatus(fmi2Terminated)`` is true; the run ends at the
+    communication point the refused step started from (every component is
+    there). FMI 3.0: ``fmi3DoStep`` set ``terminateSimulation``; the run ends
+    at the last communication point the whole system completed
+    (:mod:`cosim.engine.fmi.v3`). Every slave is then terminated normally.
 
     Parameters
     ----------
     component : str
         Instance name of the component that asked.
     function : str
-        The FMI function that carried the request, e.g. ``"fmi3DoStep"``.
+        The FMI function that carried the request, e.g. ``"fmi2DoStep"``.
     time : float
         Simulation time (s) the run ends at.
+    last_successful_time : float, optional
+        FMI 2.0: the FMU's ``fmi2LastSuccessfulTime`` (s); default ``time``.
     message : str
         Detail, e.g. the FMU's last log messages.
     """
 
-    def __init__(self, component: str, function: str, time: float, message: str = ""):
+    reason = "stop requested by FMU"
+
+    def __init__(self, component: str, function: str, time: float,
+                 last_successful_time: float | None = None, message: str = ""):
         self.component, self.function, self.time, self.message = component, function, time, message
+        self.last_successful_time = time if last_successful_time is None else last_successful_time
         super().__init__(str(self))
 
     def __str__(self) -> str:
-        text = (f"component {self.component!r} requested the end of the simulation "
-                f"({self.function}) at t = {self.time:.9g} s")
+        text = (f"component {self.component!r}: {self.reason} ({self.function}) "
+                f"at t = {self.time:.9g} s")
         return text + (f": {self.message}" if self.message else "")
 
     def __reduce__(self):
-        return (type(self), (self.component, self.function, self.time, self.message))
+        return (type(self), (self.component, self.function, self.time,
+                             self.last_successful_time, self.message))
 
     def to_dict(self) -> dict:
-        """JSON-ready description (``summary.json``'s ``error``)."""
-        return {"type": type(self).__name__, "component": self.component,
-                "function": self.function, "time": self.time, "message": str(self)}
+        """JSON-ready description (``summary.json``'s ``ended_by``)."""
+        return {"component": self.component, "function": self.function, "time": self.time,
+                "last_successful_time": self.last_successful_time, "reason": self.reason,
+                "message": str(self)}
 
 
 class ConvergenceError(CosimError):

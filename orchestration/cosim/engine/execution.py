@@ -28,15 +28,25 @@ Errors
   ``summary.json`` names the component, FMI function, status and time (the
   CLI's exit 3).
 * :class:`~cosim.engine.errors.StopRequested` (an FMU asked to end the
-  simulation, :mod:`cosim.engine.fmi.v3`) ends the run normally
-  (``status == "ok"``, the CLI's exit 0) at the last communication point all
-  components completed: the files end with that row (written even when
-  ``outputs.interval`` would skip it), ``summary.json``'s ``t_end`` is its
-  time and its ``stop_request`` names the component, function and time.
+  simulation: FMI 2.0 ``fmi2Discard`` with ``fmi2Terminated``, FMI 3.0
+  ``terminateSimulation``) ends the run normally (``status == "ok"``, the
+  CLI's exit 0) at the last communication point all components completed
+  (``summary.json``'s ``t_end``): the files hold every recorded row up to it,
+  and ``summary.json``'s ``ended_by`` names the component, FMI function and time.
 * A file that cannot be written (disk full) ends the run the same way with a
   :class:`~cosim.engine.errors.RecordingError` naming the file; the CSV files
   then end with a whole line, both at the same row
   (:mod:`cosim.engine.observer.csvstream`).
+
+Stop requests
+-------------
+An FMU may end the run (FMI 2.0 section 4.2.3: ``fmi2DoStep`` returns
+``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true). The
+run then ends normally (``status == "ok"``) at the communication point the
+refused step started from, where every component is: the files keep every
+row up to and including it (its row is there when it falls on
+``outputs.interval``), and ``summary.json``'s ``ended_by`` names the
+component, that time, the FMU's ``fmi2LastSuccessfulTime`` and the reason.
 
 Signals
 -------
@@ -84,7 +94,8 @@ from typing import Callable, Mapping
 
 from cosim.engine import archive, interrupt
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
-from cosim.engine.errors import ConfigurationError, CosimError, FMUError, RecordingError, StopRequested
+from cosim.engine.errors import (ConfigurationError, CosimError, FMUError, RecordingError,
+                                 StopRequested)
 from cosim.engine.observer.finite import FiniteGuard
 from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
@@ -197,10 +208,11 @@ class RunResult:
         ``lateness_p99``, ``lateness_max`` of each macro step vs its deadline in
         s, ``late_steps``, ``steps``); None otherwise (and absent from
         ``summary.json``).
-    stop_request : StopRequested or None
-        An FMU's request to end the simulation, which ended this run normally
-        (``status == "ok"``) at ``t_end`` before ``experiment.stop``
-        (``summary.json``'s ``stop_request``).
+    ended_by : dict or None
+        An FMU's stop request that ended the run normally (``status == "ok"``,
+        ``t_end`` the communication point the refused step started from):
+        ``{"component", "function", "time", "last_successful_time", "reason", "message"}``
+        (:class:`~cosim.engine.errors.StopRequested`); None otherwise.
     """
     status: str
     error: CosimError | None
@@ -220,7 +232,7 @@ class RunResult:
     signal: int | None = None
     recording: MemoryRecording | None = None
     real_time: dict | None = None
-    stop_request: StopRequested | None = None
+    ended_by: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -244,8 +256,8 @@ class RunResult:
                       (("results", self.results_csv), ("energy", self.energy_csv))},
             "error": self.error.to_dict() if self.error is not None else None,
         }
-        if self.stop_request is not None:
-            data["stop_request"] = self.stop_request.to_dict()
+        if self.ended_by is not None:
+            data["ended_by"] = self.ended_by
         if self.signal is not None:
             data["signal"] = interrupt.signal_name(self.signal)
         if self.real_time is not None:
@@ -265,14 +277,15 @@ def _json_safe(x):
 
 # --------------------------------------------------------------------------- helpers
 def recorded_variables(system: System, slaves: Mapping) -> tuple[VarRef, ...]:
-    """``outputs.variables``, or every Real/Integer/Boolean output of every component."""
+    """``outputs.variables``, or every output of every component (Real, Integer,
+    Boolean, Enumeration, String)."""
     if system.outputs.variables:
         return tuple(system.outputs.variables)
     refs = []
     for name in system.components:
         for v, info in slaves[name].variables.items():
             if info.causality == "output" and info.type in ("Real", "Integer", "Boolean",
-                                                            "Enumeration"):
+                                                            "Enumeration", "String"):
                 refs.append(VarRef(name, v))
     return tuple(refs)
 
@@ -341,6 +354,9 @@ def _open_slaves(system: System, tmp: Path, factory=None, slaves: dict | None = 
         if factory is not None:
             slaves[name] = factory(name, comp)
             continue
+        if hasattr(comp.fmu, "open_slave"):     # a source that is no FMU (an input table)
+            slaves[name] = comp.fmu.open_slave(name)
+            continue
         path = Path(comp.fmu)
         if not path.exists():
             raise ConfigurationError(f"components.{name}.fmu: file {str(path)!r} does not exist")
@@ -367,7 +383,7 @@ class _Run:
         self.failed: dict[str, int] = {}
         self.n_done = 0
         self.pacer = Pacer(system.experiment.step) if options.real_time else None
-        self.stop_request: StopRequested | None = None
+        self.ended_by: StopRequested | None = None   # an FMU's stop request ended the run
 
     # -- setup
     def setup(self, tmp: Path) -> MasterAlgorithm:
@@ -461,11 +477,12 @@ class _Run:
                             opt.progress_callback(t, sy.experiment.stop)
                     if stop.signum is not None:
                         break
-            except StopRequested as exc:   # an FMU ended the run: at the last complete point
-                self.stop_request = exc
-            n_end = self.n_done      # N, or the last step made before a stop signal
+            except StopRequested as request:
+                self.ended_by = request   # the bus may hold values of the refused step
+            n_end = self.n_done      # N, or the last step made before a stop signal or request
             for r in self.recorders:
-                r.finish(n_end, start + n_end * h)
+                if self.ended_by is None:
+                    r.finish(n_end, start + n_end * h)
                 r.end_writing()
             for r in self.recorders:
                 r.close()      # inside the timed loop: the files are complete when it returns
@@ -669,7 +686,7 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         energy_csv=run.out / "energy.csv" if run.files else None,
         algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
         real_time=run.pacer.summary() if run.pacer is not None else None,
-        stop_request=run.stop_request)
+        ended_by=run.ended_by.to_dict() if run.ended_by is not None else None)
     LOG.info("%s: %d components set up in %.3f s, %d steps in %.3f s, %s", system.name,
              len(run.slaves), setup_time, run.n_done, loop_time, status)
     if options.write_summary and run.out is not None:

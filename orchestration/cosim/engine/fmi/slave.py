@@ -20,7 +20,9 @@ every variable anyone reads. A component's Real inputs are a contiguous slice
 of ``U`` and its Real reads a contiguous slice of ``Y``, so ``fmi2SetReal`` /
 ``fmi2GetReal`` work directly on the bus through a pointer to the slice's first element.
 Integer and Boolean variables go through a small own ``c_int`` buffer and are
-converted (round-half-even / nonzero) on the way.
+converted (round-half-even / nonzero) on the way; a String variable's slot
+holds the number of its text in the run's string table
+(:class:`cosim.engine.observer._csvformat.StringTable`).
 
 Any object with the same attributes and methods (see :class:`SlaveLike`) can
 stand in for an FMU, e.g. the pure-Python mock slaves of the tests.
@@ -57,7 +59,7 @@ from typing import Any, Mapping, Protocol, Sequence
 
 from cosim.engine import archive, interrupt
 from cosim.engine.fmi import pythonfmu_runtime
-from cosim.engine.errors import ConfigurationError, FMUError, status_name
+from cosim.engine.errors import ConfigurationError, FMUError, StopRequested, status_name
 
 __all__ = ["VariableInfo", "SlaveLike", "FMI2Calls", "FMUSlave", "read_variables",
            "open_slave", "coerce_start_value", "FMU_LOGGER", "FMU_LEVELS"]
@@ -123,22 +125,24 @@ class SlaveLike(Protocol):
 
 
 # --------------------------------------------------------------------------- logging
-_LOGS: dict[int, tuple[str, deque, Any]] = {}
+_LOGS: dict[int, tuple[str, deque, Any, Any]] = {}   # key -> (component, its log, status names, its slave)
 _next_log_key = [1]
 _QUOTED = 3          # warnings/errors an FMUError quotes
 
 
-def register_log(name: str, names=status_name) -> tuple[int, deque]:
+def register_log(name: str, names=status_name, owner=None) -> tuple[int, deque]:
     """A fresh log of the last 50 messages of instance ``name`` and its callback key.
 
     ``names(status) -> str`` names a status in the FMU's FMI version
-    (``fmi2Warning``, ``fmi3Warning``). The key is the FMU's instance
-    environment; :func:`log_record` files a message under it.
+    (``fmi2Warning``, ``fmi3Warning``); ``owner`` is the slave, whose
+    ``api.error_times`` (when it has one) notes when an error was logged. The
+    key is the FMU's instance environment; :func:`log_record` files a message
+    under it.
     """
     key = _next_log_key[0]
     _next_log_key[0] += 1
     log: deque = deque(maxlen=50)
-    _LOGS[key] = (name, log, names)
+    _LOGS[key] = (name, log, names, owner)
     return key, log
 
 
@@ -147,15 +151,19 @@ def unregister_log(key: int) -> None:
     _LOGS.pop(key, None)
 
 
-def log_record(key, status, message) -> None:  # pragma: no cover - called from C callbacks
-    """File one FMU message (bytes) under ``key``; warnings and worse also go to :data:`FMU_LOGGER`."""
+def log_record(key, status, message) -> bool:  # pragma: no cover - called from C callbacks
+    """File one FMU message (bytes) under ``key``; warnings and worse also go to :data:`FMU_LOGGER`.
+    False when ``key`` is none of ours."""
     text = message.decode("utf-8", "replace") if message else ""
     entry = _LOGS.get(key or 0)
     if entry is None:
-        return
-    name, log, names = entry
+        return False
+    name, log, names, owner = entry
     status = int(status)
     log.append((status, text))
+    api = getattr(owner, "api", None)
+    if status >= 3 and api is not None:   # where an error came: a step refused then fails
+        api.error_times.append(getattr(owner, "time", None))
     try:
         level = FMU_LEVELS[status] if 0 <= status < len(FMU_LEVELS) else logging.ERROR
         if FMU_LOGGER.isEnabledFor(level):
@@ -163,10 +171,17 @@ def log_record(key, status, message) -> None:  # pragma: no cover - called from 
                            " ".join(text.split()))
     except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
         pass
+    return True
 
 
 def _log_message(env, instance_name, status, category, message):  # pragma: no cover - C callback
-    log_record(env, status, message)
+    if log_record(env, status, message):
+        return
+    try:                     # not ours: fmpy's own instances (see _make_callbacks)
+        from fmpy.fmi2 import printLogMessage
+        printLogMessage(env, instance_name, status, category, message)
+    except Exception:  # noqa: BLE001 - nothing may escape into the FMU's C code
+        pass
 
 
 def quoted_log(log: deque, names=status_name) -> str:
@@ -175,13 +190,20 @@ def quoted_log(log: deque, names=status_name) -> str:
     return " | ".join(f"[{names(st)}] {' '.join(text.split())}" for st, text in bad)
 
 
+#: The one logger thunk, never freed: fmpy's logger proxy keeps the last logger it
+#: wrapped in one C global, which fmpy's own default callbacks then call too.
+_LOGGER: list = []
+
+
 def _make_callbacks(key: int):
     """A fresh ``fmi2CallbackFunctions`` whose logger stores into ``_LOGS[key]``."""
     from fmpy import calloc, free
     from fmpy.fmi2 import (fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                            fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(_log_message)
+    if not _LOGGER:
+        _LOGGER.append(fmi2CallbackLoggerTYPE(_log_message))
+    cb.logger = _LOGGER[0]
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     cb.componentEnvironment = key
@@ -214,13 +236,41 @@ class FMI2Calls:
         self.log = log
         self.c = None                    # fmi2Component
         self.time: float | None = None   # last communication point (s)
+        self.error_times: deque = deque(maxlen=8)   # where the FMU logged fmi2Error or worse
 
     def fail(self, function: str, status: int, time: float | None = None) -> FMUError:
-        """The :class:`FMUError` for a failed call (quotes the FMU's last log message)."""
+        """The :class:`FMUError` for a failed call (quotes the FMU's last log message).
+
+        An ``fmi2DoStep`` that returned ``fmi2Discard`` while the FMU reports
+        ``fmi2Terminated`` is no failure, :class:`StopRequested` instead, unless
+        the FMU logged an error (``fmi2Error`` or worse) in that step: PythonFMU
+        reports ``fmi2Terminated`` after every refused step, also when its
+        slave refused because something went wrong.
+        """
+        if function == "fmi2DoStep" and int(status) == 2:
+            stop = self.stop_request(self.time if time is None else time)
+            if stop is not None:
+                return stop
         quoted = quoted_log(self.log)
         msg = f"FMU log: {quoted}" if quoted else ""
         return FMUError(self.component, function, int(status),
                         self.time if time is None else time, msg)
+
+    def stop_request(self, time: float) -> StopRequested | None:
+        """:class:`StopRequested` if ``fmi2GetBooleanStatus(fmi2Terminated)`` is true and the
+        FMU logged no error in the step from ``time`` (s), else None."""
+        if any(e is not None and abs(e - time) <= 1e-9 * max(1.0, abs(time))
+               for e in self.error_times):
+            return None
+        flag, last = c_int(0), c_double(time)
+        try:
+            if self.f["fmi2GetBooleanStatus"](self.c, 3, byref(flag)) > _OK_MAX or not flag.value:
+                return None
+            if self.f["fmi2GetRealStatus"](self.c, 2, byref(last)) > _OK_MAX:
+                last.value = time
+        except Exception:  # noqa: BLE001 - an FMU without the status functions
+            return None
+        return StopRequested(self.component, "fmi2DoStep", time, last.value)
 
     def call(self, function: str, *args) -> int:
         """Call ``function(c, *args)``; raise :class:`FMUError` on Discard/Error/Fatal."""
@@ -331,6 +381,33 @@ class _IntGroup:
         self.boolean = boolean
 
 
+class _StrGroup:
+    """String variables: texts through ``c_char_p``, numbers of a StringTable on the bus."""
+
+    def __init__(self, vrs, index, table):
+        self.n = len(vrs)
+        self.vr = (c_uint * self.n)(*vrs)
+        self.buf = (c_char_p * self.n)()
+        self.index = tuple(index)
+        self.table = table
+
+    def set(self, slave, U) -> None:
+        raw = self.table.raw
+        for k, i in enumerate(self.index):
+            self.buf[k] = raw[int(U[i])]
+        st = slave.api.f["fmi2SetString"](slave._c, self.vr, self.n, self.buf)
+        if st > _OK_MAX:
+            raise slave.api.fail("fmi2SetString", st, slave.time)
+
+    def get(self, slave, Y) -> None:
+        st = slave.api.f["fmi2GetString"](slave._c, self.vr, self.n, self.buf)
+        if st > _OK_MAX:
+            raise slave.api.fail("fmi2GetString", st, slave.time)
+        number = self.table.number
+        for k, i in enumerate(self.index):
+            Y[i] = number((self.buf[k] or b"").decode("utf-8", "replace"))
+
+
 class FMUSlave:
     """One FMI 2.0 co-simulation instance, ready for a master algorithm.
 
@@ -370,7 +447,7 @@ class FMUSlave:
         self.takes_gil = str(md.generationTool or "").startswith("PythonFMU")
         self._own_dir = unzip_dir is None
         self.unzip_dir = Path(unzip_dir) if unzip_dir is not None else self._extract(name, path)
-        self._log_key, self.log = register_log(name)
+        self._log_key, self.log = register_log(name, owner=self)
         try:
             fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self.unzip_dir),
                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
@@ -527,7 +604,7 @@ class FMUSlave:
 
     # ------------------------------------------------------------ hot path
     def bind(self, inputs: Sequence[str], u_index: Sequence[int], U,
-             reads: Sequence[str], y_index: Sequence[int], Y) -> None:
+             reads: Sequence[str], y_index: Sequence[int], Y, strings=None) -> None:
         """Wire the slave to the engine's buffers.
 
         Parameters
@@ -538,8 +615,11 @@ class FMUSlave:
         reads, y_index : the variables :meth:`get_outputs` reads, and their
             slots in ``Y`` (Real ones contiguous ascending).
         Y : ctypes ``c_double`` array
+        strings : StringTable, optional
+            The numbers String slots hold (needed when a String variable is bound).
         """
         self._U, self._Y = U, Y
+        self._strings = strings
         self._in = self._groups(inputs, u_index, U, "input")
         self._out = self._groups(reads, y_index, Y, "read")
         self.set_inputs = self._pick(self._in, self._set_real, self._set_all)
@@ -551,12 +631,14 @@ class FMUSlave:
         other = {}
         for n, i in zip(names, index):
             info = self.variables[n]
-            if info.type in ("Integer", "Enumeration", "Boolean"):
-                other.setdefault(info.type == "Boolean", []).append((info.vr, i))
+            if info.type in ("Integer", "Enumeration", "Boolean", "String"):
+                key = "s" if info.type == "String" else info.type == "Boolean"
+                other.setdefault(key, []).append((info.vr, i))
             elif info.type != "Real":
                 raise ConfigurationError(
                     f"component {self.name!r}: {n!r} is a {info.type} variable; only Real, "
-                    f"Integer and Boolean variables can be connected or observed")
+                    f"Integer, Boolean, Enumeration and String variables can be connected "
+                    f"or observed")
         slots = [i for _, i in real]
         if slots and slots != list(range(slots[0], slots[0] + len(slots))):
             raise ValueError("Real slots of a slave must be contiguous")  # engine bug guard
@@ -564,7 +646,9 @@ class FMUSlave:
         rvr = (c_uint * n)(*[v for v, _ in real]) if n else None
         ptr = (ctypes.cast(ctypes.addressof(buf) + 8 * slots[0], ctypes.POINTER(c_double))
                if n else None)   # buf is kept alive by self._U / self._Y
-        ints = tuple(_IntGroup([v for v, _ in g], [i for _, i in g], boolean)
+        ints = tuple(_StrGroup([v for v, _ in g], [i for _, i in g], self._strings)
+                     if boolean == "s" else
+                     _IntGroup([v for v, _ in g], [i for _, i in g], boolean)
                      for boolean, g in other.items())
         return (n, rvr, ptr, ints)
 
@@ -594,6 +678,9 @@ class FMUSlave:
             self._set_real()
         U = self._U
         for g in self._in[3]:
+            if isinstance(g, _StrGroup):
+                g.set(self, U)
+                continue
             buf = g.buf
             for k, i in enumerate(g.index):
                 buf[k] = (U[i] != 0.0) if g.boolean else round(U[i])
@@ -607,6 +694,9 @@ class FMUSlave:
             self._get_real()
         Y = self._Y
         for g in self._out[3]:
+            if isinstance(g, _StrGroup):
+                g.get(self, Y)
+                continue
             fn, name = (self._fGetBool, "fmi2GetBoolean") if g.boolean else (self._fGetInt, "fmi2GetInteger")
             st = fn(self._c, g.vr, g.n, g.buf)
             if st > _OK_MAX:

@@ -454,7 +454,7 @@ class FMI3Slave(FMUSlave):
     def _stop_request(self, time: float) -> StopRequested:
         quoted = quoted_log(self.log, status_name3)
         return StopRequested(self.name, "fmi3DoStep", time,
-                             "the FMU set terminateSimulation" + (f"; FMU log: {quoted}" if quoted else ""))
+                             message="the FMU set terminateSimulation" + (f"; FMU log: {quoted}" if quoted else ""))
 
     def enable_rollback(self, on: bool = True) -> None:
         """Tell ``fmi3DoStep`` that the master may restore an earlier state."""

@@ -55,6 +55,9 @@ class Overrides:
     max_steps : int, optional
         Most base steps the run may take (``--max-steps``; default
         :data:`cosim.engine.structure.topology.MAX_STEPS`).
+    inputs : str or Path, optional
+        For a single ``.fmu``: the CSV file of its input values over time
+        (``--input``, :func:`cosim.engine.formats.single_fmu.read_input_csv`).
     """
 
     begin: float | None = None
@@ -67,6 +70,7 @@ class Overrides:
     sets: tuple = ()
     energy: str | Path | None = None
     max_steps: int | None = None
+    inputs: str | Path | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "sets", tuple(self.sets or ()))
