@@ -249,6 +249,8 @@ def test_port_without_a_bond_is_unbounded_with_a_hint(tmp_path, capsys, builtin_
     p = json.loads((tmp_path / "figure5" / "summary.json").read_text())["passivity"]["figure5"]
     assert (p["verdict"], p["residual_bound"], p["passed"]) == ("inconclusive", None, False)
     assert p["unbonded_ports"] == ["foam.f_e x joint.v2"]
+    import cosim                          # the Python API gives cosim check's exit code
+    assert cosim.check(doc, stop=0.2).exit_code == EXIT_INCONCLUSIVE
 
 
 # --------------------------------------------------------------------------- non-finite input: exit 2

@@ -37,7 +37,7 @@ from typing import Any, Mapping, Sequence
 
 from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System
-from cosim.exit_codes import EXIT_ACTIVE, EXIT_FAILED, EXIT_OK
+from cosim.exit_codes import EXIT_ACTIVE, EXIT_FAILED, EXIT_INCONCLUSIVE, EXIT_OK
 
 __all__ = ["run", "check", "load", "sweep", "load_system", "simulate", "Result", "Check",
            "verdict_of", "VERDICTS", "Overrides", "overrides_of"]
@@ -582,7 +582,10 @@ class Check:
             return exit_code(self.signal)
         if self.status != "ok":
             return EXIT_FAILED
-        return EXIT_ACTIVE if "active" in self.verdicts.values() else EXIT_OK
+        verdicts = set(self.verdicts.values())
+        if "active" in verdicts:
+            return EXIT_ACTIVE
+        return EXIT_INCONCLUSIVE if "inconclusive" in verdicts else EXIT_OK
 
     @property
     def passed(self) -> bool:

@@ -19,18 +19,9 @@ from cosim.cli.common import (add_log_level, add_overrides, check_outputs, err, 
                               progress_wanted, report_problems)
 from cosim.cli.run import failure_text, interrupted_text
 from cosim.cli.verdicts import TAGS, hint_line, verdict_line
-from cosim.exit_codes import (EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INCONCLUSIVE, EXIT_OK,
-                              most_severe)
+from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, most_severe
 
 __all__ = ["add_parser", "command", "TAGS", "verdict_line", "hint_line"]
-
-def _code(passivity: dict) -> int:
-    verdicts = [p.get("verdict") for p in passivity.values()]
-    if "active" in verdicts:
-        return EXIT_ACTIVE
-    if "inconclusive" in verdicts:
-        return EXIT_INCONCLUSIVE
-    return EXIT_OK
 
 
 def _refinable(passivity: dict) -> bool:
@@ -124,7 +115,7 @@ def _check_one(args, topology: str, out_root: Path | None):
         system, result, halvings = _refine(args, topology, system, result, out_dir)
     for spec in system.passivity:
         suite.cases.append(_passivity_case(system, spec.name, result, classname, halvings))
-    return _code(result.passivity), suite
+    return result.exit_code, suite
 
 
 def _passivity_case(system, name: str, result, classname: str, halvings: int):
