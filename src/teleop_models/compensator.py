@@ -42,7 +42,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Protocol, Sequence, runtime_checkable
+from typing import Any, Callable, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
 
 from .block import Block
 from .params import require_finite, require_nonnegative, require_positive
@@ -51,6 +51,7 @@ __all__ = [
     "Spring", "LinearSpring", "TableSpring", "CallableSpring",
     "CompensatorElement", "FrictionCompensatorParams", "LinearCompensatorParams",
     "FrictionCompensator", "eq28_params", "eq28_compensator", "gauss_legendre",
+    "ScalarOps", "slide", "start_extension",
 ]
 
 
@@ -291,6 +292,69 @@ class CallableSpring:
 
 
 # ----------------------------------------------------------------------------
+# eq. 10's discrete update: the one definition, for floats and for arrays
+# ----------------------------------------------------------------------------
+class ScalarOps:
+    """The two array operations :func:`slide` needs, for Python floats.
+
+    ``numpy`` has the same two (``numpy.clip``, ``numpy.where``) for arrays, so
+    :func:`slide` runs unchanged on either; this class keeps the FMUs'
+    code path free of numpy.
+    """
+
+    @staticmethod
+    def clip(x: float, lo: float, hi: float) -> float:
+        """``x`` confined to ``[lo, hi]`` (``lo`` or ``hi`` exactly when outside; NaN stays NaN)."""
+        return lo if x <= lo else (hi if x >= hi else x)
+
+    @staticmethod
+    def where(cond: bool, a: float, b: float) -> float:
+        """``a`` if ``cond`` else ``b``."""
+        return a if cond else b
+
+
+def slide(q: Any, p: Any, half: Any, xp: Any = ScalarOps) -> tuple[Any, Any]:
+    """One sample of eq. 10, discrete form: the slider ``p`` (m) of an element meets the input ``q`` (m).
+
+    With ``x = q - p`` (m) and ``half = Delta/2`` (m, > 0)::
+
+        e' = clip(x, -Delta/2, Delta/2)
+        p' = q - e'    if |x| >= Delta/2   (slider dragged: e' = +-Delta/2 exactly)
+        p' = p         otherwise
+
+    Returns ``(p', e')`` (m). The only definition of the update:
+    :class:`FrictionCompensator` calls it per element and sample with floats
+    (``xp`` = :class:`ScalarOps`); ``cosim.teleop.identify`` calls it with
+    ``xp = numpy`` on whole monotone runs of a path at once. On a monotone run
+    the slider moves one way only, so the update from the run's first state
+    equals the sample-by-sample one (up to the rounding of ``q - p``).
+
+    Parameters
+    ----------
+    q, p, half : float or array
+        Input, committed slider position and half breakaway distance (m);
+        arrays broadcast (numpy rules).
+    xp : namespace
+        Provides ``clip(x, lo, hi)`` and ``where(cond, a, b)``: :class:`ScalarOps`
+        (default) or ``numpy``.
+    """
+    x = q - p
+    e = xp.clip(x, -half, half)
+    return xp.where((x >= half) | (x <= -half), q - e, p), e
+
+
+def start_extension(q0: Any, half: Any, s: float) -> tuple[Any, Any]:
+    """Initial slider ``p(0) = q0 - e(0)`` and extension ``e(0) = s Delta/2`` (m), Theorem I's proof (eq. 16-17).
+
+    ``s`` in [-1, 1] is the ``initial_extension`` parameter (-1: the proof's
+    minimum extension); ``q0`` (m) the input there, ``half = Delta/2`` (m).
+    Floats or arrays. Returns ``(p, e)``.
+    """
+    e = s * half
+    return q0 - e, e
+
+
+# ----------------------------------------------------------------------------
 # one element of eq. 10 and the compensator parameters
 # ----------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -381,6 +445,11 @@ class FrictionCompensatorParams:
         """Itself (the common interface with :class:`LinearCompensatorParams`)."""
         return self
 
+    @property
+    def f_cc_total(self) -> float:
+        """``sum_i f_CCi`` (N) of the active elements, in order: the bound on ``|f_comp|`` (eq. 26)."""
+        return sum((el.f_cc for el in self.elements if el.active), 0.0)
+
 
 def _check_extension(owner: str, s: float) -> None:
     require_finite(owner, "initial_extension", s)
@@ -402,8 +471,10 @@ class LinearCompensatorParams:
     """Flat parameters of up to four linear elements (the FMU contract; defaults: eq. 28).
 
     ``f_CCi = k_ci delta_ci / 2``; an element with ``k_ci = 0`` or
-    ``delta_ci = 0`` is off.
+    ``delta_ci = 0`` is off. :attr:`n_elements` is the number of elements.
     """
+
+    n_elements: ClassVar[int] = 4
 
     k_c1: float = _kfield(10000.0, 1)
     delta_c1: float = _dfield(1e-4, 1)
@@ -418,16 +489,30 @@ class LinearCompensatorParams:
     q0: float = field(default=0.0, metadata={"unit": "m", "description": "initial actuator position"})
 
     def __post_init__(self) -> None:
-        for i in range(1, 5):
+        for i in range(1, self.n_elements + 1):
             require_nonnegative("LinearCompensatorParams", f"k_c{i}", getattr(self, f"k_c{i}"))
             require_nonnegative("LinearCompensatorParams", f"delta_c{i}", getattr(self, f"delta_c{i}"))
         _check_extension("LinearCompensatorParams", self.initial_extension)
         require_finite("LinearCompensatorParams", "q0", self.q0)
 
+    @classmethod
+    def from_elements(cls, values: Mapping[str, float], prefix: str = "") -> LinearCompensatorParams:
+        """The elements of a flat mapping ``{prefix + "k_c1": N/m, prefix + "delta_c1": m, ...}``.
+
+        An element whose ``k_ci`` is missing there is off (``k_ci = delta_ci = 0``,
+        not eq. 28's default); ``initial_extension`` and ``q0`` keep their defaults.
+        """
+        args = {}
+        for i in range(1, cls.n_elements + 1):
+            on = f"{prefix}k_c{i}" in values
+            args[f"k_c{i}"] = values[f"{prefix}k_c{i}"] if on else 0.0
+            args[f"delta_c{i}"] = values[f"{prefix}delta_c{i}"] if on else 0.0
+        return cls(**args)
+
     def to_params(self) -> FrictionCompensatorParams:
         """The equivalent :class:`FrictionCompensatorParams` (all four elements, off ones included)."""
         els = tuple(CompensatorElement.linear(getattr(self, f"k_c{i}"), getattr(self, f"delta_c{i}"), str(i))
-                    for i in range(1, 5))
+                    for i in range(1, self.n_elements + 1))
         return FrictionCompensatorParams(els, self.initial_extension, self.q0)
 
 
@@ -521,8 +606,9 @@ class FrictionCompensator(Block):
         s = self.params.initial_extension
         self._u["q"] = float(q0)
         self._q = float(q0)
-        self._e = [s * 0.5 * el.delta for el in self._elements]
-        self._p = [q0 - e for e in self._e]
+        start = [start_extension(q0, 0.5 * el.delta, s) for el in self._elements]
+        self._p = [p for p, _ in start]
+        self._e = [e for _, e in start]
         self._W = 0.0
         self._U0 = 0.0
         self._memo: list | None = None   # see _evaluate
@@ -561,16 +647,7 @@ class FrictionCompensator(Block):
         ps, es = [], []
         w, f, U = self._W, 0.0, 0.0
         for (half, f_cc, k, half_k, spring), p, e in zip(self._consts, self._p, self._e):
-            if moved:                       # drag the slider to keep |e| <= Delta/2
-                x = q - p
-                if x >= half:
-                    p1, e1 = q - half, half
-                elif x <= -half:
-                    p1, e1 = q + half, -half
-                else:
-                    p1, e1 = p, x
-            else:
-                p1, e1 = p, e
+            p1, e1 = slide(q, p, half) if moved else (p, e)   # eq. 10: |e| <= Delta/2
             w += f_cc * abs(p1 - p)
             ps.append(p1)
             es.append(e1)
@@ -615,7 +692,7 @@ class FrictionCompensator(Block):
     @property
     def f_cc_total(self) -> float:
         """``sum_i f_CCi`` (N): the bound on ``|f_comp|``."""
-        return sum(el.f_cc for el in self._elements)
+        return self.params.to_params().f_cc_total
 
     # -- time --------------------------------------------------------------
     def _advance(self, dt: float) -> None:

@@ -23,10 +23,13 @@ to ``+f_CCi`` after a reversal). At each sample::
 
 and ``f_k = sum_i k_ci (q_k - p_ik)`` with ``f_CCi = k_ci Delta_i / 2``
 (eq. 10: ``f_CC = k_c(Delta_comp/2)``). This is a stop/play operator per
-element (a Prandtl-Ishlinskii model); :func:`model_force` is the same
-update as the ``FrictionCompensator`` FMU, with the same initial state
-``q(0) - p_i(0) = s Delta_i/2`` (``s``: the FMU's ``initial_extension``),
-and ``tests/test_identify.py`` holds the two together to 1e-9 N.
+element (a Prandtl-Ishlinskii model). The update and the initial state
+``q(0) - p_i(0) = s Delta_i/2`` (``s``: the FMU's ``initial_extension``) are
+not written here: :func:`model_extensions` calls the model's own
+:func:`teleop_models.compensator.slide` and
+:func:`~teleop_models.compensator.start_extension`, the functions the
+``FrictionCompensator`` FMU steps with, on whole monotone runs of the path at
+once (numpy); ``tests/test_identify.py`` holds the two together to 1e-9 N.
 
 The FMU's parameters ``delta_ci`` *are* the paper's ``Delta_comp,i`` (the full
 breakaway distance, not the half ``Delta/2``): eq. 28's
@@ -62,6 +65,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from teleop_models.compensator import CompensatorElement, LinearCompensatorParams, slide, start_extension
 
 __all__ = ["LoopData", "Element", "FitResult", "IdentifyError", "read_loop", "reversals",
            "model_extensions", "model_force", "loop_work", "coulomb_level", "fit_loop",
@@ -69,7 +73,7 @@ __all__ = ["LoopData", "Element", "FitResult", "IdentifyError", "read_loop", "re
            "MAX_ELEMENTS"]
 
 #: Elements the ``FrictionCompensator`` FMU has (``k_c1``..``k_c4``).
-MAX_ELEMENTS = 4
+MAX_ELEMENTS = LinearCompensatorParams.n_elements
 
 
 class IdentifyError(ValueError):
@@ -195,35 +199,27 @@ def model_extensions(q: np.ndarray, deltas: Sequence[float], initial_extension: 
 
     Notes
     -----
-    Vectorised over monotone runs of ``q``: on a non-decreasing run from slider
-    position ``p_r``, the discrete update gives ``p_k = max(p_r, q_k - Delta/2)``
-    (dragged when ``q_k - Delta/2 >= p_r``); on a non-increasing run
-    ``p_k = min(p_r, q_k + Delta/2)``.
+    Vectorised over monotone runs of ``q``: on a run the slider moves one way
+    only, so the model's update :func:`~teleop_models.compensator.slide`
+    applied to the run's samples from the slider position at its start gives
+    every sample's extension, and its last slider position is the next run's
+    start.
     """
     q = np.asarray(q, dtype=float)
     half = 0.5 * np.asarray(deltas, dtype=float)
-    on = half > 0.0
     e = np.zeros((q.size, half.size))
     if q.size == 0:
         return e
-    e[:] = initial_extension * half      # samples before the first move keep the initial state
-    p = q[0] - e[0]
-    for a, b, up in _runs(q):
-        qs = q[a:b, None]
-        if up:
-            drag = qs - half >= p
-            e[a:b] = np.where(drag, half, qs - p)
-            p = np.maximum(p, q[b - 1] - half)
-        else:
-            drag = qs + half <= p
-            e[a:b] = np.where(drag, -half, qs - p)
-            p = np.minimum(p, q[b - 1] + half)
-    e[:, ~on] = 0.0
+    p, e[:] = start_extension(q[0], half, initial_extension)   # kept until the first move
+    for a, b in _runs(q):
+        ps, e[a:b] = slide(q[a:b, None], p, half, np)
+        p = ps[-1]
+    e[:, ~(half > 0.0)] = 0.0
     return e
 
 
-def _runs(q: np.ndarray) -> list[tuple[int, int, bool]]:
-    """Monotone runs ``(a, b, increasing)`` covering samples 1..n-1 (samples with dq = 0 join a run).
+def _runs(q: np.ndarray) -> list[tuple[int, int]]:
+    """Monotone runs ``(a, b)`` (samples ``a..b-1``) covering samples 1..n-1 (samples with dq = 0 join a run).
 
     Leading samples with ``q`` unchanged keep the initial state (the FMU's
     ``q == q_prev`` rule) and belong to no run.
@@ -236,7 +232,7 @@ def _runs(q: np.ndarray) -> list[tuple[int, int, bool]]:
     cuts = nz[np.flatnonzero(s[1:] != s[:-1]) + 1]
     starts = np.concatenate(([nz[0]], cuts)) + 1
     ends = np.concatenate((cuts + 1, [q.size]))
-    return [(int(a), int(b), bool(sign[a - 1] > 0)) for a, b in zip(starts, ends)]
+    return [(int(a), int(b)) for a, b in zip(starts, ends)]
 
 
 def model_force(q: np.ndarray, k: Sequence[float], deltas: Sequence[float],
@@ -317,8 +313,8 @@ class Element:
 
     @property
     def f_cc(self) -> float:
-        """Coulomb level ``f_CCi = k_ci Delta_i / 2`` (N)."""
-        return 0.5 * self.k * self.delta
+        """Coulomb level ``f_CCi = k_ci Delta_i / 2`` (N), the model's :attr:`CompensatorElement.f_cc`."""
+        return CompensatorElement.linear(self.k, self.delta).f_cc
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+from teleop_models.compensator import LinearCompensatorParams
+
 from cosim.teleop.analysis.model import FrictionLevels, Impedance, TeleopParams
 
 __all__ = ["AnalysisInputError", "EnvironmentSpec", "HandSpec", "TopologyModel", "ROLES",
@@ -177,12 +179,14 @@ class _Reader:
 
 
 def _compensator_level(r: _Reader) -> float:
-    """Sum of f_CCi = k_ci delta_ci / 2 over the active elements (eq. 26), N."""
-    total = 0.0
-    for i in range(1, 5):
-        if f"k_c{i}" in r.values:
-            total += 0.5 * r.real(f"k_c{i}") * r.real(f"delta_c{i}")
-    return total
+    """Sum of f_CCi = k_ci delta_ci / 2 over the active elements (eq. 26), N.
+
+    The model's own :attr:`teleop_models.compensator.FrictionCompensatorParams.f_cc_total`
+    of the component's ``k_ci``, ``delta_ci`` (an element its FMU does not declare is off).
+    """
+    values = {f"{name}{i}": r.real(f"{name}{i}") for i in range(1, LinearCompensatorParams.n_elements + 1)
+              if f"k_c{i}" in r.values for name in ("k_c", "delta_c")}
+    return LinearCompensatorParams.from_elements(values).to_params().f_cc_total
 
 
 def _hand(r: _Reader) -> HandSpec:

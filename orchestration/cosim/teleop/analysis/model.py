@@ -33,6 +33,9 @@ from dataclasses import dataclass, replace
 
 import control
 import numpy as np
+from teleop_models.controller import ControllerParams
+from teleop_models.manipulator import ManipulatorParams
+from teleop_models.tendon_joint import TendonJointParams
 
 __all__ = ["TeleopParams", "Impedance", "FrictionLevels", "describing_function_damping",
            "with_describing_function", "hunt_crossley_linearised", "pade_delay",
@@ -54,9 +57,17 @@ def _check(owner: str, name: str, value: float, *, positive: bool = False,
         raise ValueError(f"{owner}: {name} must be >= 0, got {value!r}")
 
 
+_MASTER, _CONTROLLER, _JOINT = ManipulatorParams(), ControllerParams(), TendonJointParams()
+
+
 @dataclass(frozen=True)
 class TeleopParams:
-    """Parameters of the linear teleoperator (SI units; defaults: the built-in FMUs', docs/fmu-reference.md).
+    """Parameters of the linear teleoperator (SI units).
+
+    Defaults: the built-in FMUs' (docs/fmu-reference.md), read from the
+    models' parameter classes :class:`~teleop_models.manipulator.ManipulatorParams`
+    (m, c), :class:`~teleop_models.controller.ControllerParams` (K, B) and
+    :class:`~teleop_models.tendon_joint.TendonJointParams` (m1, c1, m2, c2, k_t).
 
     Attributes
     ----------
@@ -73,15 +84,15 @@ class TeleopParams:
         Order of the Pade all-pass standing for the ZOH delay T/2.
     """
 
-    m: float = 0.1
-    c: float = 0.2
-    K: float = 10000.0
-    B: float = 0.0
-    m1: float = 0.1
-    c1: float = 0.5
-    m2: float = 0.3
-    c2: float = 0.5
-    k_t: float = 10000.0
+    m: float = _MASTER.m
+    c: float = _MASTER.c
+    K: float = _CONTROLLER.K
+    B: float = _CONTROLLER.B
+    m1: float = _JOINT.m1
+    c1: float = _JOINT.c1
+    m2: float = _JOINT.m2
+    c2: float = _JOINT.c2
+    k_t: float = _JOINT.k_t
     T: float = 0.0
     pade_order: int = 4
 
@@ -162,8 +173,7 @@ def with_describing_function(params: TeleopParams, friction: FrictionLevels,
     with ``c_eq(f) = 4 f / (pi V)``. An over-compensated actuator
     (``f_comp > f_c1``) gets a negative equivalent damping.
     """
-    _check("with_describing_function", "velocity_amplitude", velocity_amplitude, positive=True)
-    eq = 4.0 / (math.pi * velocity_amplitude)     # N s/m per N of Coulomb level
+    eq = describing_function_damping(1.0, velocity_amplitude)     # N s/m per N of Coulomb level
     return replace(params, c=params.c + eq * friction.f_c,
                    c1=params.c1 + eq * (friction.f_c1 - friction.f_comp),
                    c2=params.c2 + eq * friction.f_c2)

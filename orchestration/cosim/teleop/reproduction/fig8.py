@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from teleop_models.compensator import LinearCompensatorParams
 
 from cosim.teleop.identify import (coulomb_level, compensator_force_fmu, fit_loop, loop_work, model_force,
                         reversals)
@@ -99,12 +100,8 @@ def run_identification(out_dir: Path, quick: bool = False) -> dict:
 
 def _elements(comp: dict[str, float]) -> list[dict[str, float]]:
     """Active elements of FrictionCompensator parameters: k_c (N/m), delta_c (m), f_cc (N)."""
-    out = []
-    for i in range(1, 5):
-        k, d = comp.get(f"k_c{i}", 0.0), comp.get(f"delta_c{i}", 0.0)
-        if k > 0 and d > 0:
-            out.append({"k_c": k, "delta_c": d, "f_cc": 0.5 * k * d})
-    return out
+    elements = LinearCompensatorParams.from_elements(comp).to_params().elements
+    return [{"k_c": el.spring.k, "delta_c": el.delta, "f_cc": el.f_cc} for el in elements if el.active]
 
 
 def loop_metrics(q: np.ndarray, f_meas: np.ndarray, f_comp: np.ndarray) -> dict:

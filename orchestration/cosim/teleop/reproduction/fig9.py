@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
+from teleop_models.compensator import LinearCompensatorParams
 
 from cosim.engine.execution import RunOptions, simulate
 from cosim.engine.view.plots import read_csv
@@ -277,8 +278,7 @@ def _at(x: np.ndarray, index: float) -> float:
 
 def saturation(parameters: Mapping[str, float]) -> float:
     """The compensator's full force ``sum f_CCi = sum k_ci delta_ci / 2`` (N), eq. 26."""
-    return sum(parameters[f"compensator.k_c{i}"] * parameters[f"compensator.delta_c{i}"] / 2.0
-               for i in range(1, 5))
+    return LinearCompensatorParams.from_elements(parameters, "compensator.").to_params().f_cc_total
 
 
 def incomplete_zones(run: ProbeRun, tolerance: float, hysteresis: float) -> list[IncompleteZone]:

@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from teleop_models.compensator import CompensatorElement
 
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.topology import load_topology, model_description
@@ -133,7 +134,8 @@ def element_parameters(f_cc: float, delta: float, element: int = 2) -> dict[str,
     """
     if not (f_cc > 0 and delta > 0):
         raise ValueError(f"element_parameters: f_cc = {f_cc!r} N and delta = {delta!r} m must be > 0")
-    return {f"compensator.k_c{element}": 2.0 * f_cc / delta, f"compensator.delta_c{element}": delta}
+    return {f"compensator.k_c{element}": CompensatorElement.from_f_cc(f_cc, delta).spring.k,
+            f"compensator.delta_c{element}": delta}
 
 
 def stuck_amplitude(plant: Plant, f_cc_total: float, floor: float = 0.1) -> float:
