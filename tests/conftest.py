@@ -7,6 +7,9 @@ temporary folder (never the user's cache), as ``{name: pathlib.Path}``.
 
 from __future__ import annotations
 
+import os
+import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -26,3 +29,43 @@ def builtin_dir(builtin_fmus, monkeypatch) -> Path:
     folder = next(iter(builtin_fmus.values())).parent
     monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
     return folder
+
+
+class FormatterChildren:
+    """This process's CSV formatter children, seen and ended through the OS (Linux's /proc)."""
+
+    @staticmethod
+    def pids(timeout: float = 10.0) -> list[int]:
+        """Process ids of the live formatter children, waiting up to ``timeout`` s for one to
+        appear (a child just forked shows this process's command line until it has started)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            kids = []
+            for task in Path("/proc/self/task").iterdir():
+                kids += [int(pid) for pid in (task / "children").read_text().split()]
+            found = [pid for pid in kids if FormatterChildren._live_formatter(pid)]
+            if found or time.monotonic() > deadline:
+                return found
+            time.sleep(0.01)
+
+    @staticmethod
+    def _live_formatter(pid: int) -> bool:
+        try:
+            return (b"_csvformat" in Path(f"/proc/{pid}/cmdline").read_bytes()
+                    and "\nState:\tZ" not in Path(f"/proc/{pid}/status").read_text())
+        except FileNotFoundError:       # ended meanwhile
+            return False
+
+    @staticmethod
+    def kill(pid: int) -> None:
+        """SIGKILL ``pid`` and wait until it is dead (a zombie: its parent still reads the exit)."""
+        os.kill(pid, signal.SIGKILL)
+        deadline = time.monotonic() + 10.0
+        while FormatterChildren._live_formatter(pid) and time.monotonic() < deadline:
+            time.sleep(0.01)
+
+
+@pytest.fixture()
+def formatter_children() -> FormatterChildren:
+    """The CSV formatter children of this process (:class:`FormatterChildren`)."""
+    return FormatterChildren()

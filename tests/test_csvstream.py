@@ -99,10 +99,10 @@ def test_rows_are_on_disk_within_the_flush_interval(tmp_path):
     s.close()
 
 
-def test_child_failure_is_an_error_naming_the_file(tmp_path):
+def test_child_failure_is_an_error_naming_the_file(tmp_path, formatter_children):
     s = ChildCSVStream(tmp_path / "x.csv", ["time", "y"], flush_interval=0.0)
-    s._formatter.proc.kill()
-    s._formatter.proc.wait()
+    (child,) = formatter_children.pids()
+    formatter_children.kill(child)
     with pytest.raises(OSError, match=r"the CSV formatter process ended \(exit -9\).*x\.csv"):
         for n in range(20000):           # the first hand-off meets the dead child
             s.write(n * 1e-3, (float(n),))
@@ -113,11 +113,11 @@ def test_child_failure_is_an_error_naming_the_file(tmp_path):
     assert (tmp_path / "y.csv").read_text() == "time,y\n0,1.0\n"
 
 
-def test_one_formatter_serves_interleaved_files_and_survives_runs(tmp_path):
+def test_one_formatter_serves_interleaved_files_and_survives_runs(tmp_path, formatter_children):
     """Several files through the process's one formatter child, interleaved, closed in any order."""
     streams = [ChildCSVStream(tmp_path / f"{k}.csv", ["time", "a"], flush_interval=0.0)
                for k in range(3)]
-    assert len({id(s._formatter) for s in streams}) == 1
+    assert len(formatter_children.pids()) == 1
     for n in range(300):
         for k, s in enumerate(streams):
             s.write(n * 1e-3, (float(k * 1000 + n),))

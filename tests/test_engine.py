@@ -14,6 +14,7 @@ import importlib.util
 import json
 import math
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -509,27 +510,29 @@ def test_progress_callback_and_bar(tmp_path):
     assert len(data) == 101 and data[-1, 1] == pytest.approx(1.0, abs=1e-12)
 
 
-def test_recording_failure_mid_run_fails_the_run_and_keeps_earlier_rows(tmp_path, monkeypatch):
-    """The formatter child dying mid-run is a failed run (RecordingError), not a lost file."""
-    from cosim.engine.observer import csvstream
+def test_recording_failure_mid_run_fails_the_run_and_keeps_earlier_rows(tmp_path, formatter_children):
+    """The formatter child dying mid-run is a failed run (RecordingError), not a lost file.
+
+    10 s at 1 ms is 10001 rows, several hand-offs of a batch; at t = 5 s, once the formatter
+    has written rows, the slave's step kills the child (SIGKILL); the next hand-off meets it dead."""
     from cosim.engine.errors import RecordingError
-    sy = mock_system(["clk"], [], stop=2.0, step=0.001, record=["clk.y"])
-    kills = {"n": 0}
-    real_emit = csvstream.ChildCSVStream._emit
+    sy = mock_system(["clk"], [], stop=10.0, step=0.001, record=["clk.y"])
+    results = tmp_path / "results.csv"
 
-    def emit_then_kill(self, values):
-        real_emit(self, values)
-        kills["n"] += 1
-        if kills["n"] == 1 and self.path.name == "results.csv":
-            self._formatter.proc.stdin.close()  # the formatter ends after the first hand-off
-            self._formatter.proc.wait()          # (it formats what it got, then exits)
+    def step_then_kill(v, t, h):
+        v["y"] = t + h
+        if t < 5.0 <= t + h:
+            deadline = time.monotonic() + 30.0
+            while results.read_text().count("\n") < 101 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            for pid in formatter_children.pids():
+                formatter_children.kill(pid)
 
-    monkeypatch.setattr(csvstream.ChildCSVStream, "_emit", emit_then_kill)
-    monkeypatch.setattr(csvstream, "_BATCH_VALUES", 200)
     with pytest.warns(UserWarning, match="could not finish the file"):
-        res = run_mock(sy, {"clk": clock_slave("clk")}, tmp_path, format_child=True)
+        res = run_mock(sy, {"clk": MockSlave("clk", [], ["y"], step=step_then_kill)}, tmp_path,
+                       format_child=True)
     assert res.status == "failed" and isinstance(res.error, RecordingError)
-    assert 0.0 < res.error.time < 2.0 and res.error.path.endswith("results.csv")
+    assert 5.0 <= res.error.time < 10.0 and res.error.path.endswith("results.csv")
     header, data = read_csv(tmp_path / "results.csv")
     assert header == ["time", "clk.y"] and len(data) >= 100
     np.testing.assert_allclose(data[:, 1], data[:, 0], rtol=0, atol=1e-15)   # kept rows are right

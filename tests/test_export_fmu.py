@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from cosim.engine.execution import RunOptions, simulate
-from cosim.engine.formats.export_fmu import (FmuExportError, FmuExportWarning, _order_links, export_fmu,
+from cosim.engine.formats.export_fmu import (FmuExportError, FmuExportWarning, order_links, export_fmu,
                               plan_network)
 from cosim.cli.export import add_parser as add_export_parser, command as run_export
 from cosim.engine.structure.system import Connection, System, VarRef
@@ -191,13 +191,13 @@ def test_transfer_order_reads_feedthrough_outputs_before_their_inputs_change():
     links = [(r("a.y"), r("b.u")), (r("b.z"), r("c.w")), (r("c.q"), r("s.u1")),
              (r("s.y"), r("a.x")), (r("a.y"), r("s.u2"))]
     feed = {"b": {"z": frozenset({"u"})}, "a": {"y": frozenset()}, "c": {"q": None}}
-    order, broken = _order_links(links, feed, ["s"])
+    order, broken = order_links(links, feed, ["s"])
     pos = {link: k for k, link in enumerate(order)}
     assert pos[links[1]] < pos[links[0]]                 # read b.z before setting b.u
     assert pos[links[2]] < pos[links[3]] and pos[links[4]] < pos[links[3]]
     assert broken == [] and sorted(order, key=str) == sorted(links, key=str)
     loop = [(r("a.y"), r("b.u")), (r("b.z"), r("a.x"))]
-    _, broken = _order_links(loop, {"a": {"y": None}, "b": {"z": None}}, [])
+    _, broken = order_links(loop, {"a": {"y": None}, "b": {"z": None}}, [])
     assert len(broken) == 1 and "algebraic loop" in broken[0]
 
 

@@ -27,7 +27,8 @@ from cosim.cli.sweep import DEFAULT_METRICS
 
 def _direct(topology: str, point: dict, tmp: Path, stop=None, sets=()):
     """The same point as one plain ``simulate`` call (``cosim run``), fresh FMU extraction."""
-    system = load_topology(topology, stop=stop, sets=[*sets, *sweep._set_texts(point)])
+    texts = [f"{name}={float(value)!r}" for name, value in point.items()]   # exact float text for --set
+    system = load_topology(topology, stop=stop, sets=[*sets, *texts])
     return simulate(system, RunOptions(out_dir=tmp / f"direct_{point_id(point)}"))
 
 
@@ -113,7 +114,10 @@ def test_theorem1_grid_on_a_two_worker_dask_cluster_equals_single_runs(builtin_d
     (1000, 0.02 mm): f_CC2 = 0.01 N, Delta_comp < lag: passive (Theorem I is only sufficient).
     """
     out = tmp_path / "sw"
-    client, cluster = sweep._local_client(2)     # what --workers 2 starts; reached by --scheduler
+    from dask.distributed import Client, LocalCluster   # a cluster of its own, reached by --scheduler
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                           host="127.0.0.1")
+    client = Client(cluster)
     try:
         assert len(client.scheduler_info()["workers"]) == 2
         result = run_sweep(SweepSpec("theorem1_broken", THEOREM_GRID, out, metrics=DEFAULT_METRICS,

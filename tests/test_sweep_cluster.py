@@ -41,7 +41,7 @@ import cosim
 from cosim.cli import main
 from cosim.cli.sweep import DEFAULT_METRICS
 from cosim.engine.packing import file_sha256, local_fmus
-from cosim.engine.sweep import SweepSpec, _local_client, parse_grid, read_sweep, run_sweep
+from cosim.engine.sweep import SweepSpec, parse_grid, read_sweep, run_sweep
 
 HERE = Path(__file__).parent
 TIMING = {"wall_time", "setup_time", "rtf", "point_time"}
@@ -178,7 +178,10 @@ def local_cluster():
     """``(client, address)`` of a 1-worker LocalCluster; its scheduler retries a task once after
     its worker died (the dying-worker test runs last)."""
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
-        client, cluster = _local_client(1)
+        from dask.distributed import Client, LocalCluster
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                               host="127.0.0.1")
+        client = Client(cluster)
     try:
         yield client, cluster.scheduler_address
     finally:

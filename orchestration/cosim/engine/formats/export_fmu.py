@@ -40,7 +40,7 @@ Mapping (topology.json -> container)
   other, so a feed-through output read after one of its inputs was set would
   see the new input (not Jacobi). The connections are ordered so that every
   read of a feed-through output precedes the sets of the inputs it depends
-  on (from ModelStructure; :func:`_order_links`), which is possible whenever
+  on (from ModelStructure; :func:`order_links`), which is possible whenever
   there is no algebraic loop.
 * exposed outputs that depend on a connected input at the same instant (a
   feed-through output, or a connected input itself) would show the value
@@ -92,7 +92,7 @@ from cosim.engine.errors import ConfigurationError
 from cosim.engine.structure.system import Component, System, VarRef
 
 __all__ = ["FmuExportError", "FmuExportWarning", "Member", "Layer", "NetworkPlan",
-           "plan_network", "export_fmu", "CONTAINER_VERSION", "SUM_INPUTS"]
+           "plan_network", "order_links", "export_fmu", "CONTAINER_VERSION", "SUM_INPUTS"]
 
 #: ``containerVersion`` the container runtime shipped with fmpy 0.3.x expects.
 CONTAINER_VERSION = "0.1.0"
@@ -232,7 +232,7 @@ def _inner_name(k: int, taken: Iterable[str]) -> str:
 Feedthrough = Mapping[str, Mapping[str, "frozenset[str] | None"]]
 
 
-def _order_links(links: Sequence[tuple[VarRef, VarRef]], feedthrough: Feedthrough,
+def order_links(links: Sequence[tuple[VarRef, VarRef]], feedthrough: Feedthrough,
                  sums: Iterable[str]) -> tuple[list[tuple[VarRef, VarRef]], list[str]]:
     """Transfer order that gives every target the sources' values from right after the step.
 
@@ -360,7 +360,7 @@ def plan_network(system: System, sum_fmu: Path | None = None,
             buckets["network"].append((_outer_ref(src, ls), _outer_ref(dst, ld)))
     layers = {}
     for lname, k in [("network", 1)] + [(v, k) for k, v in inner_names.items()]:
-        order, broken = _order_links(buckets[lname], feedthrough, sum_conns)
+        order, broken = order_links(buckets[lname], feedthrough, sum_conns)
         for msg in broken:
             warnings.warn(FmuExportWarning(msg), stacklevel=3)
         members = [comps[n] for n in comps if layer_of[n] == lname]
