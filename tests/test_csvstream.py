@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from cosim.engine.observer._csvformat import format_rows
 from cosim.engine.observer.csvstream import ChildCSVStream, InlineCSVStream, open_csv_stream
 
 
@@ -70,8 +69,7 @@ def test_child_and_inline_write_the_same_bytes(tmp_path):
         s.close()
         texts.append(path.read_bytes())
     assert texts[0] == texts[1]
-    assert texts[0].decode().splitlines()[1:] == format_rows(
-        [x for t, v in rows for x in (t, *v)], 4).splitlines()
+    assert texts[0].decode().splitlines()[1:] == [",".join(["%.15g" % t, *map(repr, v)]) for t, v in rows]
 
 
 @pytest.mark.parametrize("plan", [None, []])
@@ -142,9 +140,8 @@ def _plan_value(op, row):
 @pytest.mark.parametrize("child", [False, True], ids=["inline", "formatter-child"])
 def test_column_plan_computes_nested_differences_exactly(tmp_path, child):
     """Random plan expressions (nested differences of raw values, nan) over awkward doubles:
-    compile_plan's values and the text a stream writes with the plan are Python's a - b,
-    bit for bit, as the energy books' residual columns need."""
-    from cosim.engine.observer._csvformat import compile_plan
+    the text a stream writes with the plan is Python's a - b, bit for bit (``repr`` round-trips),
+    as the energy books' residual columns need."""
     rng = random.Random(7)
     width = 9
 
@@ -157,9 +154,6 @@ def test_column_plan_computes_nested_differences_exactly(tmp_path, child):
     plan = [tree(4) for _ in range(12)] + [["-", ["-", ["v", 1], ["v", 2]], ["-", ["v", 3], ["v", 4]]]]
     vals = _awkward_doubles(40 * (width - 1))
     rows = [[k * 1e-3] + vals[k * (width - 1):(k + 1) * (width - 1)] for k in range(40)]
-    fn = compile_plan(plan)
-    for row in rows:
-        assert all(_same_bits(g, _plan_value(op, row)) for g, op in zip(fn(row), plan))
     path = tmp_path / "plan.csv"
     stream = open_csv_stream(path, ["time"] + [f"c{i}" for i in range(len(plan))], child=child,
                              width=width, plan=plan)
@@ -174,11 +168,9 @@ def test_column_plan_computes_nested_differences_exactly(tmp_path, child):
         assert fields[1:] == [repr(_plan_value(op, row)) for op in plan]
 
 
-def test_bad_plan_is_refused():
-    from cosim.engine.observer._csvformat import compile_plan
-    with pytest.raises(ValueError, match="bad column plan operation"):
-        compile_plan([["v", 1], ["exec", 2]])
-    with pytest.raises(ValueError, match="bad column plan operation"):
-        compile_plan([["-", ["v", 1], ["v", -2]]])
+def test_bad_plan_is_refused(tmp_path):
+    for plan in ([["v", 1], ["exec", 2]], [["-", ["v", 1], ["v", -2]]]):
+        with pytest.raises(ValueError, match="bad column plan operation"):
+            InlineCSVStream(tmp_path / "bad.csv", ["time", *"ab"[:len(plan)]], width=3, plan=plan)
     with pytest.raises(ValueError, match="the column plan has 1 columns, the header 2"):
         InlineCSVStream(Path("/tmp/never.csv"), ["time", "a", "b"], width=3, plan=[["v", 1]])
