@@ -121,8 +121,8 @@ def test_multi_conditions_name_the_failing_pair(plant):
     case = tm.MultiCase("x", 0.6, 1e-4, 0.45, 4e-5)
     bad = tm.multi_conditions(case, multi_plant)
     assert len(bad) == 2
-    assert bad[0].startswith("element 1: f_CC1 = 0.6 N > f_c1")
-    assert bad[1].startswith("element 2: lag 0.09 mm > Delta_2 = 0.04 mm")
+    assert bad[0].startswith("element 1: f_CC = 0.6 N exceeds f_c1 = 0.55 N")
+    assert bad[1].startswith("element 2: Delta_tendon = 0.09 mm exceeds Delta_comp = 0.04 mm")
 
 
 def test_bad_config_named():

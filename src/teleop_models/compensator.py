@@ -295,17 +295,17 @@ class CallableSpring:
 # eq. 10's discrete update: the one definition, for floats and for arrays
 # ----------------------------------------------------------------------------
 class ScalarOps:
-    """The two array operations :func:`slide` needs, for Python floats.
+    """The three array operations :func:`slide` needs, for Python floats.
 
-    ``numpy`` has the same two (``numpy.clip``, ``numpy.where``) for arrays, so
-    :func:`slide` runs unchanged on either; this class keeps the FMUs'
-    code path free of numpy.
+    ``numpy`` has the same three (``numpy.minimum``, ``numpy.maximum``,
+    ``numpy.where``) for arrays, so :func:`slide` runs unchanged on either;
+    this class keeps the FMUs' code path free of numpy. ``minimum`` and
+    ``maximum`` are the built-ins: they return one of their arguments, and
+    NaN when the first is NaN, as numpy's do.
     """
 
-    @staticmethod
-    def clip(x: float, lo: float, hi: float) -> float:
-        """``x`` confined to ``[lo, hi]`` (``lo`` or ``hi`` exactly when outside; NaN stays NaN)."""
-        return lo if x <= lo else (hi if x >= hi else x)
+    minimum = staticmethod(min)
+    maximum = staticmethod(max)
 
     @staticmethod
     def where(cond: bool, a: float, b: float) -> float:
@@ -322,7 +322,8 @@ def slide(q: Any, p: Any, half: Any, xp: Any = ScalarOps) -> tuple[Any, Any]:
         p' = q - e'    if |x| >= Delta/2   (slider dragged: e' = +-Delta/2 exactly)
         p' = p         otherwise
 
-    Returns ``(p', e')`` (m). The only definition of the update:
+    Returns ``(p', e')`` (m); NaN input leaves the slider and gives ``e' = NaN``.
+    The only definition of the update:
     :class:`FrictionCompensator` calls it per element and sample with floats
     (``xp`` = :class:`ScalarOps`); ``cosim.teleop.identify`` calls it with
     ``xp = numpy`` on whole monotone runs of a path at once. On a monotone run
@@ -335,11 +336,11 @@ def slide(q: Any, p: Any, half: Any, xp: Any = ScalarOps) -> tuple[Any, Any]:
         Input, committed slider position and half breakaway distance (m);
         arrays broadcast (numpy rules).
     xp : namespace
-        Provides ``clip(x, lo, hi)`` and ``where(cond, a, b)``: :class:`ScalarOps`
+        Provides ``minimum``, ``maximum`` and ``where(cond, a, b)``: :class:`ScalarOps`
         (default) or ``numpy``.
     """
     x = q - p
-    e = xp.clip(x, -half, half)
+    e = xp.minimum(xp.maximum(x, -half), half)
     return xp.where((x >= half) | (x <= -half), q - e, p), e
 
 

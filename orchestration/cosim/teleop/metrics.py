@@ -8,8 +8,9 @@ sweep adds ``summary["parameters"]``, the run's Real parameter values by
 it needs, so a metric is safe on any topology.
 
 :func:`scenario_metrics` is the teleoperator-probing-foam transparency of the
-paper's section IV.C (Fig. 9). cosim never imports the physics package: the
-definition is replicated here from the column names alone.
+paper's section IV.C (Fig. 9), computed from the recorded columns alone; its
+defaults are the models' own (``ScenarioConfig.contact_depth``,
+``EnvironmentParams.x_wall``).
 """
 
 from __future__ import annotations
@@ -19,15 +20,17 @@ import math
 from pathlib import Path
 
 import numpy as np
+from teleop_models.environment import EnvironmentParams
+from teleop_models.scenario import ScenarioConfig
 
 __all__ = ["scenario_metrics", "CONTACT_DEPTH", "DEFAULT_X_WALL"]
 
 #: Penetration (m) beyond which a sample counts as "in contact" (section IV.C):
-#: the same 2 mm as the monolithic reference's ``ScenarioConfig.contact_depth``.
-CONTACT_DEPTH = 0.002
-#: The Environment FMU's default wall position (m), used when the summary does
-#: not carry ``parameters["foam.x_wall"]`` (a plain ``cosim run`` folder).
-DEFAULT_X_WALL = 0.01
+#: the monolithic reference's ``ScenarioConfig.contact_depth`` (2 mm).
+CONTACT_DEPTH: float = ScenarioConfig.contact_depth
+#: The Environment FMU's default wall position (m), ``EnvironmentParams.x_wall``, used when
+#: the summary does not carry ``parameters["foam.x_wall"]`` (a plain ``cosim run`` folder).
+DEFAULT_X_WALL: float = EnvironmentParams.x_wall
 
 _HAND, _FOAM = "operator.f_u", "foam.f_e"
 _POSITIONS = ("joint.q2", "master.x")   # joint position first; the master's handle as fallback

@@ -38,7 +38,8 @@ Section III.D (several elements, each paired with a friction surface): :data:`MU
 pair (:func:`multi_conditions`: element 1 with the actuator, lag 0; element 2 with the joint, lag
 ``Delta_tendon``) against the co-simulated margins.
 
-cosim never imports ``teleop_models``: the conditions are restated here from the paper.
+The conditions are the model package's own (:func:`teleop_models.passivity.check_theorem1`,
+:func:`~teleop_models.passivity.check_multiple_elements`), not restated here.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from typing import Sequence
 
 import numpy as np
 from teleop_models.compensator import CompensatorElement
+from teleop_models.passivity import ElementPairing, check_multiple_elements, check_theorem1, tendon_lag
 
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.topology import load_topology, model_description
@@ -93,8 +95,8 @@ class Plant:
 
     @property
     def lag(self) -> float:
-        """Free-space peak-to-peak tendon lag ``Delta_tendon = 2 f_cb2 / k_t`` (m)."""
-        return 2.0 * self.f_cb2 / self.k_t
+        """Free-space peak-to-peak tendon lag ``Delta_tendon = 2 f_cb2 / k_t`` (m), :func:`teleop_models.passivity.tendon_lag`."""
+        return tendon_lag(self.k_t, 0.0, self.f_cb2)
 
 
 def _value(system: System, name: str) -> float:
@@ -115,9 +117,13 @@ def plant_of(system: System) -> Plant:
                  _value(system, "joint.k_t"), _value(system, "controller.K"))
 
 
-def in_region(f_ratio: float, delta_ratio: float, rtol: float = 1e-9) -> bool:
-    """Theorem I's region: ``f_CC / f_cb2 <= 1`` and ``Delta_comp / Delta_tendon >= 1`` (boundary included)."""
-    return f_ratio <= 1.0 + rtol and delta_ratio >= 1.0 - rtol
+def in_region(f_ratio: float, delta_ratio: float) -> bool:
+    """Theorem I's region: ``f_CC / f_cb2 <= 1`` and ``Delta_comp / Delta_tendon >= 1`` (boundary included).
+
+    :func:`teleop_models.passivity.check_theorem1` in units of ``f_cb2`` and ``Delta_tendon``
+    (its relative tolerance, 1e-12, keeps the boundary inside).
+    """
+    return check_theorem1(f_ratio, delta_ratio, 1.0, 1.0).passed
 
 
 def element_parameters(f_cc: float, delta: float, element: int = 2) -> dict[str, float]:
@@ -549,21 +555,16 @@ MULTI_CASES: tuple[MultiCase, ...] = (
 )
 
 
-def multi_conditions(case: MultiCase, plant: Plant, rtol: float = 1e-9) -> list[str]:
+def multi_conditions(case: MultiCase, plant: Plant) -> list[str]:
     """The section III.D conditions that ``case`` violates (empty: predicted passive).
 
-    Per pair: ``f_CCi <=`` the paired surface's Coulomb level, and ``Delta_i >=`` that surface's
-    peak-to-peak lag behind ``q1`` (0 for the actuator, ``Delta_tendon`` for the joint).
+    Per pair (:func:`teleop_models.passivity.check_multiple_elements`): ``f_CCi <=`` the paired
+    surface's Coulomb level, and ``Delta_i >=`` that surface's peak-to-peak lag behind ``q1``
+    (0 for the actuator, ``Delta_tendon`` for the joint).
     """
-    pairs = ((1, case.f_cc1, case.delta1, plant.f_c1, "f_c1", 0.0),
-             (2, case.f_cc2, case.delta2, plant.f_cb2, "f_cb2", plant.lag))
-    bad = []
-    for i, f_cc, delta, f_s, s_name, lag in pairs:
-        if f_cc > f_s * (1 + rtol):
-            bad.append(f"element {i}: f_CC{i} = {f_cc:.4g} N > {s_name} = {f_s:.4g} N")
-        if lag > delta * (1 + rtol):
-            bad.append(f"element {i}: lag {lag * 1e3:.4g} mm > Delta_{i} = {delta * 1e3:.4g} mm")
-    return bad
+    pairs = (ElementPairing(case.f_cc1, case.delta1, plant.f_c1, 0.0, "1", "f_c1", "lag of f_c1"),
+             ElementPairing(case.f_cc2, case.delta2, plant.f_cb2, plant.lag, "2", "f_cb2", "Delta_tendon"))
+    return [c.message for c in check_multiple_elements(pairs).failures]
 
 
 def check_multi(cfg: MapConfig, cases: Sequence[MultiCase] = MULTI_CASES, *,
