@@ -339,9 +339,9 @@ def slide(q: Any, p: Any, half: Any, xp: Any = ScalarOps) -> tuple[Any, Any]:
         Provides ``minimum``, ``maximum`` and ``where(cond, a, b)``: :class:`ScalarOps`
         (default) or ``numpy``.
     """
-    x = q - p
-    e = xp.minimum(xp.maximum(x, -half), half)
-    return xp.where((x >= half) | (x <= -half), q - e, p), e
+    x, lo = q - p, -half
+    e = xp.minimum(xp.maximum(x, lo), half)
+    return xp.where((x >= half) | (x <= lo), q - e, p), e
 
 
 def start_extension(q0: Any, half: Any, s: float) -> tuple[Any, Any]:
