@@ -37,8 +37,9 @@ def _random_path(n: int, seed: int) -> np.ndarray:
 def test_model_loop_matches_fmu(builtin_fmus, params):
     """numpy eq. 10/26 == the FMU's f_comp on random and multi-amplitude paths, to 1e-9 N.
 
-    Both apply the same discrete update; only the order of floating-point comparisons may differ,
-    so the measured difference is at rounding level (<= 1e-15 N here); 1e-9 N is the contract.
+    Both call the model's one update (``teleop_models.compensator.slide``): the FMU sample by
+    sample, identify on whole monotone runs from the run's first state, which may round ``q - p``
+    differently; the measured difference is 0 N here (bit-equal); 1e-9 N is the contract.
     """
     for q in (_random_path(3000, 1), 1e-3 + multi_amplitude_path(resolution=1e-5)):
         f_fmu = compensator_force_fmu(q, params, fmu=builtin_fmus["FrictionCompensator"])
