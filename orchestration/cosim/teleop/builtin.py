@@ -9,7 +9,7 @@ FMU's ``binaries/linux64/<Name>.so`` is then the self-starting loader
 also loads into hosts that are not Python processes; without a compiler it
 keeps pythonfmu's binary (a :class:`~cosim.teleop.fmu_loader.LoaderWarning` says so).
 
-``cosim`` never imports those packages: it only *locates* their folders with
+The build never imports those packages: it only *locates* their folders with
 :func:`importlib.util.find_spec` (which does not execute them).
 
 Caching: ``<build_dir>/<Name>.fmu`` carries, in ``resources/cosim_build.json``,

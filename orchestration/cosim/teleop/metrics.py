@@ -8,8 +8,9 @@ sweep adds ``summary["parameters"]``, the run's Real parameter values by
 it needs, so a metric is safe on any topology.
 
 :func:`scenario_metrics` is the teleoperator-probing-foam transparency of the
-paper's section IV.C (Fig. 9), computed from the recorded columns alone; its
-defaults are the models' own (``ScenarioConfig.contact_depth``,
+paper's section IV.C (Fig. 9): the monolithic reference's definition
+(``teleop_models.scenario.ScenarioResult``) applied to the recorded columns,
+with the models' defaults (``ScenarioConfig.contact_depth``,
 ``EnvironmentParams.x_wall``).
 """
 
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 from teleop_models.environment import EnvironmentParams
-from teleop_models.scenario import ScenarioConfig
+from teleop_models.scenario import ScenarioConfig, ScenarioResult
 
 __all__ = ["scenario_metrics", "CONTACT_DEPTH", "DEFAULT_X_WALL"]
 
@@ -64,8 +65,9 @@ def scenario_metrics(run_dir: Path, summary: dict, *, contact_depth: float = CON
         wall position (default :data:`DEFAULT_X_WALL`).
     contact_depth : float
         A sample is in contact when the penetration ``q2 - x_wall`` exceeds
-        this (m); the monolithic reference's definition (``teleop_models``
-        ``ScenarioResult.in_contact``: ``q2 - x_wall > contact_depth``).
+        this (m): the monolithic reference's own
+        :attr:`teleop_models.scenario.ScenarioResult.in_contact` and force
+        errors are evaluated on the recorded columns.
     x_wall : float, optional
         Override the wall position (m).
 
@@ -90,8 +92,9 @@ def scenario_metrics(run_dir: Path, summary: dict, *, contact_depth: float = CON
         return {}
     if x_wall is None:
         x_wall = float((summary.get("parameters") or {}).get("foam.x_wall", DEFAULT_X_WALL))
-    in_contact = cols[position] - x_wall > contact_depth
-    error = np.abs(cols[_HAND][in_contact] - cols[_FOAM][in_contact])
-    return {"force_error_mean": float(np.mean(error)) if error.size else math.nan,
-            "force_error_max": float(np.max(error)) if error.size else math.nan,
+    config = ScenarioConfig(environment=EnvironmentParams(x_wall=x_wall), contact_depth=contact_depth)
+    run = ScenarioResult(config, {"q2": cols[position], "f_u": cols[_HAND], "f_e": cols[_FOAM]})
+    touching = bool(run.in_contact.any())
+    return {"force_error_mean": run.force_error_in_contact if touching else math.nan,
+            "force_error_max": run.max_force_error_in_contact if touching else math.nan,
             "peak_foam_force": float(np.max(cols[_FOAM]))}

@@ -35,6 +35,7 @@ from typing import Mapping
 
 import numpy as np
 from teleop_models.compensator import LinearCompensatorParams
+from teleop_models.scenario import ScenarioConfig
 
 from cosim.engine.execution import RunOptions, simulate
 from cosim.engine.view.plots import read_csv
@@ -74,7 +75,7 @@ class Fig9Config:
 
     with_compensation: str = "teleop_foam"
     without_compensation: str = "teleop_foam_nocomp"
-    contact_depth: float = 0.002
+    contact_depth: float = ScenarioConfig.contact_depth
     zone_tolerance: float = 0.01
     reversal_hysteresis: float = 5e-5
     quick_stop: float = 2.6
