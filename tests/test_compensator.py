@@ -10,7 +10,7 @@ import pytest
 
 from teleop_models.compensator import (
     CallableSpring, CompensatorElement, FrictionCompensator, FrictionCompensatorParams,
-    LinearCompensatorParams, LinearSpring, TableSpring, eq28_compensator, eq28_params,
+    LinearCompensatorParams, LinearSpring, TableSpring, eq28_compensator, eq28_params, slide,
 )
 
 L = 4e-3  # triangle stroke (m), > every Delta_i below
@@ -235,3 +235,19 @@ def test_port_metadata():
     from dataclasses import fields
     for f in fields(LinearCompensatorParams):
         assert {"unit", "description"} <= set(f.metadata), f.name
+
+
+def test_slide_on_arrays_equals_slide_on_floats_bit_for_bit():
+    """eq. 10's one update, ``slide``, gives the same bits with numpy arrays as with floats,
+    ties ``|q - p| = Delta/2`` and NaN included (numpy's minimum/maximum/where vs the built-ins)."""
+    rng = np.random.default_rng(4)
+    half = rng.uniform(1e-6, 1e-3, 400)
+    p = rng.uniform(-1e-3, 1e-3, 400)
+    q = p + rng.uniform(-2.0, 2.0, 400) * half
+    q[:100] = p[:100] + half[:100] * rng.choice([-1.0, 1.0], 100)     # rounded ties
+    q[100:110] = math.nan
+    pa, ea = slide(q, p, half, np)
+    for k in range(q.size):
+        pk, ek = slide(float(q[k]), float(p[k]), float(half[k]))
+        assert [np.float64(pk).tobytes(), np.float64(ek).tobytes()] == [pa[k].tobytes(), ea[k].tobytes()], k
+

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.teleop.identify import (compensator_force_fmu, fit_loop, loop_work, model_force, parameter_overrides,
-                            read_loop, reversals, IdentifyError)
+from cosim.teleop.identify import (compensator_force_fmu, fit_loop, loop_work, model_extensions, model_force,
+                                   parameter_overrides, read_loop, reversals, IdentifyError)
 from cosim.teleop.reproduction.fig8 import QUICK_STOP, multi_amplitude_path
 
 EQ28 = {"k_c1": 10000.0, "delta_c1": 1e-4, "k_c2": 1000.0, "delta_c2": 8e-4}
@@ -47,6 +47,24 @@ def test_model_loop_matches_fmu(builtin_fmus, params):
         d = [params.get(f"delta_c{i}", 0.0) for i in range(1, 5)]
         f_np = model_force(q, k, d, params.get("initial_extension", -1.0))
         assert np.max(np.abs(f_np - f_fmu)) <= 1e-9
+
+
+def test_identify_model_is_the_block_stepped_sample_by_sample():
+    """``model_extensions`` (the model's slide on whole monotone runs) equals the block's extensions
+    sample by sample, bit for bit, on the multi-amplitude loop with a fit grid of 6 breakaway
+    distances from 1 um to 1 mm; the path meets exact ties |q - p| = Delta/2 (a copy of eq. 10 that
+    compared q - Delta/2 >= p instead differed there by 1.1e-19 m)."""
+    from teleop_models.compensator import CompensatorElement, FrictionCompensator, FrictionCompensatorParams
+    q = multi_amplitude_path()
+    deltas = np.exp(np.linspace(np.log(1e-6), np.log(1e-3), 6))
+    comp = FrictionCompensator(FrictionCompensatorParams(
+        tuple(CompensatorElement.linear(1.0, float(d)) for d in deltas), -1.0, float(q[0])))
+    block = np.empty((q.size, deltas.size))
+    for k, qk in enumerate(q):
+        comp.set_input("q", float(qk))
+        block[k] = comp.extensions
+        comp.step(1e-3)
+    assert model_extensions(q, deltas, -1.0).tobytes() == block.tobytes()
 
 
 def test_loop_work_is_the_analytic_area():
