@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from cosim.engine.observer._csvformat import format_rows
 from cosim.engine.observer.csvstream import ChildCSVStream, InlineCSVStream, open_csv_stream
 
 
@@ -70,8 +69,7 @@ def test_child_and_inline_write_the_same_bytes(tmp_path):
         s.close()
         texts.append(path.read_bytes())
     assert texts[0] == texts[1]
-    assert texts[0].decode().splitlines()[1:] == format_rows(
-        [x for t, v in rows for x in (t, *v)], 4).splitlines()
+    assert texts[0].decode().splitlines()[1:] == [",".join(["%.15g" % t, *map(repr, v)]) for t, v in rows]
 
 
 @pytest.mark.parametrize("plan", [None, []])
@@ -99,10 +97,10 @@ def test_rows_are_on_disk_within_the_flush_interval(tmp_path):
     s.close()
 
 
-def test_child_failure_is_an_error_naming_the_file(tmp_path):
+def test_child_failure_is_an_error_naming_the_file(tmp_path, formatter_children):
     s = ChildCSVStream(tmp_path / "x.csv", ["time", "y"], flush_interval=0.0)
-    s._formatter.proc.kill()
-    s._formatter.proc.wait()
+    (child,) = formatter_children.pids()
+    formatter_children.kill(child)
     with pytest.raises(OSError, match=r"the CSV formatter process ended \(exit -9\).*x\.csv"):
         for n in range(20000):           # the first hand-off meets the dead child
             s.write(n * 1e-3, (float(n),))
@@ -113,11 +111,11 @@ def test_child_failure_is_an_error_naming_the_file(tmp_path):
     assert (tmp_path / "y.csv").read_text() == "time,y\n0,1.0\n"
 
 
-def test_one_formatter_serves_interleaved_files_and_survives_runs(tmp_path):
+def test_one_formatter_serves_interleaved_files_and_survives_runs(tmp_path, formatter_children):
     """Several files through the process's one formatter child, interleaved, closed in any order."""
     streams = [ChildCSVStream(tmp_path / f"{k}.csv", ["time", "a"], flush_interval=0.0)
                for k in range(3)]
-    assert len({id(s._formatter) for s in streams}) == 1
+    assert len(formatter_children.pids()) == 1
     for n in range(300):
         for k, s in enumerate(streams):
             s.write(n * 1e-3, (float(k * 1000 + n),))
@@ -142,9 +140,8 @@ def _plan_value(op, row):
 @pytest.mark.parametrize("child", [False, True], ids=["inline", "formatter-child"])
 def test_column_plan_computes_nested_differences_exactly(tmp_path, child):
     """Random plan expressions (nested differences of raw values, nan) over awkward doubles:
-    compile_plan's values and the text a stream writes with the plan are Python's a - b,
-    bit for bit, as the energy books' residual columns need."""
-    from cosim.engine.observer._csvformat import compile_plan
+    the text a stream writes with the plan is Python's a - b, bit for bit (``repr`` round-trips),
+    as the energy books' residual columns need."""
     rng = random.Random(7)
     width = 9
 
@@ -157,9 +154,6 @@ def test_column_plan_computes_nested_differences_exactly(tmp_path, child):
     plan = [tree(4) for _ in range(12)] + [["-", ["-", ["v", 1], ["v", 2]], ["-", ["v", 3], ["v", 4]]]]
     vals = _awkward_doubles(40 * (width - 1))
     rows = [[k * 1e-3] + vals[k * (width - 1):(k + 1) * (width - 1)] for k in range(40)]
-    fn = compile_plan(plan)
-    for row in rows:
-        assert all(_same_bits(g, _plan_value(op, row)) for g, op in zip(fn(row), plan))
     path = tmp_path / "plan.csv"
     stream = open_csv_stream(path, ["time"] + [f"c{i}" for i in range(len(plan))], child=child,
                              width=width, plan=plan)
@@ -174,11 +168,9 @@ def test_column_plan_computes_nested_differences_exactly(tmp_path, child):
         assert fields[1:] == [repr(_plan_value(op, row)) for op in plan]
 
 
-def test_bad_plan_is_refused():
-    from cosim.engine.observer._csvformat import compile_plan
-    with pytest.raises(ValueError, match="bad column plan operation"):
-        compile_plan([["v", 1], ["exec", 2]])
-    with pytest.raises(ValueError, match="bad column plan operation"):
-        compile_plan([["-", ["v", 1], ["v", -2]]])
+def test_bad_plan_is_refused(tmp_path):
+    for plan in ([["v", 1], ["exec", 2]], [["-", ["v", 1], ["v", -2]]]):
+        with pytest.raises(ValueError, match="bad column plan operation"):
+            InlineCSVStream(tmp_path / "bad.csv", ["time", *"ab"[:len(plan)]], width=3, plan=plan)
     with pytest.raises(ValueError, match="the column plan has 1 columns, the header 2"):
         InlineCSVStream(Path("/tmp/never.csv"), ["time", "a", "b"], width=3, plan=[["v", 1]])

@@ -8,8 +8,10 @@ sweep adds ``summary["parameters"]``, the run's Real parameter values by
 it needs, so a metric is safe on any topology.
 
 :func:`scenario_metrics` is the teleoperator-probing-foam transparency of the
-paper's section IV.C (Fig. 9). cosim never imports the physics package: the
-definition is replicated here from the column names alone.
+paper's section IV.C (Fig. 9): the monolithic reference's definition
+(``teleop_models.scenario.ScenarioResult``) applied to the recorded columns,
+with the models' defaults (``ScenarioConfig.contact_depth``,
+``EnvironmentParams.x_wall``).
 """
 
 from __future__ import annotations
@@ -19,15 +21,17 @@ import math
 from pathlib import Path
 
 import numpy as np
+from teleop_models.environment import EnvironmentParams
+from teleop_models.scenario import ScenarioConfig, ScenarioResult
 
 __all__ = ["scenario_metrics", "CONTACT_DEPTH", "DEFAULT_X_WALL"]
 
 #: Penetration (m) beyond which a sample counts as "in contact" (section IV.C):
-#: the same 2 mm as the monolithic reference's ``ScenarioConfig.contact_depth``.
-CONTACT_DEPTH = 0.002
-#: The Environment FMU's default wall position (m), used when the summary does
-#: not carry ``parameters["foam.x_wall"]`` (a plain ``cosim run`` folder).
-DEFAULT_X_WALL = 0.01
+#: the monolithic reference's ``ScenarioConfig.contact_depth`` (2 mm).
+CONTACT_DEPTH: float = ScenarioConfig.contact_depth
+#: The Environment FMU's default wall position (m), ``EnvironmentParams.x_wall``, used when
+#: the summary does not carry ``parameters["foam.x_wall"]`` (a plain ``cosim run`` folder).
+DEFAULT_X_WALL: float = EnvironmentParams.x_wall
 
 _HAND, _FOAM = "operator.f_u", "foam.f_e"
 _POSITIONS = ("joint.q2", "master.x")   # joint position first; the master's handle as fallback
@@ -61,8 +65,9 @@ def scenario_metrics(run_dir: Path, summary: dict, *, contact_depth: float = CON
         wall position (default :data:`DEFAULT_X_WALL`).
     contact_depth : float
         A sample is in contact when the penetration ``q2 - x_wall`` exceeds
-        this (m); the monolithic reference's definition (``teleop_models``
-        ``ScenarioResult.in_contact``: ``q2 - x_wall > contact_depth``).
+        this (m): the monolithic reference's own
+        :attr:`teleop_models.scenario.ScenarioResult.in_contact` and force
+        errors are evaluated on the recorded columns.
     x_wall : float, optional
         Override the wall position (m).
 
@@ -87,8 +92,9 @@ def scenario_metrics(run_dir: Path, summary: dict, *, contact_depth: float = CON
         return {}
     if x_wall is None:
         x_wall = float((summary.get("parameters") or {}).get("foam.x_wall", DEFAULT_X_WALL))
-    in_contact = cols[position] - x_wall > contact_depth
-    error = np.abs(cols[_HAND][in_contact] - cols[_FOAM][in_contact])
-    return {"force_error_mean": float(np.mean(error)) if error.size else math.nan,
-            "force_error_max": float(np.max(error)) if error.size else math.nan,
+    config = ScenarioConfig(environment=EnvironmentParams(x_wall=x_wall), contact_depth=contact_depth)
+    run = ScenarioResult(config, {"q2": cols[position], "f_u": cols[_HAND], "f_e": cols[_FOAM]})
+    touching = bool(run.in_contact.any())
+    return {"force_error_mean": run.force_error_in_contact if touching else math.nan,
+            "force_error_max": run.max_force_error_in_contact if touching else math.nan,
             "peak_foam_force": float(np.max(cols[_FOAM]))}
