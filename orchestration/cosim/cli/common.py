@@ -144,7 +144,7 @@ def add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step", type=float, metavar="H",
                    help="communication step (s), overrides experiment.step; component steps keep "
                         "their ratio to it")
-    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
+    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel, jacobi or ecco (adaptive step, settings in experiment.ecco)")
     p.add_argument("--coupling", metavar="C",
                    help="coupling at the declared bonds: plain, passive or nepce "
                         "(overrides experiment.coupling; docs/coupling.md)")

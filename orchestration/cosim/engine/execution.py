@@ -158,7 +158,7 @@ class RunResult:
     rtf : float
         Real-time factor ``sim_time / wall_time``.
     steps : int
-        Base-step communication points stepped.
+        Base-step communication points stepped (with ``"ecco"``: macro steps made).
     setup_time : float
         Wall-clock time of loading, instantiating and initialising the FMUs (s).
     bonds, passivity : dict
@@ -168,7 +168,15 @@ class RunResult:
     results_csv, energy_csv, summary_json : Path or None
         The files written (``None`` when not recorded).
     algorithm : str
-        The master algorithm that ran (``"gauss-seidel"`` or ``"jacobi"``).
+        The master algorithm that ran (``"gauss-seidel"``, ``"jacobi"`` or ``"ecco"``).
+    signal : int or None
+        The stop signal that ended the run, if any.
+    recording : MemoryRecording or None
+        The rows kept in memory (``RunOptions.memory``).
+    ecco : dict or None
+        With ``"ecco"``: ``macro_steps`` (also ``steps``), ``min_step_taken``,
+        ``max_step_taken`` (s) and the settings
+        (:meth:`cosim.engine.algorithm.ecco.Ecco.summary`); None otherwise.
     """
     status: str
     error: CosimError | None
@@ -187,6 +195,7 @@ class RunResult:
     algorithm: str = ""
     signal: int | None = None
     recording: MemoryRecording | None = None
+    ecco: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -212,6 +221,8 @@ class RunResult:
         }
         if self.signal is not None:
             data["signal"] = interrupt.signal_name(self.signal)
+        if self.ecco is not None:
+            data["ecco"] = self.ecco
         return _json_safe(data)
 
 
@@ -328,6 +339,7 @@ class _Run:
         self.memory: MemoryRecording | None = None
         self.failed: dict[str, int] = {}
         self.n_done = 0
+        self.t_done: float | None = None   # set by a variable-step loop (the last time reached)
 
     # -- setup
     def setup(self, tmp: Path) -> MasterAlgorithm:
@@ -366,7 +378,8 @@ class _Run:
         e0 = [evaluate_e0(p, self.slaves, j) for j, p in enumerate(sy.passivity)]
         self.books = EnergyBooks(self.bus, self.bonds, sy.passivity, e0, sy.experiment.step,
                                  opt.passivity_atol,
-                                 corrected=tuple(c.seen for c in alg.corrections) or None)
+                                 corrected=tuple(c.seen for c in alg.corrections) or None,
+                                 variable_step=getattr(alg, "variable_step", False))
         alg.attach_books(self.books)
         self.guard = FiniteGuard(self.bus)
         self.coupling = CouplingErrorObserver(self.bus, self.bonds, sy.passivity, self.books)
@@ -383,6 +396,8 @@ class _Run:
 
     # -- stepping
     def loop(self, alg: MasterAlgorithm) -> None:
+        if getattr(alg, "variable_step", False):
+            return self.loop_variable(alg)
         sy, opt = self.system, self.options
         start, h, N = alg.start, alg.h, alg.n_steps
         self.guard.observe(0, start)
@@ -424,6 +439,67 @@ class _Run:
             raise RecordingError(exc.filename or self.out, t, exc.strerror or str(exc)) from exc
         finally:
             self.coupling.sync()      # the bound's state, up to the last finished step
+            if bar is not None:
+                bar.close()
+
+    def loop_variable(self, alg) -> None:
+        """The time loop of a variable macro step (:mod:`cosim.engine.algorithm.ecco`): every
+        step observed by the guard, the books and the coupling bound; rows recorded at the
+        output times ``start + j * every * h`` (and ``stop``), on which steps end exactly."""
+        sy, opt = self.system, self.options
+        start, h, N, every = alg.start, alg.h, alg.n_steps, self.every
+        self.guard.observe(0, start)
+        books = self.books.start(start)
+        self.coupling.observe(0, start)
+        coupling = self.coupling.start()
+        calls = [self.guard.observe, books] + ([coupling] if coupling else [])
+        for r in self.recorders:
+            r.observe(0, start)
+        alg.begin()
+        bar = _progress_bar(N, opt.progress)
+        stop = interrupt.STATE
+        t, n_out, rows = start, 0, 0
+        self.t_done = start
+        try:
+            while n_out < N:
+                n_next = min(n_out + every, N)
+                target = start + n_next * h
+                while True:
+                    dt, lands = alg.schedule(t, target)
+                    alg.step_at(t, dt)
+                    t_new = target if lands else t + dt
+                    self.books.set_step(dt)
+                    for f in calls:
+                        f(1, t_new)
+                    alg.controller.update(dt, alg.error())
+                    alg.record(dt)
+                    t = self.t_done = t_new
+                    self.n_done = alg.n_macro
+                    if lands or stop.signum is not None:
+                        break
+                if lands:
+                    n_out = n_next
+                    for r in self.recorders:
+                        r.observe(0, t)
+                    rows += 1
+                    if bar is not None:
+                        bar.update(n_next - bar.n)
+                    if opt.progress_callback is not None and rows % max(1, N // every // 200) == 0:
+                        opt.progress_callback(t, sy.experiment.stop)
+                if stop.signum is not None:
+                    if not lands:
+                        for r in self.recorders:
+                            r.observe(0, t)
+                    break
+            for r in self.recorders:
+                r.finish(0, t)
+                r.end_writing()
+            for r in self.recorders:
+                r.close()
+        except OSError as exc:
+            raise RecordingError(exc.filename or self.out, t, exc.strerror or str(exc)) from exc
+        finally:
+            self.coupling.sync()
             if bar is not None:
                 bar.close()
 
@@ -603,7 +679,7 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         shutil.rmtree(tmp, ignore_errors=True)
         interrupt.unregister_temp(tmp)
     setup_time = _time.perf_counter() - t_wall0 - loop_time
-    t_end = ex.start + run.n_done * ex.step
+    t_end = run.t_done if run.t_done is not None else ex.start + run.n_done * ex.step
     sim_time = t_end - ex.start
     signum = interrupt.requested()
     status = "interrupted" if signum is not None else "failed" if error is not None else "ok"
@@ -618,7 +694,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
-        algorithm=alg.name if alg else "", signal=signum, recording=run.memory)
+        algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
+        ecco=alg.summary() if alg is not None and getattr(alg, "variable_step", False) else None)
     if options.write_summary and run.out is not None:
         path = run.out / "summary.json"
         try:

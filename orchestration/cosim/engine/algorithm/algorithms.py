@@ -18,7 +18,9 @@ The parts, one module each (libcosim style):
 * :mod:`~cosim.engine.algorithm.master` -- planning and initialisation shared
   by the algorithms;
 * :mod:`~cosim.engine.algorithm.gauss_seidel`, :mod:`~cosim.engine.algorithm.jacobi`
-  -- the two algorithms, each one generated ``step(n)`` per system.
+  -- the two algorithms, each one generated ``step(n)`` per system;
+* :mod:`~cosim.engine.algorithm.ecco` -- ECCO: either exchange with the macro
+  step adapted to the bonds' residual energy.
 
 This module is the table of algorithms by name (:data:`ALGORITHMS`, the names
 ``experiment.algorithm`` accepts) and :func:`make_algorithm`; it also
@@ -30,6 +32,7 @@ from __future__ import annotations
 from typing import Mapping
 
 from cosim.engine.algorithm.bus import Bus
+from cosim.engine.algorithm.ecco import Ecco, EccoSettings
 from cosim.engine.algorithm.gauss_seidel import GaussSeidel, compile_gauss_seidel
 from cosim.engine.algorithm.jacobi import Jacobi, compile_jacobi
 from cosim.engine.algorithm.loops import (AlgebraicLoopWarning, LoopInfo, component_order,
@@ -43,10 +46,10 @@ from cosim.engine.structure.timegrid import step_multiples, time_grid
 __all__ = ["Bus", "Unit", "LoopBlock", "MasterAlgorithm", "Jacobi", "GaussSeidel",
            "AlgebraicLoopWarning", "LoopInfo", "make_algorithm", "ALGORITHMS",
            "step_multiples", "time_grid", "find_algebraic_loops", "component_order",
-           "compile_gauss_seidel", "compile_jacobi"]
+           "compile_gauss_seidel", "compile_jacobi", "Ecco", "EccoSettings"]
 
 #: The master algorithms by the name ``experiment.algorithm`` gives (the first is the default).
-ALGORITHMS: dict[str, type[MasterAlgorithm]] = {cls.name: cls for cls in (GaussSeidel, Jacobi)}
+ALGORITHMS: dict[str, type[MasterAlgorithm]] = {cls.name: cls for cls in (GaussSeidel, Jacobi, Ecco)}
 
 
 def make_algorithm(system: System, slaves: Mapping, bus: Bus) -> MasterAlgorithm:

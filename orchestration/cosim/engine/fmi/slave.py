@@ -89,6 +89,9 @@ class SlaveLike(Protocol):
         For each output, the inputs it depends on directly (at the same
         communication point); ``None``: not declared (assume all inputs).
     can_get_set_state : bool
+    can_vary_step : bool, optional
+        The FMU accepts a different step size at each ``fmi2DoStep``
+        (``canHandleVariableCommunicationStepSize``); absent: assumed true.
     time : float
         The slave's current communication point (s).
 
@@ -321,6 +324,8 @@ class FMUSlave:
         self.model_description = md
         self.variables, self.feedthrough = read_variables(md)
         self.can_get_set_state = bool(md.coSimulation.canGetAndSetFMUstate)
+        #: ``canHandleVariableCommunicationStepSize``: the master may change the step (``ecco``).
+        self.can_vary_step = bool(md.coSimulation.canHandleVariableCommunicationStepSize)
         #: The FMU is PythonFMU-made: it runs in this interpreter and takes the GIL itself.
         self.takes_gil = str(md.generationTool or "").startswith("PythonFMU")
         self._own_dir = unzip_dir is None

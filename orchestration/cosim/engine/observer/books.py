@@ -13,6 +13,10 @@ slaves see their inputs), so the energy (J) is the left Riemann sum
 
     E(t_n) = sum_{k < n} effort(t_k) * flow(t_k) * h .
 
+Under a variable macro step (``ecco``) ``h`` is each step's own length
+``t_{k+1} - t_k``, and the books observe every macro step, not only the
+output times.
+
 Bond residual
 -------------
 (Sadjina et al. 2017, "Energy conservation and power bonds in
@@ -118,6 +122,9 @@ class EnergyBooks:
     corrected : sequence of bool, optional
         Per bond, whether its measured residual sees the coupling's correction
         (module docstring); given: each bond's correction energy ``D`` is recorded.
+    variable_step : bool
+        The macro step varies (``experiment.algorithm`` ``"ecco"``): the sums use the
+        step just made, set by :meth:`set_step` before each observation, instead of ``h``.
 
     Attributes
     ----------
@@ -131,13 +138,15 @@ class EnergyBooks:
 
     def __init__(self, bus, bonds: Sequence[Bond], passivity: Sequence[PassivitySpec] = (),
                  e0: Sequence[float] = (), h: float = 1.0, atol: float = 1e-9,
-                 corrected: Sequence[bool] | None = None):
+                 corrected: Sequence[bool] | None = None, variable_step: bool = False):
         self.bonds, self.passivity = tuple(bonds), tuple(passivity)
         self.e0 = tuple(float(x) for x in e0)
         if len(self.e0) != len(self.passivity):
             raise ValueError(f"EnergyBooks: {len(self.passivity)} passivity checks, "
                              f"{len(self.e0)} e0 values")
         self.h, self.atol = float(h), float(atol)
+        self.variable_step = bool(variable_step)
+        self._env: dict = {}
         self._Y = bus.Y
         slot = bus.y_slot
         self._ef = tuple((slot[b.effort], slot[b.flow]) for b in self.bonds)
@@ -176,7 +185,10 @@ class EnergyBooks:
         first = [f"W[{self.i_e0 + i}] = Y[{self._side[k][side]}]"
                  for i, (k, side) in enumerate(self._present)]      # side outputs at t_0
         step = []
-        hb = number(self.h, env, "hb")
+        if self.variable_step:
+            env["hb"], hb = self.h, "hb"
+        else:
+            hb = number(self.h, env, "hb")
         for k, (e, f) in enumerate(self._ef):
             power = [f"P{k} = y{e} * y{f}"]
             step += [f"E{k} = E{k} + P{k} * {hb}", f"W[{self.i_energy + k}] = E{k}"] + power
@@ -206,7 +218,7 @@ class EnergyBooks:
 
         The books start anew: energies 0, side outputs at ``t_0`` taken from the bus.
         """
-        env = {"Y": self._Y, "W": self.W}
+        env = self._env = {"Y": self._Y, "W": self.W}
         cells, first, step = self._laws(env)
         names = ", ".join(cells)
         tup = f"({names},)" if cells else "()"
@@ -224,6 +236,10 @@ class EnergyBooks:
         begin(t0)
         observe.source = source
         return observe
+
+    def set_step(self, h: float) -> None:
+        """The step (s) the next observation closes (books made with ``variable_step``)."""
+        self._env["hb"] = h
 
     def _cells(self) -> tuple:
         return self._state() if self._state is not None else self._initial()

@@ -49,6 +49,8 @@ class Experiment:
     # --step replaces (cosim check --refine halves it); not part of the time grid's identity
     default_step: float | None = field(default=None, compare=False)
     coupling: str = "plain"           # "plain" | "passive" | "nepce" (docs/coupling.md)
+    # experiment.ecco (cosim.engine.algorithm.ecco.EccoSettings) with algorithm "ecco"; None: defaults
+    ecco: object | None = None
 
 
 @dataclass(frozen=True)

@@ -745,6 +745,25 @@ def _coupling(ctx: _Context, coupling: str | None) -> str:
     return _choice(ctx, "coupling", coupling, COUPLINGS, "plain")
 
 
+def _ecco(ctx: _Context, algorithm) -> object | None:
+    """``experiment.ecco`` as :class:`~cosim.engine.algorithm.ecco.EccoSettings` when the
+    algorithm is ``"ecco"`` (None otherwise); values out of range are problems."""
+    from cosim.engine.algorithm.ecco import EccoSettings
+    if algorithm != "ecco":
+        return None
+    exp = ctx.doc.get("experiment") if isinstance(ctx.doc.get("experiment"), dict) else {}
+    given = exp.get("ecco", {})
+    if not isinstance(given, dict):
+        return None  # the schema reported it
+    known = {k: v for k, v in given.items() if k in EccoSettings.__dataclass_fields__}
+    settings = EccoSettings(**known)
+    for key, msg in settings.problems():
+        path = f"$.experiment.ecco.{key}"
+        if path not in ctx.schema_paths:
+            ctx.add(path, msg)
+    return settings
+
+
 def _component_steps(ctx: _Context, times: _Times) -> tuple[dict[str, float], float] | None:
     steps: dict[str, float] = {}
     paths: dict[str, str] = {}
@@ -1098,6 +1117,7 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
     times = _times(ctx, stop, step)
     algo = _algorithm(ctx, algorithm)
     coupled = _coupling(ctx, coupling)
+    ecco = _ecco(ctx, algo)
     steps = _component_steps(ctx, times) if times else None
     if steps:
         _step_count(ctx, times, steps[1], max_steps, stop is not None, step is not None)
@@ -1111,7 +1131,7 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
     exp = doc["experiment"]
     experiment = Experiment(times.start, times.stop, steps[1], algo, exp.get("tolerance"),
                             int(exp.get("max_iterations", 0)), default_step=times.default_step,
-                            coupling=coupled)
+                            coupling=coupled, ecco=ecco)
     components = {name: Component(name, ctx.fmus[name].path, params[name], steps[0][name])
                   for name in ctx.components()}
     return System(doc.get("name") or (file.stem if file is not None else "topology"), experiment,
