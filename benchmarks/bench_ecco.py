@@ -4,8 +4,9 @@ Usage::
 
     .venv/bin/python benchmarks/bench_ecco.py [--stop 4] [--no-libcosim]
 
-All runs are of the stiff teleoperator ``tests/data/teleop_stiff.json``
-(output interval 1 ms), in one process, one after the other:
+All runs are of one topology (``--topology``, default the stiff teleoperator
+``tests/data/teleop_stiff.json``; output interval 1 ms), in one process, one
+after the other:
 
 * the reference: Gauss-Seidel at 0.05 ms;
 * Gauss-Seidel at fixed 1 ms, 0.5 ms and 0.25 ms;
@@ -155,9 +156,16 @@ def best_ratio(energy: list, window: float = 0.05) -> float:
     return s * s / (T * i) if i > 0 else math.nan
 
 
+def ref_name(topology: str) -> str:
+    """The topology's name for the table's title."""
+    return Path(topology).stem
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--stop", type=float, default=None, help="stop time (s); default the file's 4 s")
+    p.add_argument("--topology", default=str(STIFF),
+                   help="topology file or shipped name (default tests/data/teleop_stiff.json)")
     p.add_argument("--tolerances", default="1e-6,1e-7,3e-8",
                    help="comma-separated atol = rtol values of the ecco rows")
     p.add_argument("--no-libcosim", action="store_true", help="leave libcosim's ECCO out")
@@ -167,10 +175,10 @@ def main(argv=None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_ecco_"))
 
     def fixed(step):
-        return load_topology(STIFF, stop=args.stop, step=step, algorithm="gauss-seidel")
+        return load_topology(args.topology, stop=args.stop, step=step, algorithm="gauss-seidel")
 
     def ecco(tol, exchange="gauss-seidel", bonds=None):
-        s = load_topology(STIFF, stop=args.stop, algorithm="ecco")
+        s = load_topology(args.topology, stop=args.stop, algorithm="ecco")
         st = EccoSettings(rtol=tol, atol=tol, min_step=1e-5, max_step=1e-2, exchange=exchange)
         s = dataclasses.replace(s, experiment=dataclasses.replace(s.experiment, ecco=st))
         if bonds is not None:
@@ -196,7 +204,7 @@ def main(argv=None) -> int:
                 print(f"libcosim ECCO, tol {tol:g}: {exc}")
     fixed_res = rows["gauss-seidel 0.25 ms"]["max_res"]
     fixed_steps = rows["gauss-seidel 0.25 ms"]["steps"]
-    print(f"teleop_stiff, {ref['t'][-1]:g} s; reference Gauss-Seidel 0.05 ms; errors over the 1 ms grid\n")
+    print(f"{ref_name(args.topology)}, {ref['t'][-1]:g} s; reference Gauss-Seidel 0.05 ms; errors over the 1 ms grid\n")
     head = ("run", "macro steps", "steps / fixed 0.25 ms", "h min (ms)", "h max (ms)",
             "max |residual| (J)", "residual / fixed 0.25 ms", "max err f_e (N)", "max err q2 (um)",
             "wall (s)")

@@ -25,7 +25,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="osp: reference the FMUs by absolute URI instead of copying them")
     p.add_argument("--ecco", action="store_true",
                    help="osp: use libcosim's ECCO algorithm (energy-based step control over the "
-                        "exported power bonds; initial step = the base step)")
+                        "exported power bonds; initial step = the base step; tolerances and step "
+                        "limits from experiment.ecco with algorithm ecco)")
     p.add_argument("--expose", action="append", default=[], metavar="COMP.VAR",
                    help="fmu: also expose this member variable as an output (repeatable); the "
                         "recorded outputs, free inputs and all parameters are exposed anyway")
@@ -62,9 +63,13 @@ def command(args) -> int:
         else:
             ecco = None
             if args.ecco:
-                h = system.experiment.step
-                ecco = EccoConfiguration(step_size=h, minimum_step_size=min(h, 1e-4),
-                                         maximum_step_size=max(h, 1e-2))
+                h, st = system.experiment.step, system.experiment.ecco
+                ecco = (EccoConfiguration(step_size=h, minimum_step_size=min(h, 1e-4),
+                                          maximum_step_size=max(h, 1e-2)) if st is None else
+                        EccoConfiguration(step_size=min(max(h, st.min_step), st.max_step),
+                                          minimum_step_size=st.min_step, maximum_step_size=st.max_step,
+                                          safety_factor=st.safety, relative_tolerance=st.rtol,
+                                          absolute_tolerance=st.atol))
             path = export_osp(system, args.output, copy_fmus=not args.no_copy, ecco=ecco)
     except TopologyError as exc:
         return report_problems(exc)
