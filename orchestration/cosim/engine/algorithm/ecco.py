@@ -17,7 +17,7 @@ energy of the step is ``dR_k = R_k(t_{n+1}) - R_k(t_n)`` (J), ``R_k`` the
 :meth:`EnergyBooks.residual_source <cosim.engine.observer.books.EnergyBooks.residual_source>`),
 and the energy it is measured against is ``dE_k`` (J), the largest of the
 step's changes of the bond energy and of the side energy outputs. The
-step's error is the root mean square (Sadjina et al. 2017, sec. 4)
+step's error is the root mean square over the bonds (libcosim sums the bonds' powers into one estimate instead; docs/coupling.md)
 
     eps_n = sqrt( mean_k ( |dR_k| / (atol + rtol |dE_k|) )^2 ) .
 
