@@ -17,7 +17,8 @@ energy of the step is ``dR_k = R_k(t_{n+1}) - R_k(t_n)`` (J), ``R_k`` the
 :meth:`EnergyBooks.residual_source <cosim.engine.observer.books.EnergyBooks.residual_source>`),
 and the energy it is measured against is ``dE_k`` (J), the largest of the
 step's changes of the bond energy and of the side energy outputs. The
-step's error is the root mean square over the bonds (libcosim sums the bonds' powers into one estimate instead; docs/coupling.md)
+step's error is the root mean square over the bonds (libcosim sums the
+bonds' powers into one estimate instead; docs/coupling.md)
 
     eps_n = sqrt( mean_k ( |dR_k| / (atol + rtol |dE_k|) )^2 ) .
 
@@ -39,8 +40,8 @@ is cut to end on it exactly, and a step that would leave less than
 ``max_step``, or the rest is under ``2 min_step``) or shortened to leave
 exactly ``min_step``; a step within round-off (1e-9 relative) of the rest is
 taken as it is and its end time is the output time. A cut step that met the
-tolerance does not lower the controller's proposal. So no value is interpolated: every row of
-``results.csv`` and ``energy.csv`` holds the FMUs' outputs at that time, and
+tolerance does not lower the controller's proposal. So no value is
+interpolated: every row of ``results.csv`` and ``energy.csv`` holds the FMUs' outputs at that time, and
 the energy books integrate every macro step with its own length.
 
 Refused (:class:`~cosim.engine.errors.ConfigurationError`, the CLI's exit 2):
