@@ -173,7 +173,8 @@ def add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--interval", type=float, metavar="H",
                    help="output interval of results.csv (s), overrides outputs.interval; an "
                         "integer multiple of the base step")
-    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
+    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel, jacobi or ecco (adaptive step, "
+                        "settings in experiment.ecco)")
     p.add_argument("--coupling", metavar="C",
                    help="coupling at the declared bonds: plain, passive or nepce "
                         "(overrides experiment.coupling; docs/coupling.md)")
