@@ -155,3 +155,14 @@ def test_fmu_without_variable_steps_is_refused(builtin_fmus, builtin_dir, tmp_pa
     assert code == 2 and "components.foam" in err
     assert 'canHandleVariableCommunicationStepSize="false"' in err and "Traceback" not in err
     assert cosim(capsys, "run", path, "-o", tmp_path / "b")[0] == 0
+
+
+def test_real_time_paces_variable_macro_steps(builtin_dir, tmp_path, capsys):
+    """``--real-time`` with ecco: every macro step waits for ``w0 + (t - t0)``, so the stepping
+    takes at least the simulated 0.1 s of wall time, and the lateness is reported per macro step."""
+    out = tmp_path / "rt"
+    path = variant(tmp_path, "rt", ecco(rtol=1e-6, atol=1e-6), stop=0.1)
+    assert cosim(capsys, "run", path, "-o", out, "--real-time")[0] == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["real_time"]["steps"] == s["ecco"]["macro_steps"] == s["steps"]
+    assert s["wall_time"] >= 0.1

@@ -389,7 +389,8 @@ class _Run:
         self.memory: MemoryRecording | None = None
         self.failed: dict[str, int] = {}
         self.n_done = 0
-        self.pacer = Pacer(system.experiment.step) if options.real_time else None
+        self.pacer = (Pacer(system.experiment.step, system.experiment.start) if options.real_time
+                      else None)
         self.ended_by: StopRequested | None = None   # an FMU's stop request ended the run
         self.t_done: float | None = None   # set by a variable-step loop (the last time reached)
 
@@ -514,47 +515,54 @@ class _Run:
         books = self.books.start(start)
         self.coupling.observe(0, start)
         coupling = self.coupling.start()
-        calls = [self.guard.observe, books] + ([coupling] if coupling else [])
+        calls = ([self.guard.observe, books] + ([coupling] if coupling else [])
+                 + ([self.pacer] if self.pacer is not None else []))
         for r in self.recorders:
             r.observe(0, start)
         alg.begin()
+        if self.pacer is not None:
+            self.pacer.begin()
         bar = _progress_bar(N, opt.progress)
         stop = interrupt.STATE
         t, n_out, rows = start, 0, 0
         self.t_done = start
         try:
-            while n_out < N:
-                n_next = min(n_out + every, N)
-                target = start + n_next * h
-                while True:
-                    dt, lands = alg.schedule(t, target)
-                    alg.step_at(t, dt)
-                    t_new = target if lands else t + dt
-                    self.books.set_step(dt)
-                    for f in calls:
-                        f(1, t_new)
-                    alg.controller.update(dt, alg.error())
-                    alg.record(dt)
-                    t = self.t_done = t_new
-                    self.n_done = alg.n_macro
-                    if lands or stop.signum is not None:
-                        break
-                if lands:
-                    n_out = n_next
-                    for r in self.recorders:
-                        r.observe(0, t)
-                    rows += 1
-                    if bar is not None:
-                        bar.update(n_next - bar.n)
-                    if opt.progress_callback is not None and rows % max(1, N // every // 200) == 0:
-                        opt.progress_callback(t, sy.experiment.stop)
-                if stop.signum is not None:
-                    if not lands:
+            try:
+                while n_out < N:
+                    n_next = min(n_out + every, N)
+                    target = start + n_next * h
+                    while True:
+                        dt, lands = alg.schedule(t, target)
+                        alg.step_at(t, dt)
+                        t_new = target if lands else t + dt
+                        self.books.set_step(dt)
+                        for f in calls:
+                            f(1, t_new)
+                        alg.controller.update(dt, alg.error())
+                        alg.record(dt)
+                        t = self.t_done = t_new
+                        self.n_done = alg.n_macro
+                        if lands or stop.signum is not None:
+                            break
+                    if lands:
+                        n_out = n_next
                         for r in self.recorders:
                             r.observe(0, t)
-                    break
+                        rows += 1
+                        if bar is not None:
+                            bar.update(n_next - bar.n)
+                        if opt.progress_callback is not None and rows % max(1, N // every // 200) == 0:
+                            opt.progress_callback(t, sy.experiment.stop)
+                    if stop.signum is not None:
+                        if not lands:
+                            for r in self.recorders:
+                                r.observe(0, t)
+                        break
+            except StopRequested as request:   # an FMU ended the run at the last point reached
+                self.ended_by = request
             for r in self.recorders:
-                r.finish(0, t)
+                if self.ended_by is None:
+                    r.finish(0, t)
                 r.end_writing()
             for r in self.recorders:
                 r.close()

@@ -43,13 +43,17 @@ class Pacer:
     ----------
     h : float
         The base step (s).
+    t0 : float
+        The start time (s): the step ending at ``t`` has the deadline
+        ``w0 + (t - t0)`` (``w0 + n*h`` on a fixed grid; a variable macro step,
+        ``ecco``, is paced the same way).
     clock, sleep : callable, optional
         The wall clock (s) and the sleep (s); :func:`time.perf_counter` and
         :func:`time.sleep` by default.
     """
 
-    def __init__(self, h: float, clock=time.perf_counter, sleep=time.sleep):
-        self.h, self.clock, self.sleep = h, clock, sleep
+    def __init__(self, h: float, t0: float = 0.0, clock=time.perf_counter, sleep=time.sleep):
+        self.h, self.t0, self.clock, self.sleep = h, t0, clock, sleep
         self.w0 = 0.0
         self.lateness = array("d")
         self.late = 0
@@ -60,7 +64,7 @@ class Pacer:
 
     def __call__(self, n: int, t: float) -> None:
         """After macro step ``n`` (ending at ``t`` s): wait for its deadline, book the lateness."""
-        deadline = self.w0 + n * self.h
+        deadline = self.w0 + (t - self.t0)
         clock = self.clock
         now = clock()
         if now > deadline:
