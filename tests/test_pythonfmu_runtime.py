@@ -62,7 +62,8 @@ def _valgrind(tmp_path: Path, release: str, fmu_dir: Path, path: str) -> str:
     proc = subprocess.run([shutil.which("valgrind"), "--error-limit=no", sys.executable,
                            str(script), release, str(out)], capture_output=True, text=True,
                           timeout=900, env=env)
-    assert proc.stdout.strip().endswith("ok"), proc.stdout + proc.stderr[-2000:]
+    own = "\n".join(line for line in proc.stderr.splitlines() if not line.startswith("=="))
+    assert proc.stdout.strip().endswith("ok"), (proc.returncode, proc.stdout, own[-3000:])
     return proc.stderr
 
 
