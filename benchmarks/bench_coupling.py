@@ -1,4 +1,4 @@
-"""Energy-aware coupling side by side: plain, passive and nepce (docs/coupling.md).
+"""Energy-aware coupling side by side: plain, passive, nepce and their -foh forms (docs/coupling.md).
 
 Usage::
 
@@ -9,8 +9,8 @@ at 1 ms with each coupling, against Gauss-Seidel at 0.1 ms (the reference):
 exit code, end time, the in-contact transparency error (mean and max of
 ``|f_u - f_e|``, :func:`cosim.teleop.metrics.scenario_metrics`) and its
 relative difference to the reference (plain Jacobi at 0.5 ms, where it is
-stable, for comparison), the largest positive residual over all
-bonds and steps (J) and the wall time.
+stable, for comparison), the largest residual over all bonds and steps (J;
+``passive`` keeps it <= 0), the macro steps ``passive`` redid and the wall time.
 
 Part 2, at steps where plain Jacobi is stable (the stiff case at 0.5 ms,
 teleop_foam at 1 ms): the summed |bond residual| of each coupling, as the sum
@@ -32,6 +32,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 STIFF = ROOT / "tests" / "data" / "teleop_stiff.json"
+COUPLINGS = ("plain", "nepce", "nepce-foh", "passive", "passive-foh")
 
 
 def run(topology, out: Path, algorithm: str, step: float, coupling: str, stop) -> dict:
@@ -65,18 +66,20 @@ def part1(tmp: Path, stop) -> None:
     m_ref = scenario_metrics(ref["out"], ref["summary"])
     print(f"stiff teleoperator ({STIFF.name}), in-contact transparency error |f_u - f_e| (N)")
     print(f"{'run':28s} {'exit':>4s} {'t_end':>6s} {'mean':>9s} {'max':>9s} {'mean/ref-1':>10s} "
-          f"{'max R>0 (J)':>11s} {'wall s':>7s}")
+          f"{'max R (J)':>11s} {'redone':>6s} {'wall s':>7s}")
 
     def line(label, r, m):
         rel = m.get("force_error_mean", math.nan) / m_ref["force_error_mean"] - 1.0
         pos = max((v for vs in r["res"].values() for v in vs if math.isfinite(v)), default=math.nan)
+        redone = (r["summary"].get("coupling_redos") or {}).get("steps", 0)
         print(f"{label:28s} {r['rc']:4d} {r['t_end']:6.3f} {m.get('force_error_mean', math.nan):9.4f} "
-              f"{m.get('force_error_max', math.nan):9.4f} {rel:+10.3f} {pos:11.3g} {r['wall']:7.2f}")
+              f"{m.get('force_error_max', math.nan):9.4f} {rel:+10.3f} {pos:11.3g} {redone:6d} "
+              f"{r['wall']:7.2f}")
 
     line("gauss-seidel 0.1 ms (ref)", ref, m_ref)
     half = run(STIFF, tmp / "j_half", "jacobi", 5e-4, "plain", stop)
     line("jacobi 0.5 ms plain", half, scenario_metrics(half["out"], half["summary"]))
-    for c in ("plain", "passive", "nepce"):
+    for c in COUPLINGS:
         r = run(STIFF, tmp / f"j_{c}", "jacobi", 1e-3, c, stop)
         m = scenario_metrics(r["out"], r["summary"]) if r["rc"] == 0 else {}
         line(f"jacobi 1 ms {c}", r, m)
@@ -84,16 +87,16 @@ def part1(tmp: Path, stop) -> None:
 
 def part2(tmp: Path, stop) -> None:
     print("\nsummed |bond residual| (J) at steps where plain Jacobi is stable")
-    print(f"{'case':30s} {'coupling':8s} {'sum max|R|':>11s} {'sum |R_end|':>11s} "
+    print(f"{'case':30s} {'coupling':11s} {'sum max|R|':>11s} {'sum |R_end|':>11s} "
           f"{'factor max':>10s} {'factor end':>10s}")
     for label, topo, h in (("stiff, jacobi 0.5 ms", STIFF, 5e-4),
                            ("teleop_foam, jacobi 1 ms", "teleop_foam", 1e-3)):
         base = None
-        for c in ("plain", "nepce", "passive"):
+        for c in COUPLINGS:
             r = run(topo, tmp / f"{label[:5]}_{c}", "jacobi", h, c, stop)
             s = residual_sums(r)
             base = base or s
-            print(f"{label:30s} {c:8s} {s[0]:11.3g} {s[1]:11.3g} {base[0] / s[0]:10.1f} "
+            print(f"{label:30s} {c:11s} {s[0]:11.3g} {s[1]:11.3g} {base[0] / s[0]:10.1f} "
                   f"{base[1] / s[1]:10.1f}" + ("" if r["rc"] == 0 else f"  exit {r['rc']}"))
 
 

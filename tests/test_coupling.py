@@ -48,29 +48,50 @@ def test_plain_is_the_default_to_the_byte(builtin_dir, tmp_path, capsys):
     assert "residual_before" not in (tmp_path / "plain" / "energy.csv").read_text().splitlines()[0]
 
 
-@pytest.mark.parametrize("algorithm, share", [("jacobi", 0.01), ("gauss-seidel", 0.5)])
-def test_passive_books_and_damper(builtin_dir, tmp_path, capsys, algorithm, share):
-    """The damper's books add up; the positive residual left (what the sides create before the
-    one-step-late damper acts) is at most 2 uJ or a small share of the plain coupling's largest
-    (measured on teleop_foam, 1 s, Jacobi: hand bond 0.93 uJ against plain's 602 uJ, the rest
-    below 1.4 uJ; Gauss-Seidel: hand bond 82 uJ against 577 uJ, master bond 6.8 uJ against
-    21 uJ)."""
-    runs = {}
+def _sides(summary_bonds, bond) -> tuple[bool, bool]:
+    """(effort side has an energy output, flow side has one)."""
+    b = summary_bonds[bond]
+    return b["effort_energy_variable"] is not None, b["flow_energy_variable"] is not None
+
+
+def assert_passive_books(out: Path) -> list[dict[str, float]]:
+    """At every bond and every step the coupling's energy is <= 0 (exactly: the controller lands
+    1e-6 of the excess, at least 1e-15 J, below 0, and the books' round-off is far smaller), and
+    the energy balance with the damper's energy D included holds to 1e-12 J."""
+    rows = energy(out)
+    summary = json.loads((out / "summary.json").read_text())
+    bonds = summary["bonds"]
+    for b in bonds:
+        assert max(residuals(rows, b)) <= 0.0, b
+        effort, flow = _sides(bonds, b)
+        for r in rows:
+            E, D, R = r[f"{b}.energy"], r[f"{b}.correction_energy"], r[f"{b}.residual"]
+            assert r[f"{b}.residual_before"] - D == pytest.approx(R, abs=1e-15)
+            if effort and flow:
+                balance = r[f"{b}.flow_energy"] - r[f"{b}.effort_energy"]
+            elif effort:      # the corrected flow side receives E - D
+                balance = E - D - r[f"{b}.effort_energy"]
+            else:             # the corrected flow side books its own energy
+                balance = r[f"{b}.flow_energy"] - E
+            assert balance == pytest.approx(R, abs=1e-12), (b, r["time"])
+        assert summary["bonds"][b]["correction_energy"] == rows[-1][f"{b}.correction_energy"]
+    return rows
+
+
+def test_passive_keeps_the_coupling_energy_nonpositive_at_every_step(builtin_dir, tmp_path, capsys):
+    """teleop_foam under Jacobi at 1 ms: plain creates up to 2.2 mJ at the hand bond; passive none."""
     for c in ("plain", "passive"):
-        assert cosim(capsys, "run", "teleop_foam", "--algorithm", algorithm, "--stop", "1",
+        assert cosim(capsys, "run", "teleop_foam", "--algorithm", "jacobi", "--stop", "1",
                      "--coupling", c, "-o", tmp_path / c)[0] == 0
-        runs[c] = energy(tmp_path / c)
-    rows = runs["passive"]
-    summary = json.loads((tmp_path / "passive" / "summary.json").read_text())["bonds"]
-    for b in BONDS:
-        before = [r[f"{b}.residual_before"] - r[f"{b}.correction_energy"] for r in rows]
-        assert before == pytest.approx(residuals(rows, b), abs=1e-15)
-        assert summary[b]["correction_energy"] == rows[-1][f"{b}.correction_energy"]
-        plain_pos = max(residuals(runs["plain"], b))
-        pos = max(residuals(rows, b))
-        assert pos <= max(2e-6, share * plain_pos), (b, pos, plain_pos)
-        assert rows[-1][f"{b}.residual"] <= 1e-9
-    assert rows[-1]["hand.correction_energy"] > 1e-4      # the hand bond's residual was dissipated
+    assert max(residuals(energy(tmp_path / "plain"), "hand")) > 1e-4
+    rows = assert_passive_books(tmp_path / "passive")
+    summary = json.loads((tmp_path / "passive" / "summary.json").read_text())
+    assert summary["coupling_redos"]["steps"] > 0
+    assert rows[-1]["hand.correction_energy"] > 1e-4      # the hand bond's excess was dissipated
+    # the verdict's bound counts the damper's energy at the bonds whose corrected side has no
+    # energy output of its own (here the slave bond, corrected at the joint's force input)
+    p = summary["passivity"]["figure5"]
+    assert p["residual_bound"] >= abs(rows[-1]["slave.correction_energy"])
 
 
 def test_stiff_case_plain_jacobi_diverges_passive_and_nepce_run(builtin_dir, tmp_path, capsys):
@@ -84,17 +105,44 @@ def test_stiff_case_plain_jacobi_diverges_passive_and_nepce_run(builtin_dir, tmp
         assert rows[-1]["time"] == 1.0
         for b in BONDS:
             assert max(abs(v) for v in residuals(rows, b)) < 0.05    # J; plain reaches ~1e179
+    assert_passive_books(tmp_path / "passive")
+
+
+MAP_POINTS = (   # (k_c2 N/m, delta_c2 m, amplitude m, period s): an active and a passive point
+    (10000.0, 6.75e-05, 5.625e-05, 0.25),
+    (5000.0, 0.000135, 5.625e-05, 0.25),
+)
+
+
+@pytest.mark.parametrize("point", MAP_POINTS)
+def test_passive_on_theorem_map_points_keeps_the_verdict(builtin_dir, tmp_path, capsys, point):
+    """The map's own verdict (Gauss-Seidel, plain) is the verdict under Jacobi with passive, and
+    the coupling's energy stays <= 0 at every bond and step."""
+    k, d, a, period = point
+    sets = ["--set", f"compensator.k_c2={k}", "--set", f"compensator.delta_c2={d}",
+            "--set", f"operator.amplitude={a}", "--set", f"operator.period={period}"]
+    verdicts = {}
+    for label, extra in (("map", []), ("passive", ["--algorithm", "jacobi", "--coupling", "passive"])):
+        cosim(capsys, "run", "theorem1_map", "--stop", "1", *sets, *extra, "-o", tmp_path / label)
+        summary = json.loads((tmp_path / label / "summary.json").read_text())
+        assert summary["status"] == "ok"
+        verdicts[label] = summary["passivity"]["theorem1"]["verdict"]
+    assert verdicts["passive"] == verdicts["map"] != "inconclusive", verdicts
+    assert_passive_books(tmp_path / "passive")
 
 
 def test_nepce_pays_the_residual_back(builtin_dir, tmp_path, capsys):
-    """Summed |residual| at the end over the bonds: plain / nepce >= 20 (Jacobi, 1 ms, stable)."""
-    total = {}
+    """Stiff case, Jacobi at 0.5 ms (plain is stable there), 1 s: summed over the bonds, the
+    largest |residual| is >= 5x lower with nepce, the one left at the end >= 20x."""
+    sums = {}
     for c in ("plain", "nepce"):
-        assert cosim(capsys, "run", "teleop_foam", "--algorithm", "jacobi", "--stop", "1",
+        assert cosim(capsys, "run", STIFF, "--algorithm", "jacobi", "--step", "5e-4", "--stop", "1",
                      "--coupling", c, "-o", tmp_path / c)[0] == 0
-        last = energy(tmp_path / c)[-1]
-        total[c] = sum(abs(last[f"{b}.residual"]) for b in BONDS)
-    assert total["plain"] / total["nepce"] >= 20, total
+        rows = energy(tmp_path / c)
+        sums[c] = (sum(max(abs(v) for v in residuals(rows, b)) for b in BONDS),
+                   sum(abs(rows[-1][f"{b}.residual"]) for b in BONDS))
+    assert sums["plain"][0] / sums["nepce"][0] >= 5, sums
+    assert sums["plain"][1] / sums["nepce"][1] >= 20, sums
 
 
 def _variant(tmp_path, change) -> Path:
@@ -118,11 +166,41 @@ def test_refused_combinations_exit_2(builtin_dir, tmp_path, capsys):
     def no_energy(d):
         d["bonds"][3].update(effort_energy=None, flow_energy=None)
     code, err = cosim(capsys, "run", _variant(tmp_path, no_energy), "--coupling", "passive",
-                      "-o", tmp_path / "c")
+                      "--algorithm", "jacobi", "-o", tmp_path / "c")
     assert code == 2 and "bonds[3] ('compensator')" in err and "energy output" in err
     bad = _variant(tmp_path, lambda d: d["experiment"].update(coupling="energy"))
     code, err = cosim(capsys, "run", bad, "-o", tmp_path / "d")
     assert code == 2 and "$.experiment.coupling" in err
+    code, err = cosim(capsys, "run", slow, "--coupling", "passive", "--algorithm", "jacobi",
+                      "-o", tmp_path / "e")
+    assert code == 2 and "'joint' steps every 2 base steps" in err
+    code, err = cosim(capsys, "run", _variant(tmp_path, lambda d: None), "--coupling", "passive",
+                      "-o", tmp_path / "f")                  # the topology's gauss-seidel
+    assert code == 2 and "--algorithm jacobi" in err and "Traceback" not in err
+    assert not (tmp_path / "f" / "results.csv").exists()
     code, err = cosim(capsys, "export", _variant(tmp_path, lambda d: d["experiment"].update(
         coupling="passive")), "-o", tmp_path / "osp")
     assert code == 2 and "cannot be exported" in err
+
+
+def test_bond_in_an_iterated_loop_is_refused(builtin_dir):
+    """A bond side inside an iterated algebraic loop block: refused, naming the bond and the fix
+    (the loop block's own fixed-point iteration owns that step)."""
+    from types import SimpleNamespace
+
+    from cosim.engine.algorithm.coupling import plan_corrections
+    from cosim.engine.errors import ConfigurationError
+    from cosim.engine.structure.topology import load_topology
+
+    for coupling in ("passive", "nepce"):
+        system = load_topology("teleop_foam", algorithm="jacobi", coupling=coupling)
+        refs = sorted({r for c in system.connections for r in (c.target, *c.sources)}
+                      | {r for b in system.bonds for r in (b.effort, b.flow)}, key=str)
+        bus = SimpleNamespace(sources={c.target: c.sources for c in system.connections},
+                              u_slot={r: i for i, r in enumerate(refs)},
+                              y_slot={r: i for i, r in enumerate(refs)})
+        multiples = {n: 1 for n in system.components}
+        with pytest.raises(ConfigurationError, match=r"bonds\[0\] \('hand'\).*iterated algebraic "
+                                                     r"loop of 'operator'.*max_iterations to 0"):
+            plan_corrections(system, bus, multiples, {"operator", "master"})
+        assert len(plan_corrections(system, bus, multiples, set())) == len(system.bonds)

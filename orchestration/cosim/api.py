@@ -175,7 +175,7 @@ def load_system(topology, *, stop: float | None = None, step: float | None = Non
         Most base steps the run may take (``--max-steps``; default
         :data:`cosim.engine.structure.topology.MAX_STEPS`).
     coupling : str, optional
-        Override ``experiment.coupling``: ``"plain"``, ``"passive"`` or ``"nepce"``
+        Override ``experiment.coupling``: ``"plain"``, ``"passive"``, ``"nepce"``, ``"passive-foh"`` or ``"nepce-foh"``
         (``docs/coupling.md``).
 
     Raises

@@ -146,8 +146,8 @@ def add_overrides(p: argparse.ArgumentParser) -> None:
                         "their ratio to it")
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
     p.add_argument("--coupling", metavar="C",
-                   help="coupling at the declared bonds: plain, passive or nepce "
-                        "(overrides experiment.coupling; docs/coupling.md)")
+                   help="coupling at the declared bonds: plain, passive, nepce, passive-foh or "
+                        "nepce-foh (overrides experiment.coupling; docs/coupling.md)")
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter (repeatable); the value is read as the variable's type")
     p.add_argument("--energy", metavar="FILE.json",

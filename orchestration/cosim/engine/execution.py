@@ -169,6 +169,9 @@ class RunResult:
         The files written (``None`` when not recorded).
     algorithm : str
         The master algorithm that ran (``"gauss-seidel"`` or ``"jacobi"``).
+    coupling_redos : dict or None
+        ``"passive"`` coupling: ``{"steps": macro steps redone, "evaluations": redone step
+        evaluations}`` (docs/coupling.md); None otherwise.
     """
     status: str
     error: CosimError | None
@@ -187,6 +190,7 @@ class RunResult:
     algorithm: str = ""
     signal: int | None = None
     recording: MemoryRecording | None = None
+    coupling_redos: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -200,6 +204,7 @@ class RunResult:
             "status": self.status,
             "algorithm": self.algorithm,
             "coupling": system.experiment.coupling if system else None,
+            **({"coupling_redos": self.coupling_redos} if self.coupling_redos else {}),
             "step": system.experiment.step if system else None,
             "t_end": self.t_end, "steps": self.steps,
             "sim_time": self.sim_time, "wall_time": self.wall_time, "rtf": self.rtf,
@@ -618,7 +623,9 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
                          for lp in (alg.loops if alg else [])],
         results_csv=run.out / "results.csv" if run.files else None,
         energy_csv=run.out / "energy.csv" if run.files else None,
-        algorithm=alg.name if alg else "", signal=signum, recording=run.memory)
+        algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
+        coupling_redos=({"steps": alg.passive.redone_steps, "evaluations": alg.passive.redos}
+                        if alg is not None and getattr(alg, "passive", None) else None))
     if options.write_summary and run.out is not None:
         path = run.out / "summary.json"
         try:

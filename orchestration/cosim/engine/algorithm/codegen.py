@@ -211,9 +211,13 @@ def generate(alg, body: list[str], env: dict, coupling=([], [])):
     """Compile ``def step(n)`` with ``body`` in ``env`` plus the shared names: ``t_n`` as
     ``t`` (and in ``tv``), ``h``, ``N``, the bus ``Y`` and ``U``; ``coupling``: the
     coupling's lines at ``t_n`` and at ``t_{n+1}``
-    (:func:`cosim.engine.algorithm.coupling.coupling_lines`) around ``body``."""
+    (:func:`cosim.engine.algorithm.coupling.coupling_lines`) around ``body``; with a third
+    item true, ``body`` alone is also compiled as ``body(n)`` in ``env`` (a coupling that
+    redoes the step)."""
+    head = ["    t = start + n * h", "    tv.value = t"]
+    redo = ["def body(n):"] + head + indent(body) if len(coupling) > 2 and coupling[2] else []
     body = coupling[0] + body + coupling[1]
     env.update({"start": alg.start, "h": alg.h, "N": alg.n_steps, "Y": alg.bus.Y, "U": alg.bus.U,
                 "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()})
-    lines = ["def step(n):", "    t = start + n * h", "    tv.value = t"] + indent(body)
+    lines = ["def step(n):"] + head + indent(body) + redo
     return _compile("\n".join(lines) + "\n", env, "step", f"{alg.name} step of {alg.system.name}")

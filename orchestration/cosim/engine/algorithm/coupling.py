@@ -68,15 +68,24 @@ member of an iterated algebraic loop.
 
 from __future__ import annotations
 
+import ctypes
 from array import array
 from dataclasses import dataclass
 
-from cosim.engine.errors import ConfigurationError
+from cosim.engine.errors import ConfigurationError, ConvergenceError
 
-__all__ = ["COUPLINGS", "BondCorrection", "plan_corrections", "coupling_lines"]
+__all__ = ["COUPLINGS", "BondCorrection", "plan_corrections", "coupling_lines", "PassiveControl",
+           "DamperError"]
 
 #: The names ``experiment.coupling`` accepts (the first is the default).
-COUPLINGS = ("plain", "passive", "nepce")
+COUPLINGS = ("plain", "passive", "nepce", "passive-foh", "nepce-foh")
+
+
+def method(name: str) -> tuple[str, bool]:
+    """``(method, extrapolated)`` of a coupling name: ``"passive-foh"`` is ``("passive", True)``."""
+    base, _, hold = name.partition("-")
+    return base, hold == "foh"
+
 
 
 @dataclass(frozen=True)
@@ -97,7 +106,9 @@ class BondCorrection:
         The corrected side's energy output is part of the bond's residual (it sees the correction).
     y : int
         ``Y`` slot of the other side's port output (the source of the corrected input); ``|C|`` is
-        at most its magnitude.
+        at most its magnitude (``"nepce"``).
+    e, f : int
+        ``Y`` slots of the bond's effort and flow (the books' bond power ``e f``).
     """
     k: int
     u: int
@@ -105,6 +116,8 @@ class BondCorrection:
     sign: float
     seen: bool
     y: int
+    e: int = -1
+    f: int = -1
 
 
 def _input_fed_by(bus, component: str, source) -> int | None:
@@ -127,8 +140,11 @@ def _choose(bus, b):
     return None
 
 
-def plan_corrections(system, bus, multiples, loop_members) -> list[BondCorrection]:
+def plan_corrections(system, bus, multiples, loop_members, slaves=None) -> list[BondCorrection]:
     """The corrections of ``system.experiment.coupling`` (empty for ``"plain"``).
+
+    ``slaves`` (by component name): for ``"passive"`` every one must get and set its FMU
+    state (the step is redone, module docstring).
 
     Raises
     ------
@@ -142,6 +158,19 @@ def plan_corrections(system, bus, multiples, loop_members) -> list[BondCorrectio
         raise ConfigurationError(f"experiment.coupling = {name!r} is unknown; use "
                                  f"{' or '.join(repr(c) for c in COUPLINGS)}")
     fix = "or use coupling 'plain'"
+    if method(name)[0] == "passive" and system.experiment.algorithm != "jacobi":
+        raise ConfigurationError(
+            f"coupling {name!r} keeps the coupling's energy <= 0 at every step by redoing the "
+            f"step with the damper that meets it, which is done for the Jacobi algorithm only "
+            f"(experiment.algorithm is {system.experiment.algorithm!r}); use --algorithm jacobi "
+            f"{fix}")
+    if method(name)[0] == "passive":
+        stateless = [c for c, sl in (slaves or {}).items() if not sl.can_get_set_state]
+        if stateless:
+            raise ConfigurationError(
+                f"coupling {name!r} redoes a macro step from the saved FMU states, but "
+                f"{', '.join(repr(c) for c in stateless)} cannot get and set its FMU state "
+                f"(canGetAndSetFMUstate is false); use coupling 'nepce' {fix}")
     plans = []
     for k, b in enumerate(system.bonds):
         where = f"bonds[{k}] ({b.name!r})"
@@ -166,34 +195,280 @@ def plan_corrections(system, bus, multiples, loop_members) -> list[BondCorrectio
                 f"{b.effort} or of {b.effort.component!r} fed from {b.flow}, but no connection "
                 f"feeds one; connect them, {fix}")
         u, x, sign, seen, y = choice
-        plans.append(BondCorrection(k, u, bus.y_slot[x], sign, seen, bus.y_slot[y]))
+        plans.append(BondCorrection(k, u, bus.y_slot[x], sign, seen, bus.y_slot[y],
+                                    bus.y_slot[b.effort], bus.y_slot[b.flow]))
     return plans
 
 
-def _controller(name: str, k: int, c: BondCorrection, residual: str, env: dict) -> list[str]:
-    """Source lines at ``t_n``: the observer and the correction ``CS[3k]`` of bond ``k``."""
-    i, iD = 3 * k, f"W[{env['_i_corr'] + c.k}]"
-    lines = [f"r = {residual}", f"x = Y[{c.x}]", f"CS[{i + 1}] = x"]
-    if name == "passive":
-        lines += [f"rb = r + {iD}", f"inc = rb - CS[{i + 2}]", f"CS[{i + 2}] = rb",
-                  "if inc > 0.0:", "    r = r + 2.0 * inc"]
-        act = "if r > 0.0 and x != 0.0:"
-    else:
-        act = "if x != 0.0:"
-    return lines + [act, f"    c = {c.sign!r} * r / (x * h)", f"    b = abs(Y[{c.y}])",
-                    "    if c > b:", "        c = b", "    elif c < -b:", "        c = -b",
-                    f"    CS[{i}] = c", "else:", f"    CS[{i}] = 0.0"]
+#: ``"passive"``: most redos of one macro step before the run fails (:class:`PassiveControl`).
+MAX_REDOS = 100
+
+#: ``"nepce"``: the share of the residual paid back per step (module docstring; measured in
+#: docs/coupling.md: 1.0, the full payback, excites the bonds whose other side answers the
+#: corrected side's output at once).
+NEPCE_GAIN = 0.25
+
+
+def _prediction(k: int, c: BondCorrection, residual: str, foh: bool) -> list[str]:
+    """``"nepce"``'s source lines at ``t_n``: the correction ``CS[3k]`` of bond ``k`` from the
+    residual now (module docstring); ``foh``: plus the source's first-order extrapolation."""
+    i = 3 * k
+    return [f"y = Y[{c.y}]", f"xp = y - CS[{i + 2}]" if foh else "xp = 0.0", f"CS[{i + 2}] = y",
+            f"r = {residual}", f"x = Y[{c.x}]", f"CS[{i + 1}] = x",
+            "if x != 0.0:", f"    c = {c.sign!r} * GAIN * r / (x * h)", "    b = abs(y)",
+            "    if c > b:", "        c = b", "    elif c < -b:", "        c = -b",
+            f"    CS[{i}] = xp + c", "else:", f"    CS[{i}] = xp"]
 
 
 def _booking(k: int, c: BondCorrection, env: dict) -> list[str]:
-    """Source lines at ``t_{n+1}``: the correction energy of the step into the books."""
+    """Source lines at ``t_{n+1}``: the correction energy of the step into the books, by the
+    energy rule (the held correction times the corrected side's output at ``t_n``)."""
     i, iD = 3 * k, f"W[{env['_i_corr'] + c.k}]"
-    return [f"{iD} = {iD} + {c.sign!r} * CS[{i}] * (0.5 * (CS[{i + 1}] + Y[{c.x}])) * h"]
+    return [f"{iD} = {iD} + {c.sign!r} * CS[{i}] * CS[{i + 1}] * h"]
 
 
-def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]]:
-    """``(at t_n, at t_{n+1})`` source lines of ``alg``'s coupling; sets each unit's
-    correction terms (:attr:`cosim.engine.algorithm.units.Unit.terms`).
+class DamperError(ConvergenceError):
+    """``"passive"``: no damper kept every bond's residual ``<= 0`` over a macro step.
+
+    ``components`` are the bonds still positive, ``residual`` the largest residual (J).
+    """
+
+    def __init__(self, components, time: float, iterations: int, residual: float,
+                 tolerance: float = 0.0):
+        super().__init__(components, time, iterations, residual, tolerance)
+        self.args = (f"coupling 'passive': bond {', '.join(self.components)}: no damper kept the "
+                     f"coupling's energy <= 0 over the step at t = {time:.9g} s after {iterations} "
+                     f"redos (residual {residual:.3g} J); reduce the step or use coupling 'nepce'",)
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (``summary.json``'s ``error``)."""
+        return {**super().to_dict(), "function": "passivity controller", "message": str(self)}
+
+
+class PassiveControl:
+    """``"passive"``: the exact time-domain passivity controller of a macro step (module docstring).
+
+    At ``t_n`` (:meth:`save`) it saves every slave's FMU state, the bus and the books'
+    correction energies, and sets every damper to 0. After the step (:meth:`check`) it
+    evaluates each bond's residual at ``t_{n+1}`` exactly as the books will; if one is
+    positive it restores the saved state and redoes the whole macro step with a damper
+    chosen by a secant iteration so that every residual lands at ``-delta <= 0``
+    (:meth:`redo`).
+
+    Attributes
+    ----------
+    redone_steps : int
+        Macro steps that were redone (the damper acted).
+    redos : int
+        Redone step evaluations in total.
+    """
+
+    def __init__(self, alg, plans, books, env: dict, extrapolate: bool = False):
+        self.alg, self.plans, self.books, self.env = alg, plans, books, env
+        self.extrapolate = extrapolate
+        self.units = list(alg.units.values())
+        self.slaves = [u.slave for u in self.units]
+        for s in self.slaves:
+            s.enable_rollback(True)
+        self.states = [None] * len(self.slaves)
+        self.times = [0.0] * len(self.slaves)
+        self.ends = [0] * len(self.units)
+        self.Y, self.W, self.CS = alg.bus.Y, books.W, env["CS"]
+        self.Y0 = (ctypes.c_double * len(self.Y))()
+        self._nbytes = ctypes.sizeof(self.Y0)
+        self.WN = array("d", self.W)
+        self.D0 = [0.0] * len(plans)
+        self.P = [0.0] * len(plans)
+        self.h = alg.h
+        self.redone_steps = 0
+        self.redos = 0
+        self.X = [0.0] * len(plans)
+        self.prev = [alg.bus.Y[c.y] for c in plans]
+        keys: dict = {}
+        for j, c in enumerate(plans):
+            keys.setdefault((c.u, c.x, c.sign), []).append(j)
+        self.groups = list(keys.values())
+        ny = len(self.Y)
+        exprs = [books.residual_source(c.k, "Y", "WN") for c in plans]
+        src = "def residuals():\n    return (" + "".join(f"{e}, " for e in exprs) + ")\n"
+        scope = {"Y": self.Y, "WN": self.WN}
+        exec(compile(src, "<cosim passive residuals>", "exec"), scope)  # noqa: S102 - own plans
+        self._residuals = scope["residuals"]
+        self._ny = ny
+
+    def save(self) -> None:
+        """At ``t_n``: save what a redo restores; the dampers off; ``x_n`` and the bond powers."""
+        Y, CS, W = self.Y, self.CS, self.W
+        ctypes.memmove(self.Y0, Y, self._nbytes)
+        for j, s in enumerate(self.slaves):
+            self.states[j] = s.get_state(self.states[j])
+            self.times[j] = s.time
+        for j, u in enumerate(self.units):
+            self.ends[j] = u.end
+        i_corr = self.books.i_corr
+        X, prev = self.X, self.prev
+        for j, c in enumerate(self.plans):
+            y = Y[c.y]
+            X[j] = (y - prev[j]) if self.extrapolate else 0.0
+            prev[j] = y
+            CS[3 * j] = X[j]
+            CS[3 * j + 1] = Y[c.x]
+            self.D0[j] = W[i_corr + c.k]
+            self.P[j] = Y[c.e] * Y[c.f]
+
+    def residuals(self) -> tuple:
+        """Every bond's residual (J) at ``t_{n+1}`` as the books will record it: the bond
+        energy advanced by the books' own law (``E + e_n f_n h``)."""
+        WN, W = self.WN, self.W
+        WN[:] = W
+        ie = self.books.i_energy
+        for j, c in enumerate(self.plans):
+            WN[ie + c.k] = W[ie + c.k] + self.P[j] * self.h
+        return self._residuals()
+
+    def check(self, n: int) -> None:
+        """After the step: redo it (:meth:`redo`) when a bond's residual would be positive."""
+        r = self.residuals()
+        for v in r:
+            if v > 0.0:
+                self.redo(n, r)
+                return
+
+    def _restore(self) -> None:
+        ctypes.memmove(self.Y, self.Y0, self._nbytes)
+        for j, s in enumerate(self.slaves):
+            s.set_state(self.states[j])
+            s.time = self.times[j]
+        for j, u in enumerate(self.units):
+            u.end = self.ends[j]
+
+    def _book(self) -> None:
+        """The correction energies of the step, as the generated booking (:func:`_booking`)."""
+        W, CS, h, i_corr = self.W, self.CS, self.h, self.books.i_corr
+        for j, c in enumerate(self.plans):
+            W[i_corr + c.k] = self.D0[j] + c.sign * CS[3 * j] * CS[3 * j + 1] * h
+
+    def redo(self, n: int, r: tuple) -> None:
+        """Redo macro step ``n`` until every residual is ``<= 0`` (module docstring).
+
+        Bonds corrected at the same input with the same ``x`` form a group: the step
+        sees only the group's total damper effort ``S``. Each bond's residual splits
+        exactly into ``R_j = Rt_j(S) + s_j C_j`` with ``s_j = -sign_j x_n h`` (the
+        books' share of the bond's own damper effort ``C_j``) and the rest ``Rt_j``.
+        For a group of bonds ``G`` the step is redone at the ``S`` solving
+
+            F(S) = sum_{j in G} max(Rt_j(S) + delta_j, 0) + s S = 0,
+
+        and ``C_j = -max(Rt_j(S) + delta_j, 0) / s`` (every ``C_j`` dissipates, ``sum C_j = S``),
+        so each positive bond lands at ``-delta_j`` (``delta_j = 1e-6`` of its first
+        excess, at least 1e-15 J, more than the books' round-off). The groups with a positive
+        bond are solved together by Broyden's method, the first Jacobian the diagonal
+        ``s`` (with ``x_n = 0``: ``-sign (x_n + x_{n+1}) / 2 h``).
+
+        Raises
+        ------
+        ConvergenceError
+            No damper met every bond's bound within :data:`MAX_REDOS` redos.
+        """
+        import numpy as np
+        CS, Y, h, plans, X = self.CS, self.Y, self.h, self.plans, self.X
+        body = self.env["body"]
+        self.redone_steps += 1
+        groups = self.groups
+        delta = [max(1e-15, 1e-6 * v) if v > 0.0 else 1e-15 for v in r]
+        act: list[int] = []
+        J = np.zeros((0, 0))
+        prev = None
+        for _ in range(MAX_REDOS):
+            grown = False
+            for g, members in enumerate(groups):
+                if g not in act and any(r[j] > 0.0 for j in members):
+                    act.append(g)
+                    grown = True
+            if grown:
+                J2 = np.zeros((len(act), len(act)))
+                J2[:J.shape[0], :J.shape[0]] = J
+                for i in range(J.shape[0], len(act)):
+                    J2[i, i] = self._slope(groups[act[i]][0])
+                J, prev = J2, None
+            S = np.empty(len(act))
+            F = np.empty(len(act))
+            parts = []
+            for i, g in enumerate(act):
+                members = groups[g]
+                s = self._share(members[0])
+                S[i] = sum(CS[3 * j] for j in members)
+                rt = [r[j] - s * (CS[3 * j] - X[j]) for j in members]
+                need = [max(v + delta[j], 0.0) for v, j in zip(rt, members)]
+                F[i] = ((sum(need) + s * (S[i] - sum(X[j] for j in members))) if s != 0.0
+                        else max(v + delta[j] for v, j in zip(rt, members)))
+                parts.append((members, s, rt))
+            if prev is not None:
+                dS, dF = S - prev[0], F - prev[1]
+                nn = float(dS @ dS)
+                if nn > 0.0:
+                    J = J + np.outer(dF - J @ dS, dS) / nn
+            prev = (S, F)
+            try:
+                dS = np.linalg.solve(J, -F)
+            except np.linalg.LinAlgError:
+                dS = -F / np.where(np.diag(J) == 0.0, 1.0, np.diag(J))
+            for i, (members, s, rt) in enumerate(parts):
+                S_new = float(S[i] + dS[i])
+                if s != 0.0 and len(members) > 1:
+                    # the split at the new S, from the rest at the old one (exact at the root)
+                    need = [max(v + delta[j], 0.0) for v, j in zip(rt, members)]
+                    total = sum(need)
+                    damp = S_new - sum(X[j] for j in members)
+                    for j, q in zip(members, need):
+                        CS[3 * j] = X[j] + (damp * q / total if total > 0.0 else damp / len(members))
+                else:
+                    CS[3 * members[0]] = S_new - sum(X[j] for j in members[1:])
+                    for j in members[1:]:
+                        CS[3 * j] = X[j]
+            self._restore()
+            body(n)
+            self._book()
+            self.redos += 1
+            r = self.residuals()
+            if all(v <= 0.0 for v in r):
+                return
+        bad = [self.books.bonds[c.k].name for j, c in enumerate(plans) if r[j] > 0.0]
+        raise DamperError(bad, self.alg.start + n * h, MAX_REDOS, max(r), 0.0)
+
+    def _share(self, j: int) -> float:
+        """``s_j = -sign_j x_n h``: the change of bond ``j``'s residual per unit of its damper effort."""
+        return -self.plans[j].sign * self.CS[3 * j + 1] * self.h
+
+    def _slope(self, j: int) -> float:
+        """The first Jacobian entry of bond ``j``'s group (:meth:`redo`)."""
+        s = self._share(j)
+        if s == 0.0 or s != s:
+            c = self.plans[j]
+            s = -c.sign * 0.5 * (self.CS[3 * j + 1] + self.Y[c.x]) * self.h
+        if s == 0.0 or s != s:
+            c = self.plans[j]
+            s = -c.sign * (abs(self.Y[c.y]) + 1.0) * self.h     # a probe: no flow so far
+        return s
+
+    def free_states(self) -> None:
+        """Release the saved FMU states."""
+        for j, s in enumerate(self.slaves):
+            if self.states[j] is not None:
+                try:
+                    s.free_state(self.states[j])
+                finally:
+                    self.states[j] = None
+
+
+def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]] | tuple[list[str], list[str], bool]:
+    """``(at t_n, at t_{n+1})`` source lines of ``alg``'s coupling, and for ``"passive"`` a third
+    item True (the step also needs its body as ``body(n)``, for the redo); sets each unit's
+    correction terms (:attr:`cosim.engine.algorithm.units.Unit.terms`) and, for ``"passive"``,
+    ``alg.passive`` (:class:`PassiveControl`).
 
     Needs the energy books (:meth:`MasterAlgorithm.attach_books`) unless the coupling is ``"plain"``.
     """
@@ -208,11 +483,20 @@ def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]]:
     terms: dict[int, str] = {}
     pre, post = [], []
     for j, c in enumerate(plans):
-        pre += _controller(alg.system.experiment.coupling, j, c, books.residual_source(c.k), env)
-        post += _booking(j, c, env)
         terms[c.u] = terms.get(c.u, "") + f" + CS[{3 * j}]"
     for u in alg.units.values():
         u.terms = {s: t for s, t in terms.items() if s in _slots(u)}
+    base, foh = method(alg.system.experiment.coupling)
+    if base == "passive":
+        control = alg.passive = PassiveControl(alg, plans, books, env, foh)
+        env.update({"save": control.save, "check": control.check})
+        return ["save()"], [line for j, c in enumerate(plans) for line in _booking(j, c, env)] \
+            + ["check(n)"], True
+    env["GAIN"] = NEPCE_GAIN
+    for j, c in enumerate(plans):
+        env["CS"][3 * j + 2] = alg.bus.Y[c.y]       # the source's value at t_0
+        pre += _prediction(j, c, books.residual_source(c.k), foh)
+        post += _booking(j, c, env)
     return pre, post
 
 

@@ -68,6 +68,8 @@ class MasterAlgorithm(abc.ABC):
         The coupling's bond corrections (:mod:`cosim.engine.algorithm.coupling`; empty: plain).
     books : EnergyBooks or None
         The energy books the corrections read and write (:meth:`attach_books`).
+    passive : PassiveControl or None
+        The ``"passive"`` coupling's controller (made with the step; its counts of redone steps).
     """
     name = "base"
     jacobi = False
@@ -85,8 +87,9 @@ class MasterAlgorithm(abc.ABC):
         self.order = self._order(groups)
         self.entries = self._entries(groups)
         self.corrections = plan_corrections(system, bus, self.multiples,
-                                            {c for g in groups for c in g})
+                                            {c for g in groups for c in g}, slaves)
         self.books = None
+        self.passive = None
         self._step = None
 
     # -- planning
@@ -231,6 +234,8 @@ class MasterAlgorithm(abc.ABC):
         self.fast_step()(n)
 
     def close(self) -> None:
-        """Free saved FMU states of the loop blocks."""
+        """Free saved FMU states of the loop blocks and of the ``"passive"`` coupling."""
         for b in self.blocks:
             b.free_states()
+        if self.passive is not None:
+            self.passive.free_states()

@@ -23,6 +23,18 @@ Touched bonds
     into the port's effort, acting on the port's flow: energy the coupling makes
     there is made inside the port set and can leave through its ports).
 
+Energy-aware coupling
+    With ``experiment.coupling`` ``"passive"`` or ``"nepce"`` a correction ``C`` is held on
+    one input of each bond (:mod:`cosim.engine.algorithm.coupling`), and the corrected side
+    exchanges ``E_k - D_k`` (a corrected effort at the flow side) or ``E_k + D_k`` (a
+    corrected flow at the effort side), ``D_k`` the correction energy of the books (J,
+    removed > 0). When that side declares an energy output, its account ``dE_s`` has
+    seen the correction and the sum above holds it; otherwise the corrected side's
+    account is the bus energy with ``D_k``, and ``c_k`` gains ``|D_k|``. So the margin
+    of any account -- the damper's removed energy counted on either side of the bond or not at
+    all -- lies within the bound: the damper can neither make an entry ``passive`` by
+    being left out nor ``active`` by being counted.
+
 Bound and verdict
     ``b(t) = sum over touched k of c_k(t)``. At every communication point the
     margin any mix of the accounts gives lies in ``[m(t) - b(t), m(t) + b(t)]``,
@@ -364,6 +376,8 @@ class CouplingErrorObserver(Observer):
         for k in used:
             E = f"W[{books.i_energy + k}]"
             terms = [f"abs(Y[{s}] - {_num(self._e0[s])} - e)" for s in self._sides[k]]
+            if books.corrected and not books.seen[k]:
+                terms.append(f"abs(W[{books.i_corr + k}])")     # the corrected side's account
             body += [f"        e = {E}", f"        c{k} = {' + '.join(terms)}",
                      f"        if c{k} > M{k}:", f"            M{k} = c{k}"]
         for j in self.entries:

@@ -48,7 +48,7 @@ class Experiment:
     # experiment.step as loaded (s): the step of every component without its own, the value
     # --step replaces (cosim check --refine halves it); not part of the time grid's identity
     default_step: float | None = field(default=None, compare=False)
-    coupling: str = "plain"           # "plain" | "passive" | "nepce" (docs/coupling.md)
+    coupling: str = "plain"           # "plain" | "passive" | "nepce" | "passive-foh" | "nepce-foh" (docs/coupling.md)
 
 
 @dataclass(frozen=True)

@@ -1034,7 +1034,7 @@ def load_topology(path: str | Path, *, stop: float | None = None, step: float | 
     max_steps : int, optional
         Most base steps the run may take (default :data:`MAX_STEPS`).
     coupling : str, optional
-        Override ``experiment.coupling`` (``"plain"``, ``"passive"`` or ``"nepce"``).
+        Override ``experiment.coupling`` (``"plain"``, ``"passive"``, ``"nepce"``, ``"passive-foh"`` or ``"nepce-foh"``).
 
     Returns
     -------
