@@ -171,6 +171,7 @@ def test_refused_combinations_exit_2(builtin_dir, tmp_path, capsys):
     bad = _variant(tmp_path, lambda d: d["experiment"].update(coupling="energy"))
     code, err = cosim(capsys, "run", bad, "-o", tmp_path / "d")
     assert code == 2 and "$.experiment.coupling" in err
+    slow = _variant(tmp_path, lambda d: d["components"]["joint"].update(step=0.002))
     code, err = cosim(capsys, "run", slow, "--coupling", "passive", "--algorithm", "jacobi",
                       "-o", tmp_path / "e")
     assert code == 2 and "'joint' steps every 2 base steps" in err

@@ -4,56 +4,52 @@ Every declared bond has an effort side ``A`` (its output ``e``, its input fed
 from the flow ``f``) and a flow side ``B`` (output ``f``, input fed from
 ``e``). The energy books measure the energy the coupling itself created at
 the bond since ``t_0``, the residual ``R`` (J, > 0: created;
-:mod:`cosim.engine.observer.books`). A coupling other than ``"plain"`` feeds
-back on it at every macro step ``t_n -> t_{n+1}`` by adding a correction
-``C`` to one input of the bond, held over the step:
+:mod:`cosim.engine.observer.books`). A coupling other than ``"plain"`` adds a
+correction ``C`` to one input of each bond, held over the macro step
+``t_n -> t_{n+1}``:
 
-* at the flow side: ``B``'s input fed from ``e`` gets ``+ C`` (an effort),
-  ``C = -W / (f_n h)``, so ``B`` receives ``W`` less energy over the step
-  (``sign = -1``);
-* at the effort side: ``A``'s input fed from ``f`` gets ``+ C`` (a flow),
-  ``C = W / (e_n h)``, so ``A`` delivers ``W`` more energy into the bond than
-  reaches ``B`` (``sign = +1``).
+* at the flow side (``sign = -1``): ``B``'s input fed from ``e`` gets ``+ C`` (an effort);
+* at the effort side (``sign = +1``): ``A``'s input fed from ``f`` gets ``+ C`` (a flow).
 
 The side is the flow side when it has an input fed from ``e``, else the
-effort side (it needs an input fed from ``f``): a flow side's output is
-usually a state (no direct feed-through), so the damper changes the bond's
-effort only where it acts. A side with an energy output sees the
-correction in its own books; for a side without one the books subtract the
-correction energy from the residual (:mod:`cosim.engine.observer.books`).
-
-``W`` (J) is the energy to remove over the step:
+effort side. ``x`` is the corrected side's own port output (``f`` or ``e``).
+The books value the correction like every exchanged signal, by the energy
+rule (held values, left Riemann sum): the correction energy removed from the
+bond in the step is ``sign * C * x_n * h`` (J), summed into ``D``. A side with an
+energy output sees the correction in its own books; for a side without one the
+books subtract ``D`` from the measured residual. So, with ``s = -sign x_n h``,
+a bond's residual at ``t_{n+1}`` is ``R = Rt + s C``, ``Rt`` what the step makes
+of it otherwise.
 
 ``"passive"``
     Time-domain passivity observer and controller (Hannaford & Ryu, IEEE
-    T-RA 18(1), 2002, eq. 8-11): the observer is the residual ``R_n``; the
-    controller is a variable damper (``C = sign * alpha * x_n``,
-    ``alpha = W / (x_n^2 h) >= 0``, ``x`` the corrected side's own output) that
-    acts only when the coupling is active. The damper acts one step after the
-    observation (the sides integrate their energies inside their steps), so
-    it removes what the observer has seen plus twice the last step's
-    increment of the uncorrected residual as the prediction of this step's
-    (a safety factor 2): ``W = R_n + 2 max(0, R^b_n - R^b_{n-1})`` when that
-    is positive, else 0 (``R^b`` the residual before correction). Energy is
-    only ever removed; what the sides create within one step before the
-    damper can act (at the first steps, or with ``x_n = 0``) shows as a
-    positive residual of at most about one step's increment.
-    The damper is bounded, ``|C| <= |y_n|`` (``y`` the other side's output,
-    the corrected input's source): it never more than cancels or doubles the
-    coupled value, which keeps the correction itself from destabilising the
-    step when ``x_n`` is near 0; what it cannot remove waits for the next steps.
+    T-RA 18(1), 2002, eq. 8-11) made exact for a sampled co-simulation. The
+    observer is the residual at the end of the step, ``R_{n+1}``; the
+    controller a variable damper that acts only when the observer would be
+    positive and then dissipates exactly the excess. The step is made with
+    no damper (:class:`PassiveControl` saved every FMU state first); if a
+    bond's ``R_{n+1} > 0`` the step is redone from the saved states with the
+    damper efforts ``C`` that give ``R_{n+1} = -delta`` at that bond
+    (``delta = 1e-6`` of the excess, at least 1e-15 J), found by Broyden's
+    method on the redone steps (:meth:`PassiveControl.redo`). So at every
+    bond and every step ``R <= 0``: the coupling never creates energy. Bonds
+    corrected at one input share the one damper effort the step sees; it is
+    split among them in proportion to the energy each must lose. Jacobi only
+    (its sides step from ``t_n`` values, so a redo repeats the step exactly),
+    and every FMU must get and set its state.
 ``"nepce"``
     Nearly energy-preserving coupling element (Benedikt, Watzenig & Hofer,
-    2013): the energy error the coupling has made so far is paid back in the
-    next step, ``W = R_n`` of either sign (energy is removed or injected), so
-    the residual stays of the order of one step's increment instead of
-    accumulating. The same bound ``|C| <= |y_n|`` as for ``"passive"``.
-
-The correction energy ``D`` (J, energy removed from the bond since ``t_0``)
-is booked after each step with the held correction and the trapezoid of the
-corrected side's output: ``D += sign * C * (x_n + x_{n+1}) / 2 * h``
-(``EnergyBooks`` record it per bond; ``energy.csv``: ``residual_before = residual + D``,
-``correction_energy = D``). ``x_n == 0`` gives no correction that step.
+    2013): the energy error made so far is paid back over the next steps, of
+    either sign, without redoing a step: ``C = sign * g * R_n / (x_n h)``
+    (``g`` = :data:`NEPCE_GAIN`, the share paid back per step; ``x_n = 0``
+    gives none that step), bounded by ``|C| <= |y_n|`` (``y`` the corrected
+    input's source): it never more than cancels or doubles the coupled value.
+``"passive-foh"``, ``"nepce-foh"``
+    The same on a first-order hold: the corrected input is its source
+    extrapolated linearly, ``y_n + (y_n - y_{n-1})``, plus the correction; the
+    extrapolation's term is part of ``C`` and of ``D`` (it is energy the
+    master puts into the bond). It cuts the one-step delay of Jacobi coupling
+    at the bonds (docs/coupling.md, measurements).
 
 The corrections are generated into the algorithm's ``step(n)`` from the same
 templates as the rest of the macro step (:mod:`cosim.engine.algorithm.codegen`:
@@ -63,7 +59,8 @@ adds nothing, so its step's source is the same as without this module.
 Refused (``ConfigurationError``): a bond with no side energy output (its
 residual is undefined), a bond whose corrected side has no input fed from the
 other side's output, a bond side that is not stepped at the base step or is a
-member of an iterated algebraic loop.
+member of an iterated algebraic loop; ``"passive"`` under an algorithm other
+than Jacobi or with an FMU that cannot get and set its state.
 """
 
 from __future__ import annotations

@@ -33,8 +33,8 @@ the time of that minimum are tracked.
 
 Coupling correction
 -------------------
-With an energy-aware coupling (``experiment.coupling`` ``"passive"`` or
-``"nepce"``, :mod:`cosim.engine.algorithm.coupling`) the books get one more
+With an energy-aware coupling (``experiment.coupling`` other than ``"plain"``,
+:mod:`cosim.engine.algorithm.coupling`) the books get one more
 recorded value per bond, ``D`` (J): the energy the coupling's correction
 removed from the bond since ``t_0`` (positive: dissipated by the damper;
 negative: injected). The coupling writes it. The ``residual`` column is then
@@ -44,7 +44,8 @@ a side whose energy output the residual uses, that output has seen the
 correction: ``residual`` is the expression above and ``residual_before`` adds
 ``D``; otherwise (the residual uses the bond energy ``E`` for that side) the
 expression above is ``residual_before`` and ``residual`` subtracts ``D``.
-``D`` is estimated with the held correction (first order in ``h``).
+``D`` values the held correction by the energy rule above (its value times the
+corrected side's output at ``t_n``, times ``h``), like every exchanged signal.
 
 One source each
 ---------------
