@@ -41,13 +41,13 @@ of it otherwise.
     Nearly energy-preserving coupling element (Benedikt, Watzenig & Hofer,
     2013): the energy error made so far is paid back over the next steps, of
     either sign, without redoing a step: ``C = sign * g * R_n / (x_n h)``
-    (``g`` = :data:`NEPCE_GAIN`, the share paid back per step; ``x_n = 0``
+    (``g`` = :data:`NEPCE_GAIN`, the share paid back per step: 1 on the zero-order hold; ``x_n = 0``
     gives none that step), bounded by ``|C| <= |y_n|`` (``y`` the corrected
     input's source): it never more than cancels or doubles the coupled value.
 ``"passive-foh"``, ``"nepce-foh"``
     The same on a first-order hold: the corrected input is its source
-    extrapolated linearly, ``y_n + (y_n - y_{n-1})``, plus the correction; the
-    extrapolation's term is part of ``C`` and of ``D`` (it is energy the
+    extrapolated linearly, ``y_n + (y_n - y_{n-1})``, plus the correction (``"nepce-foh"``:
+    ``g = 0.25``); the extrapolation's term is part of ``C`` and of ``D`` (it is energy the
     master puts into the bond). It cuts the one-step delay of Jacobi coupling
     at the bonds (docs/coupling.md, measurements).
 
@@ -200,10 +200,11 @@ def plan_corrections(system, bus, multiples, loop_members, slaves=None) -> list[
 #: ``"passive"``: most redos of one macro step before the run fails (:class:`PassiveControl`).
 MAX_REDOS = 100
 
-#: ``"nepce"``: the share of the residual paid back per step (module docstring; measured in
-#: docs/coupling.md: 1.0, the full payback, excites the bonds whose other side answers the
-#: corrected side's output at once).
-NEPCE_GAIN = 0.25
+#: ``"nepce"``: the share of the residual paid back per step, by hold (False: zero order, True:
+#: first order, ``"nepce-foh"``). Measured in docs/coupling.md: the full payback of the original
+#: element on the extrapolated input excites the bonds whose other side answers the corrected
+#: side's output at once.
+NEPCE_GAIN = {False: 1.0, True: 0.25}
 
 
 def _prediction(k: int, c: BondCorrection, residual: str, foh: bool) -> list[str]:
@@ -489,7 +490,7 @@ def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]] | tuple[list[s
         env.update({"save": control.save, "check": control.check})
         return ["save()"], [line for j, c in enumerate(plans) for line in _booking(j, c, env)] \
             + ["check(n)"], True
-    env["GAIN"] = NEPCE_GAIN
+    env["GAIN"] = NEPCE_GAIN[foh]
     for j, c in enumerate(plans):
         env["CS"][3 * j + 2] = alg.bus.Y[c.y]       # the source's value at t_0
         pre += _prediction(j, c, books.residual_source(c.k), foh)
