@@ -206,7 +206,7 @@ def load_system(topology, overrides: Overrides | None = None, *,
         Most base steps the run may take (``--max-steps``; default
         :data:`cosim.engine.structure.topology.MAX_STEPS`).
     coupling : str, optional
-        Override ``experiment.coupling``: ``"plain"``, ``"passive"`` or ``"nepce"``
+        Override ``experiment.coupling``: ``"plain"``, ``"passive"``, ``"nepce"``, ``"passive-foh"`` or ``"nepce-foh"``
         (``docs/coupling.md``).
     inputs : path-like, optional
         For a single ``.fmu``: a CSV of input values over time, as fmpy's

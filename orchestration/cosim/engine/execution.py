@@ -217,6 +217,9 @@ class RunResult:
         With ``"ecco"``: ``macro_steps`` (also ``steps``), ``min_step_taken``,
         ``max_step_taken`` (s) and the settings
         (:meth:`cosim.engine.algorithm.ecco.Ecco.summary`); None otherwise.
+    coupling_redos : dict or None
+        ``"passive"`` coupling: ``{"steps": macro steps redone, "evaluations": redone step
+        evaluations}`` (docs/coupling.md); None otherwise.
     """
     status: str
     error: CosimError | None
@@ -238,6 +241,7 @@ class RunResult:
     real_time: dict | None = None
     ended_by: dict | None = None
     ecco: dict | None = None
+    coupling_redos: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -251,6 +255,7 @@ class RunResult:
             "status": self.status,
             "algorithm": self.algorithm,
             "coupling": system.experiment.coupling if system else None,
+            **({"coupling_redos": self.coupling_redos} if self.coupling_redos else {}),
             "step": system.experiment.step if system else None,
             "t_end": self.t_end, "steps": self.steps,
             "sim_time": self.sim_time, "wall_time": self.wall_time, "rtf": self.rtf,
@@ -767,7 +772,9 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         algorithm=alg.name if alg else "", signal=signum, recording=run.memory,
         real_time=run.pacer.summary() if run.pacer is not None else None,
         ended_by=run.ended_by.to_dict() if run.ended_by is not None else None,
-        ecco=alg.summary() if alg is not None and getattr(alg, "variable_step", False) else None)
+        ecco=alg.summary() if alg is not None and getattr(alg, "variable_step", False) else None,
+        coupling_redos=({"steps": alg.passive.redone_steps, "evaluations": alg.passive.redos}
+                        if alg is not None and getattr(alg, "passive", None) else None))
     LOG.info("%s: %d components set up in %.3f s, %d steps in %.3f s, %s", system.name,
              len(run.slaves), setup_time, run.n_done, loop_time, status)
     if options.write_summary and run.out is not None:
