@@ -15,7 +15,7 @@ from xml.sax.saxutils import quoteattr
 
 import fmpy
 
-__all__ = ["MODELS", "build_fmu"]
+__all__ = ["MODELS", "build_fmu", "description_xml", "package"]
 
 HERE = Path(__file__).parent
 
@@ -81,12 +81,19 @@ def model_description(name: str, declare_dependencies: bool = True) -> str:
             if declare_dependencies:
                 dep = ' dependencies="%s"' % " ".join(str(index[d]) for d in deps.split()) 
             outputs.append(f'      <Unknown index="{index[vname]}"{dep}/>')
+    return description_xml(name, name, rows, outputs)
+
+
+def description_xml(name: str, guid_key: str, rows, outputs, before_variables: str = "") -> str:
+    """An FMI 2.0 co-simulation modelDescription.xml of hand-written C model ``name``:
+    ``rows`` its ScalarVariable elements, ``outputs`` its ModelStructure Unknowns,
+    ``before_variables`` TypeDefinitions / DefaultExperiment text; the guid from ``guid_key``."""
     return f"""<?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{{{uuid.uuid5(uuid.NAMESPACE_URL, name)}}}"
+<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{{{uuid.uuid5(uuid.NAMESPACE_URL, guid_key)}}}"
   generationTool="cosim tests (hand-written C)" variableNamingConvention="flat" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true"
     canGetAndSetFMUstate="true" canNotUseMemoryManagementFunctions="true"/>
-  <ModelVariables>
+{before_variables}  <ModelVariables>
 {chr(10).join(rows)}
   </ModelVariables>
   <ModelStructure>
@@ -98,18 +105,25 @@ def model_description(name: str, declare_dependencies: bool = True) -> str:
 """
 
 
-def build_fmu(name: str, out_dir: Path, declare_dependencies: bool = True) -> Path:
-    """Compile model ``name`` and package it as ``out_dir/<name>.fmu``."""
+def package(name: str, out_dir: Path, cc: list, description: str, fmu_name: str | None = None) -> Path:
+    """Compile with ``cc`` (the compiler and its arguments; ``-o`` added) against fmpy's FMI
+    headers into ``out_dir/<name>.so`` and zip it with ``description`` as
+    ``out_dir/<fmu_name or name>.fmu``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    headers = Path(fmpy.__file__).parent / "c-code"
     so = out_dir / f"{name}.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-std=c99", f"-DMODEL_{name.upper()}",
-                    f"-I{headers}", str(HERE / "cfmu.c"), "-o", str(so), "-lm"],
-                   check=True, capture_output=True, text=True)
-    suffix = "" if declare_dependencies else "_nodeps"
-    fmu = out_dir / f"{name}{suffix}.fmu"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run([*cc, f"-I{headers}", "-o", str(so), "-lm"], check=True, capture_output=True,
+                   text=True)
+    fmu = out_dir / f"{fmu_name or name}.fmu"
     with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", model_description(name, declare_dependencies))
+        z.writestr("modelDescription.xml", description)
         z.write(so, f"binaries/linux64/{name}.so")
     return fmu
+
+
+def build_fmu(name: str, out_dir: Path, declare_dependencies: bool = True) -> Path:
+    """Compile model ``name`` and package it as ``out_dir/<name>.fmu``."""
+    cc = ["gcc", "-shared", "-fPIC", "-O2", "-std=c99", f"-DMODEL_{name.upper()}", str(HERE / "cfmu.c")]
+    suffix = "" if declare_dependencies else "_nodeps"
+    return package(name, out_dir, cc, model_description(name, declare_dependencies), name + suffix)

@@ -7,16 +7,17 @@ included, compiled with ``cc`` against the FMI 2.0 headers fmpy ships
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
-import subprocess
-import uuid
-import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 __all__ = ["MODELS", "build_fmu", "compiler"]
 
 HERE = Path(__file__).parent
+_spec = importlib.util.spec_from_file_location("cfmu_build_shared", HERE.parents[1] / "cfmu" / "build.py")
+_cfmu = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_cfmu)       # the modelDescription template and the packaging
 
 _MODE = ('  <TypeDefinitions>\n    <SimpleType name="Mode">\n      <Enumeration>\n'
          '        <Item name="off" value="1"/>\n        <Item name="slow" value="2"/>\n'
@@ -68,22 +69,8 @@ def model_description(name: str) -> str:
                     f'    </ScalarVariable>')
         if caus == "output":
             outputs.append(f'      <Unknown index="{k}" dependencies=""/>')
-    return f"""<?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{{{uuid.uuid5(uuid.NAMESPACE_URL, 'foreign/' + name)}}}"
-  generationTool="cosim tests (hand-written C)" variableNamingConvention="flat" numberOfEventIndicators="0">
-  <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true"
-    canGetAndSetFMUstate="true" canNotUseMemoryManagementFunctions="true"/>
-{types}  <DefaultExperiment startTime="0" stopTime="{stop}" stepSize="{step}"/>
-  <ModelVariables>
-{chr(10).join(rows)}
-  </ModelVariables>
-  <ModelStructure>
-    <Outputs>
-{chr(10).join(outputs)}
-    </Outputs>
-  </ModelStructure>
-</fmiModelDescription>
-"""
+    experiment = f'  <DefaultExperiment startTime="0" stopTime="{stop}" stepSize="{step}"/>\n'
+    return _cfmu.description_xml(name, "foreign/" + name, rows, outputs, types + experiment)
 
 
 def compiler() -> str | None:
@@ -93,17 +80,6 @@ def compiler() -> str | None:
 
 def build_fmu(name: str, out_dir) -> Path:
     """Compile model ``name`` and package it as ``out_dir/<name>.fmu``."""
-    import fmpy
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    headers = Path(fmpy.__file__).parent / "c-code"
-    so = out_dir / f"{name}.so"
-    subprocess.run([compiler() or "cc", "-shared", "-fPIC", "-O2", "-std=c99", "-Wall",
-                    f"-DMODEL_FILE=\"{MODELS[name][0]}\"", f"-I{headers}", f"-I{HERE}",
-                    str(HERE / "shell.c"), "-o", str(so), "-lm"],
-                   check=True, capture_output=True, text=True)
-    fmu = out_dir / f"{name}.fmu"
-    with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", model_description(name))
-        z.write(so, f"binaries/linux64/{name}.so")
-    return fmu
+    cc = [compiler() or "cc", "-shared", "-fPIC", "-O2", "-std=c99", "-Wall",
+          f"-DMODEL_FILE=\"{MODELS[name][0]}\"", f"-I{HERE}", str(HERE / "shell.c")]
+    return _cfmu.package(name, out_dir, cc, model_description(name))
