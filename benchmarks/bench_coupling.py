@@ -14,8 +14,10 @@ stable, for comparison), the largest residual over all bonds and steps (J;
 
 Part 2, at steps where plain Jacobi is stable (the stiff case at 0.5 ms,
 teleop_foam at 1 ms): the summed |bond residual| of each coupling, as the sum
-over the bonds of ``max_t |residual|`` and of ``|residual(stop)|`` (J), and the
-reduction factor plain / coupling.
+over the bonds of ``max_t |residual|``, of ``|residual(stop)|`` and of the
+time mean ``mean_t |residual|`` (J: the sum over bonds and rows of
+``|R_k(t)|`` divided by the number of rows, the mean absolute residual), and
+the reduction factor plain / coupling of each.
 """
 
 from __future__ import annotations
@@ -53,14 +55,19 @@ def run(topology, out: Path, algorithm: str, step: float, coupling: str, stop) -
     return {"rc": rc, "wall": wall, "summary": summary, "res": res, "t_end": t_end, "out": out}
 
 
-def residual_sums(r: dict) -> tuple[float, float]:
-    """(sum over bonds of max_t |residual|, sum of |residual(end)|) in J."""
+def residual_sums(r: dict) -> tuple[float, float, float]:
+    """(sum over bonds of max_t |residual|, of |residual(end)|, of mean_t |residual|) in J.
+
+    The mean is over the rows of ``energy.csv`` (the output grid), so the third is the sum over
+    bonds and rows of ``|R_k(t)|`` divided by the number of rows.
+    """
     finite = {b: [v for v in vs if math.isfinite(v)] for b, vs in r["res"].items()}
     return (sum(max(abs(v) for v in vs) for vs in finite.values() if vs),
-            sum(abs(vs[-1]) for vs in finite.values() if vs))
+            sum(abs(vs[-1]) for vs in finite.values() if vs),
+            sum(sum(abs(v) for v in vs) / len(vs) for vs in finite.values() if vs))
 
 
-def part1(tmp: Path, stop) -> None:
+def part1(tmp: Path, stop, couplings=COUPLINGS) -> None:
     from cosim.teleop.metrics import scenario_metrics
     ref = run(STIFF, tmp / "gs", "gauss-seidel", 1e-4, "plain", stop)
     m_ref = scenario_metrics(ref["out"], ref["summary"])
@@ -74,39 +81,46 @@ def part1(tmp: Path, stop) -> None:
         redone = (r["summary"].get("coupling_redos") or {}).get("steps", 0)
         print(f"{label:28s} {r['rc']:4d} {r['t_end']:6.3f} {m.get('force_error_mean', math.nan):9.4f} "
               f"{m.get('force_error_max', math.nan):9.4f} {rel:+10.3f} {pos:11.3g} {redone:6d} "
-              f"{r['wall']:7.2f}")
+              f"{r['wall']:7.2f}", flush=True)
 
     line("gauss-seidel 0.1 ms (ref)", ref, m_ref)
     half = run(STIFF, tmp / "j_half", "jacobi", 5e-4, "plain", stop)
     line("jacobi 0.5 ms plain", half, scenario_metrics(half["out"], half["summary"]))
-    for c in COUPLINGS:
+    for c in couplings:
         r = run(STIFF, tmp / f"j_{c}", "jacobi", 1e-3, c, stop)
         m = scenario_metrics(r["out"], r["summary"]) if r["rc"] == 0 else {}
         line(f"jacobi 1 ms {c}", r, m)
 
 
-def part2(tmp: Path, stop) -> None:
+def part2(tmp: Path, stop, couplings=COUPLINGS) -> None:
     print("\nsummed |bond residual| (J) at steps where plain Jacobi is stable")
     print(f"{'case':30s} {'coupling':11s} {'sum max|R|':>11s} {'sum |R_end|':>11s} "
-          f"{'factor max':>10s} {'factor end':>10s}")
+          f"{'sum mean|R|':>11s} {'factor max':>10s} {'factor end':>10s} {'factor mean':>11s}")
     for label, topo, h in (("stiff, jacobi 0.5 ms", STIFF, 5e-4),
                            ("teleop_foam, jacobi 1 ms", "teleop_foam", 1e-3)):
         base = None
-        for c in COUPLINGS:
+        for c in couplings:
             r = run(topo, tmp / f"{label[:5]}_{c}", "jacobi", h, c, stop)
             s = residual_sums(r)
             base = base or s
-            print(f"{label:30s} {c:11s} {s[0]:11.3g} {s[1]:11.3g} {base[0] / s[0]:10.1f} "
-                  f"{base[1] / s[1]:10.1f}" + ("" if r["rc"] == 0 else f"  exit {r['rc']}"))
+            print(f"{label:30s} {c:11s} {s[0]:11.3g} {s[1]:11.3g} {s[2]:11.3g} "
+                  f"{base[0] / s[0]:10.1f} {base[1] / s[1]:10.1f} {base[2] / s[2]:11.1f}"
+                  + ("" if r["rc"] == 0 else f"  exit {r['rc']}"), flush=True)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--stop", type=float, default=None, help="override experiment.stop (s)")
+    p.add_argument("--part", choices=("1", "2", "both"), default="both", help="which part to run")
+    p.add_argument("--couplings", default=",".join(COUPLINGS),
+                   help="comma-separated couplings (plain first in part 2: the factors are against it)")
     args = p.parse_args(argv)
+    couplings = tuple(args.couplings.split(","))
     with tempfile.TemporaryDirectory(prefix="bench_coupling_") as tmp:
-        part1(Path(tmp), args.stop)
-        part2(Path(tmp), args.stop)
+        if args.part in ("1", "both"):
+            part1(Path(tmp), args.stop, couplings)
+        if args.part in ("2", "both"):
+            part2(Path(tmp), args.stop, couplings)
     return 0
 
 

@@ -145,6 +145,29 @@ def test_nepce_pays_the_residual_back(builtin_dir, tmp_path, capsys):
     assert sums["plain"][1] / sums["nepce"][1] >= 20, sums
 
 
+def test_nepce_cuts_the_time_mean_residual_on_teleop_foam(builtin_dir, tmp_path, capsys):
+    """teleop_foam, Jacobi at 1 ms, 1 s: the time-summed |bond residual| (sum over bonds of the
+    mean over the rows of |R_k(t)|) is >= 5x lower with nepce and with nepce-foh than plain."""
+    mean = {}
+    for c in ("plain", "nepce", "nepce-foh"):
+        assert cosim(capsys, "run", "teleop_foam", "--algorithm", "jacobi", "--stop", "1",
+                     "--coupling", c, "-o", tmp_path / c)[0] == 0
+        rows = energy(tmp_path / c)
+        mean[c] = sum(sum(abs(v) for v in residuals(rows, b)) / len(rows) for b in BONDS)
+    assert mean["plain"] / mean["nepce"] >= 5, mean
+    assert mean["plain"] / mean["nepce-foh"] >= 5, mean
+
+
+def test_passive_foh_on_the_stiff_case_keeps_the_bound(builtin_dir, tmp_path, capsys):
+    """Stiff case, Jacobi at 1 ms, 1 s (plain diverges): passive-foh, on the quadratically
+    extrapolated bond inputs, runs to the end with every residual <= 0 at every step."""
+    assert cosim(capsys, "run", STIFF, "--algorithm", "jacobi", "--stop", "1",
+                 "--coupling", "passive-foh", "-o", tmp_path / "pf")[0] == 0
+    rows = assert_passive_books(tmp_path / "pf")
+    assert rows[-1]["time"] == 1.0
+    assert rows[-1]["hand.correction_energy"] > 0.0       # the damper dissipated the excess
+
+
 def _variant(tmp_path, change) -> Path:
     doc = json.loads((Path(__file__).parents[1] / "orchestration" / "cosim" / "teleop"
                       / "topologies" / "teleop_foam.json").read_text())

@@ -45,9 +45,11 @@ of it otherwise.
     gives none that step), bounded by ``|C| <= |y_n|`` (``y`` the corrected
     input's source): it never more than cancels or doubles the coupled value.
 ``"passive-foh"``, ``"nepce-foh"``
-    The same on a first-order hold: the corrected input is its source
-    extrapolated linearly, ``y_n + (y_n - y_{n-1})``, plus the correction (``"nepce-foh"``:
-    ``g = 0.25``); the extrapolation's term is part of ``C`` and of ``D`` (it is energy the
+    The same on an extrapolated hold: the corrected input is its source extrapolated to
+    ``t_{n+1}``, plus the correction: ``"nepce-foh"`` linearly, ``y_n + (y_n - y_{n-1})``
+    (``g = 0.25``); ``"passive-foh"`` by the slope-limited quadratic extrapolation
+    (:func:`hold_increment`: first order at a jump or a turn of the source, up to second
+    order where it is smooth); the extrapolation's term is part of ``C`` and of ``D`` (it is energy the
     master puts into the bond). It cuts the one-step delay of Jacobi coupling
     at the bonds (docs/coupling.md, measurements).
 
@@ -206,10 +208,28 @@ MAX_REDOS = 100
 #: side's output at once.
 NEPCE_GAIN = {False: 1.0, True: 0.25}
 
+def hold_increment(d: float, d_prev: float) -> float:
+    """The limited quadratic extrapolation's increment over ``y_n`` (same unit as ``y``).
+
+    The quadratic extrapolation to ``t_{n+1}`` is ``y_n + d + (d - d_prev)``, ``d = y_n - y_{n-1}``
+    and ``d_prev = y_{n-1} - y_{n-2}``. Its curvature term ``q = d - d_prev`` is limited by the
+    minmod rule of slope-limited (MUSCL) reconstruction: kept only where it has the slope's sign,
+    and at most ``|d|``; so the increment lies between the linear one, ``d``, and ``2 d``. A jump
+    or a turn of the source (friction switching, a velocity reversal) gives the linear
+    extrapolation, not twice the jump.
+
+    Used by ``"passive-foh"``; ``"nepce-foh"`` keeps the linear extrapolation, which this one
+    made worse (docs/coupling.md, measurements).
+    """
+    q = d - d_prev
+    if q * d <= 0.0:
+        return d
+    return d + (q if abs(q) < abs(d) else d)
+
 
 def _prediction(k: int, c: BondCorrection, residual: str, foh: bool) -> list[str]:
     """``"nepce"``'s source lines at ``t_n``: the correction ``CS[3k]`` of bond ``k`` from the
-    residual now (module docstring); ``foh``: plus the source's first-order extrapolation."""
+    residual now (module docstring); ``foh``: plus the source's linear extrapolation."""
     i = 3 * k
     return [f"y = Y[{c.y}]", f"xp = y - CS[{i + 2}]" if foh else "xp = 0.0", f"CS[{i + 2}] = y",
             f"r = {residual}", f"x = Y[{c.x}]", f"CS[{i + 1}] = x",
@@ -285,6 +305,7 @@ class PassiveControl:
         self.redos = 0
         self.X = [0.0] * len(plans)
         self.prev = [alg.bus.Y[c.y] for c in plans]
+        self.diff = [0.0] * len(plans)          # y_{n-1} - y_{n-2} (hold_increment)
         keys: dict = {}
         for j, c in enumerate(plans):
             keys.setdefault((c.u, c.x, c.sign), []).append(j)
@@ -310,7 +331,9 @@ class PassiveControl:
         X, prev = self.X, self.prev
         for j, c in enumerate(self.plans):
             y = Y[c.y]
-            X[j] = (y - prev[j]) if self.extrapolate else 0.0
+            d = y - prev[j]
+            X[j] = hold_increment(d, self.diff[j]) if self.extrapolate else 0.0
+            self.diff[j] = d
             prev[j] = y
             CS[3 * j] = X[j]
             CS[3 * j + 1] = Y[c.x]
