@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_coupling.py [--stop 4]
+    .venv/bin/python benchmarks/bench_coupling.py [--stop 4] [--part 1|2|both] [--couplings plain,nepce]
 
 Part 1, the stiff teleoperator ``tests/data/teleop_stiff.json`` under Jacobi
 at 1 ms with each coupling, against Gauss-Seidel at 0.1 ms (the reference):

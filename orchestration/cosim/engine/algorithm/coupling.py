@@ -208,6 +208,7 @@ MAX_REDOS = 100
 #: side's output at once.
 NEPCE_GAIN = {False: 1.0, True: 0.25}
 
+
 def hold_increment(d: float, d_prev: float) -> float:
     """The limited quadratic extrapolation's increment over ``y_n`` (same unit as ``y``).
 
