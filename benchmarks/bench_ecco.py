@@ -26,13 +26,20 @@ libcosim run has no energy books: "-"), the largest error against the
 reference over the 1 ms grid of ``foam.f_e`` (N) and ``joint.q2`` (um), and
 the wall time of the stepping loop (s).
 
+It prints ``ecco``'s macro steps at the largest ``|residual|`` of fixed
+0.25 ms, interpolated in log-log between the two ``ecco`` Gauss-Seidel rows
+whose residuals bracket it, and their ratio to fixed 0.25 ms's steps.
+
 It also prints the best step ratio any adaptive first-order step control
 could reach at equal accumulated residual, from the reference run's residual
 profile: with a per-step residual ``c(t) h^2`` the accumulated residual is
 ``int c h dt``; for ``M`` steps it is least with ``h ~ c^-1/2``, and the
 ratio of steps at equal residual, adaptive / uniform, is
 ``(int sqrt(c) dt)^2 / (T int c dt)`` (``c`` taken as the summed
-``|d residual / dt|`` of the bonds, over 50 ms windows).
+``|d residual / dt|`` of the bonds, over 50 ms windows), the same over 10 ms
+windows, and the best ratio when no step may exceed the output interval
+(``h = min(lam c^-1/2, H)``, 10 ms windows; ``ecco`` never steps over an output
+time).
 """
 
 from __future__ import annotations
@@ -139,8 +146,8 @@ def errors(run: dict, ref: dict) -> dict:
     return out
 
 
-def best_ratio(energy: list, window: float = 0.05) -> float:
-    """``(int sqrt(c))^2 / (T int c)`` from a run's residual columns (module docstring)."""
+def residual_rates(energy: list, window: float) -> list:
+    """Summed ``|d residual / dt|`` of the bonds (W) over windows of ``window`` s."""
     keys = [k for k in energy[0] if k.endswith(".residual")]
     t = [float(r["time"]) for r in energy]
     dt = t[1] - t[0]
@@ -150,10 +157,51 @@ def best_ratio(energy: list, window: float = 0.05) -> float:
         c = sum(abs(float(energy[j][k]) - float(energy[j - every][k])) for k in keys
                 if math.isfinite(float(energy[j][k])))
         rates.append(c / (t[j] - t[j - every]))
+    return rates
+
+
+def best_ratio(energy: list, window: float = 0.05) -> float:
+    """``(int sqrt(c))^2 / (T int c)`` from a run's residual columns (module docstring)."""
+    rates = residual_rates(energy, window)
     T = window * len(rates)
     s = sum(math.sqrt(c) * window for c in rates)
     i = sum(c * window for c in rates)
     return s * s / (T * i) if i > 0 else math.nan
+
+
+def best_ratio_capped(energy: list, h0: float, cap: float, window: float = 0.01) -> float:
+    """The best steps ratio, adaptive / uniform ``h0``, at equal accumulated residual
+    ``int c h dt`` when no step may exceed ``cap`` (s; the output interval): ``h = min(lam
+    c^-1/2, cap)``, ``lam`` by bisection so that ``int c h dt = h0 int c dt``."""
+    rates = residual_rates(energy, window)
+    target = h0 * sum(c * window for c in rates)
+    if target <= 0:
+        return math.nan
+
+    def steps(lam):
+        hs = [min(lam / math.sqrt(c), cap) if c > 0 else cap for c in rates]
+        return sum(c * h * window for c, h in zip(rates, hs)), sum(window / h for h in hs)
+
+    lo, hi = 1e-30, 1e30
+    for _ in range(400):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if steps(mid)[0] < target else (lo, mid)
+    return steps(hi)[1] / (window * len(rates) / h0)
+
+
+def steps_at_residual(runs: list, target: float) -> tuple[float, str]:
+    """Macro steps at max |residual| ``target`` (J), log-log interpolated between the two
+    runs of ``runs`` (``(steps, max_res)`` pairs) whose residuals bracket it; ``(nan, why)``
+    when none do."""
+    pts = sorted((r, n) for n, r in runs if math.isfinite(r) and r > 0)
+    for (r0, n0), (r1, n1) in zip(pts, pts[1:]):
+        if r0 <= target <= r1 and r1 > r0:
+            a = math.log(target / r0) / math.log(r1 / r0)
+            return math.exp(math.log(n0) + a * (math.log(n1) - math.log(n0))), "interpolated"
+    hit = [n for r, n in pts if r <= target]
+    if hit:
+        return float(min(hit)), "at most (no tolerance brackets it)"
+    return math.nan, "no tolerance reached it"
 
 
 def ref_name(topology: str) -> str:
@@ -219,6 +267,15 @@ def main(argv=None) -> int:
               + f" | {e['foam.f_e']:.4e} | {e['joint.q2'] * 1e6:.4e} | {r['wall']:.2f} |")
     print(f"\nbest possible steps ratio at equal accumulated residual (adaptive / uniform), from the "
           f"reference's residual profile: {best_ratio(ref['energy']):.3f}")
+    cap = ref["t"][1] - ref["t"][0]
+    print(f"the same over 10 ms windows: {best_ratio(ref['energy'], 0.01):.3f}; with no step above "
+          f"the {cap * 1e3:g} ms output interval (10 ms windows): "
+          f"{best_ratio_capped(ref['energy'], 2.5e-4, cap):.3f}")
+    gs = [(r["steps"], r["max_res"]) for name, r in rows.items() if name.startswith("ecco gauss-seidel")]
+    n, how = steps_at_residual(gs, fixed_res)
+    print(f"ecco (Gauss-Seidel exchange) macro steps at the max |residual| of fixed 0.25 ms "
+          f"({fixed_res:.4e} J), {how} between the tolerance rows: {n:.0f}, "
+          f"ratio to fixed 0.25 ms {n / fixed_steps:.3f}")
     return 0
 
 

@@ -2,7 +2,7 @@
 
 Inputs ``x``, ``v`` of the handle; outputs ``f_u = k_h(x_ref-x) + b_h(v_ref-v)``
 (N), ``x_ref`` (m), ``v_ref`` (m/s), ``E`` (J). Parameters ``k_h`` = 3000 N/m,
-``b_h`` = 30 N s/m, ``trajectory`` (String: probe, sine), ``depth`` = 0.036 m,
+``b_h`` = 30 N s/m, ``trajectory`` (String: probe, sine, tap), ``depth`` = 0.036 m,
 ``period`` = 4 s, ``offset``, ``amplitude``. The trajectory's time is the
 experiment time (its origin is the start time of fmi2SetupExperiment).
 """
@@ -15,9 +15,9 @@ __all__ = ["Operator"]
 
 
 class Operator(BlockSlave):
-    """Operator hand: impedance k_h, b_h tracking a probe or sine reference."""
+    """Operator hand: impedance k_h, b_h tracking a probe, sine or tap reference."""
 
-    description = "Operator hand: f_u = k_h(x_ref-x) + b_h(v_ref-v) tracking a probe or sine reference trajectory"
+    description = "Operator hand: f_u = k_h(x_ref-x) + b_h(v_ref-v) tracking a probe, sine or tap reference trajectory"
     model_class = _model.Operator
     params_class = _model.OperatorParams
     parameters = params_from_dataclass(_model.OperatorParams)

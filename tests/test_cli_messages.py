@@ -143,7 +143,7 @@ def test_fmus_declare_the_allowed_string_values(builtin_fmus):
     sv = root.find("ModelVariables/ScalarVariable[@name='model']")
     assert sv.get("description").endswith("(one of: free, kelvin_voigt, hunt_crossley)")
     assert allowed_values(builtin_fmus["Environment"]) == {"model": ENV_MODELS}
-    assert allowed_values(builtin_fmus["Operator"]) == {"trajectory": ("probe", "sine")}
+    assert allowed_values(builtin_fmus["Operator"]) == {"trajectory": ("probe", "sine", "tap")}
     assert allowed_values(builtin_fmus["TendonJoint"]) == {}
 
 
@@ -172,7 +172,7 @@ def test_a_topology_value_outside_the_set_names_its_json_path(tmp_path, capsys, 
     code, _, err = run_cli(capsys, "check", topo)
     assert code == 2
     assert (f"{topo}: $.components.operator.parameters.trajectory: parameter operator.trajectory = "
-            "'Sine' is not one of the values Operator.fmu allows: probe, sine (did you mean sine?)") in err
+            "'Sine' is not one of the values Operator.fmu allows: probe, sine, tap (did you mean sine?)") in err
     code, _, err = run_cli(capsys, "run", "teleop_foam", "-o", tmp_path / "k", "--stop", "0.01",
                            "--set", "foam.model=kelvin_voigt")
     assert code == 0, err

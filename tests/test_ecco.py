@@ -1,7 +1,8 @@
 """``experiment.algorithm: "ecco"`` (docs/coupling.md): variable macro steps from the bonds'
 residual energy, rows on the output grid, summary fields, refusals (exit 2).
 
-Short runs (stop <= 0.5 s) of the stiff teleoperator ``tests/data/teleop_stiff.json``.
+Short runs (stop <= 0.5 s) of the stiff teleoperator ``tests/data/teleop_stiff.json``, and
+1 s of the tapping teleoperator ``tests/data/teleop_tap.json``.
 """
 
 from __future__ import annotations
@@ -166,3 +167,32 @@ def test_real_time_paces_variable_macro_steps(builtin_dir, tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert s["real_time"]["steps"] == s["ecco"]["macro_steps"] == s["steps"]
     assert s["wall_time"] >= 0.1
+
+
+TAP = Path(__file__).parent / "data" / "teleop_tap.json"
+
+
+def test_taps_pay_off_half_the_steps_for_the_residual_of_fixed_quarter_ms(builtin_dir, tmp_path, capsys):
+    """Where the residual is made in bursts (``tests/data/teleop_tap.json``: one 0.1 s tap into
+    the foam, then the hand dwells; 1 s, output interval 1 ms), ecco at rtol = atol = 1e-4
+    reaches a largest |residual| (all bonds, J) no larger than fixed-step Gauss-Seidel at
+    0.25 ms with at most half its macro steps (docs/coupling.md; measured here: 1677 of 4000
+    steps, 0.73 of the residual). Fixed 0.5 ms, with more steps than ecco, has about twice the
+    residual: the saving is where ecco puts its steps, not how many it takes."""
+    runs = {}
+    for name, change, step in (("fixed", None, 2.5e-4), ("half", None, 5e-4),
+                               ("ecco", ecco(rtol=1e-4, atol=1e-4, min_step=1e-5, max_step=0.01), None)):
+        doc = json.loads(TAP.read_text())
+        doc["experiment"]["stop"] = 1.0
+        if change is not None:
+            change(doc)
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps(doc))
+        out = tmp_path / name
+        extra = ["--step", step] if step else []
+        assert cosim(capsys, "run", path, "-o", out, *extra)[0] == 0
+        runs[name] = (max_residual(out), json.loads((out / "summary.json").read_text())["steps"])
+    assert runs["fixed"][1] == 4000 and runs["half"][1] == 2000
+    assert runs["ecco"][0] <= runs["fixed"][0], runs
+    assert runs["ecco"][1] <= 0.5 * runs["fixed"][1], runs
+    assert runs["half"][1] > runs["ecco"][1] and runs["half"][0] > 1.5 * runs["ecco"][0], runs

@@ -6,7 +6,7 @@ import pytest
 
 from teleop_models.controller import ControllerParams, TeleopController
 from teleop_models.environment import Environment, EnvironmentParams
-from teleop_models.operator import Operator, OperatorParams, reference
+from teleop_models.operator import TAP_FRACTION, Operator, OperatorParams, reference, reference_integral
 
 
 def test_controller_is_eq2_and_action_reaction():
@@ -74,6 +74,35 @@ def test_operator_probe_reference_and_impedance():
     x_ref, v_ref = reference(p, 1.0)
     o.set_input("x", 0.01); o.set_input("v", 0.0)
     assert o.f_u == pytest.approx(3000.0 * (x_ref - 0.01) + 30.0 * v_ref, rel=1e-14)
+
+
+def test_operator_tap_strokes_then_dwells():
+    """``tap``: a raised-cosine stroke of ``depth`` in the first tenth of every period (peak at
+    a twentieth), at rest at ``offset`` for the rest; position and velocity continuous; the
+    exact integral equals a quadrature; the operator's energy over 200 steps with the inputs
+    held is ``v int f_u dt`` from that integral."""
+    from scipy.integrate import quad
+    p = OperatorParams(trajectory="tap", depth=0.016, period=1.0, offset=-0.002)
+    assert TAP_FRACTION == 0.1
+    for k in (0, 1, 3):
+        assert reference(p, k + 0.0) == pytest.approx((-0.002, 0.0), abs=1e-15)
+        assert reference(p, k + 0.05) == pytest.approx((0.014, 0.0), abs=1e-13)
+        for tau in (0.1, 0.3, 0.999):
+            assert reference(p, k + tau) == pytest.approx((-0.002, 0.0), abs=1e-13)
+        x, v = reference(p, k + 0.025)
+        assert x == pytest.approx(0.006, abs=1e-13) and v == pytest.approx(0.008 * 2 * math.pi / 0.1)
+    for t0, t1 in ((0.0, 0.04), (0.02, 0.5), (0.7, 2.06), (-0.3, 0.08)):
+        want = quad(lambda t: reference(p, t)[0], t0, t1, points=[0.0, 0.1, 1.0, 1.1, 2.0],
+                    epsabs=1e-14, limit=200)[0]
+        assert reference_integral(p, t0, t1) == pytest.approx(want, abs=1e-13)
+    o = Operator(p)
+    o.set_input("x", 0.001); o.set_input("v", 0.02)
+    for _ in range(200):
+        o.step(1e-3)
+    # E = v int f_u dt exactly for held inputs: v [k_h (int x_ref - x h) + b_h (dx_ref - v h)]
+    want = 0.02 * (3000.0 * (reference_integral(p, 0.0, 0.2) - 0.001 * 0.2)
+                   + 30.0 * (reference(p, 0.2)[0] - reference(p, 0.0)[0] - 0.02 * 0.2))
+    assert o.E == pytest.approx(want, rel=1e-12)
 
 
 def test_operator_time_is_exact_after_many_steps():

@@ -8,6 +8,12 @@ Trajectories (t in s from the start of the run):
 * ``probe``: x_ref = offset + depth/2 (1 - cos(2 pi t / period)); starts at
   rest, reaches ``offset + depth`` at t = period/2 and returns.
 * ``sine``:  x_ref = offset + amplitude sin(2 pi t / period).
+* ``tap``: in every period one probe stroke of depth ``depth`` lasting the
+  first tenth of the period (``TAP_FRACTION``), at rest at ``offset`` for
+  the other nine tenths: with ``tau = t - period floor(t / period)`` and
+  ``T_tap = period / 10``, x_ref = offset + depth/2 (1 - cos(2 pi tau / T_tap))
+  for tau < T_tap, x_ref = offset (v_ref = 0) after it. Position and
+  velocity are continuous; the hand taps the environment and dwells.
 
 Time is counted as t = t_base + n * dt (integer steps), never t += dt.
 
@@ -27,9 +33,13 @@ from typing import Any
 from .block import Block
 from .params import require_choice, require_finite, require_nonnegative, require_positive
 
-__all__ = ["OperatorParams", "Operator", "TRAJECTORIES", "reference", "reference_integral"]
+__all__ = ["OperatorParams", "Operator", "TRAJECTORIES", "TAP_FRACTION", "reference",
+           "reference_integral"]
 
-TRAJECTORIES = ("probe", "sine")
+TRAJECTORIES = ("probe", "sine", "tap")
+
+#: The share of the period a ``tap`` stroke lasts (1); the rest is a dwell at ``offset``.
+TAP_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -60,7 +70,7 @@ def reference(params: OperatorParams, t: float) -> tuple[float, float]:
 
     ``probe``: ``offset + depth/2 (1 - cos w t)``, ``depth/2 w sin w t``;
     ``sine``: ``offset + amplitude sin w t``, ``amplitude w cos w t``;
-    ``w = 2 pi / period``.
+    ``w = 2 pi / period``; ``tap``: the module docstring's stroke and dwell.
     """
     return _Trajectory(params).at(t)[2:]
 
@@ -76,18 +86,30 @@ class _Trajectory:
     :func:`reference_integral` and :class:`Operator` use it), constants precomputed.
 
     ``at(t)`` returns ``(t, p, x_ref, v_ref)``: time (s), the primitive's
-    trigonometric term ``p`` (``sin(w t)`` for probe, ``cos(w t)`` for sine),
-    reference position (m) and velocity (m/s). The integral of ``x_ref`` over
-    ``[t0, t1]`` is ``lin (t1 - t0) - amp (p1 - p0)`` (m s).
+    trigonometric term ``p`` (``sin(w t)`` for probe, ``cos(w t)`` for sine;
+    for tap the primitive ``int_0^t x_ref dt`` itself, m s), reference
+    position (m) and velocity (m/s). The integral of ``x_ref`` over
+    ``[t0, t1]`` is ``lin (t1 - t0) - amp (p1 - p0)`` (m s; tap: ``lin = 0``,
+    ``amp = -1``).
     """
 
-    __slots__ = ("w", "probe", "offset", "scale", "v_scale", "lin", "amp")
+    __slots__ = ("w", "probe", "tap", "offset", "scale", "v_scale", "lin", "amp", "period",
+                 "t_tap", "per_period")
 
     def __init__(self, params: OperatorParams) -> None:
         self.w = w = 2.0 * math.pi / params.period
         self.probe = params.trajectory == "probe"
+        self.tap = params.trajectory == "tap"
         self.offset = params.offset
-        if self.probe:
+        if self.tap:
+            self.period = params.period
+            self.t_tap = t_tap = TAP_FRACTION * params.period
+            self.w = w = 2.0 * math.pi / t_tap
+            half = 0.5 * params.depth
+            self.scale, self.v_scale = half, half * w
+            self.lin, self.amp = 0.0, -1.0
+            self.per_period = params.offset * params.period + half * t_tap
+        elif self.probe:
             half = 0.5 * params.depth
             self.scale, self.v_scale = half, half * w
             self.lin, self.amp = params.offset + half, half / w
@@ -97,11 +119,24 @@ class _Trajectory:
 
     def at(self, t: float) -> tuple[float, float, float, float]:
         """``(t, p, x_ref, v_ref)`` at time ``t`` (s)."""
+        if self.tap:
+            return self._tap(t)
         wt = self.w * t
         c, s = math.cos(wt), math.sin(wt)
         if self.probe:
             return t, s, self.offset + self.scale * (1.0 - c), self.v_scale * s
         return t, c, self.offset + self.scale * s, self.v_scale * c
+
+    def _tap(self, t: float) -> tuple[float, float, float, float]:
+        """``at(t)`` of the tap trajectory: ``p`` is ``int_0^t x_ref dt`` (m s)."""
+        k = math.floor(t / self.period)
+        tau = t - k * self.period
+        u = min(tau, self.t_tap)
+        wu = self.w * u
+        p = k * self.per_period + self.offset * tau + self.scale * (u - math.sin(wu) / self.w)
+        if tau >= self.t_tap:
+            return t, p, self.offset, 0.0
+        return t, p, self.offset + self.scale * (1.0 - math.cos(wu)), self.v_scale * math.sin(wu)
 
     def integral(self, a: tuple, b: tuple) -> float:
         """``int x_ref dt`` (m s) from the time of ``a`` to that of ``b`` (both from :meth:`at`)."""
