@@ -26,14 +26,9 @@ Step control (PI)
 -----------------
 ``h_{n+1} = clamp(h_n * clamp(safety * eps_n^-(k_I + k_P) * eps_{n-1}^k_P,
 r_min, r_max), min_step, max_step)``, with libcosim's ``k_P = 0.2``,
-``k_I = 0.15``, ``r_min = 0.2``, ``r_max = 1.5``. When ``eps_n`` is 0 (the
-step made no residual at all, e.g. at rest, or at a contact bond out of
-contact) the step grows by ``r_max``, the law's own limit as ``eps_n -> 0``
-(libcosim keeps the step, which freezes it at whatever length the last
-burst left for as long as no residual is made; docs/coupling.md). When
-``eps_{n-1}`` is 0 and ``eps_n`` is not (no P term yet) the step is kept, as
-in libcosim. The first step is ``experiment.step`` clamped to
-``[min_step, max_step]``.
+``k_I = 0.15``, ``r_min = 0.2``, ``r_max = 1.5``; when ``eps_n`` or
+``eps_{n-1}`` is 0 the step is kept (libcosim's rule). The first step is
+``experiment.step`` clamped to ``[min_step, max_step]``.
 
 Output grid
 -----------
@@ -136,19 +131,13 @@ class StepController:
     def update(self, h: float, eps: float) -> float:
         """The next proposal (s) after a step of ``h`` s with error ``eps`` (1).
 
-        ``eps = 0`` grows the step by ``MAX_CHANGE_RATE``; a step shorter than the
-        proposal (cut to end on an output time) that met the tolerance (``eps <= 1``)
-        does not lower the proposal.
+        A step shorter than the proposal (cut to end on an output time) that met the
+        tolerance (``eps <= 1``) does not lower the proposal.
         """
         s, proposal = self.s, self.h
-        if not math.isfinite(eps):
+        if self.prev == 0.0 or eps == 0.0 or not math.isfinite(eps):
+            self.prev = eps if math.isfinite(eps) else self.prev
             new = h
-        elif eps == 0.0:
-            new = h * MAX_CHANGE_RATE      # the law's limit as eps -> 0
-            self.prev = eps
-        elif self.prev == 0.0:
-            new = h                        # no previous error for the P term: keep
-            self.prev = eps
         else:
             gain = s.safety * eps ** (-I_GAIN - P_GAIN) * self.prev ** P_GAIN
             gain = min(max(gain, MIN_CHANGE_RATE), MAX_CHANGE_RATE)
