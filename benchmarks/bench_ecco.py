@@ -2,7 +2,8 @@
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_ecco.py [--stop 4] [--no-libcosim]
+    .venv/bin/python benchmarks/bench_ecco.py [--topology T] [--tolerances 1e-6,1e-7]
+        [--stop 4] [--no-libcosim] [--no-jacobi]
 
 All runs are of one topology (``--topology``, default the stiff teleoperator
 ``tests/data/teleop_stiff.json``; output interval 1 ms), in one process, one
@@ -217,6 +218,8 @@ def main(argv=None) -> int:
     p.add_argument("--tolerances", default="1e-6,1e-7,3e-8",
                    help="comma-separated atol = rtol values of the ecco rows")
     p.add_argument("--no-libcosim", action="store_true", help="leave libcosim's ECCO out")
+    p.add_argument("--no-jacobi", action="store_true",
+                   help="leave out the like-for-like pair (our Jacobi rows and libcosim's ECCO)")
     args = p.parse_args(argv)
     from cosim.engine.algorithm.ecco import EccoSettings
     from cosim.engine.structure.topology import load_topology
@@ -242,7 +245,7 @@ def main(argv=None) -> int:
     for tol in tols:
         s, _ = ecco(tol)
         rows[f"ecco gauss-seidel, tol {tol:g}"] = ours(s, tmp / f"ecco{tol}")
-    for tol in tols:
+    for tol in ([] if args.no_jacobi else tols):
         s, st = ecco(tol, "jacobi", {"environment"})
         rows[f"ecco jacobi, environment bond, tol {tol:g}"] = ours(s, tmp / f"eccoj{tol}")
         if not args.no_libcosim:

@@ -196,3 +196,17 @@ def test_taps_pay_off_half_the_steps_for_the_residual_of_fixed_quarter_ms(builti
     assert runs["ecco"][0] <= runs["fixed"][0], runs
     assert runs["ecco"][1] <= 0.5 * runs["fixed"][1], runs
     assert runs["half"][1] > runs["ecco"][1] and runs["half"][0] > 1.5 * runs["ecco"][0], runs
+
+
+def test_a_step_without_residual_keeps_the_step():
+    """``eps = 0`` (no residual made: at rest, a contact bond out of contact) keeps the step
+    (libcosim's rule; growing it instead lets the Jacobi exchange of the stiff case diverge,
+    docs/coupling.md); so does the first step with a residual after it (no previous error for
+    the P term); then the PI law ``h safety eps^-(0.35) eps_prev^0.2`` (module docstring)."""
+    from cosim.engine.algorithm.ecco import EccoSettings, StepController
+    c = StepController(EccoSettings(min_step=1e-5, max_step=4e-3), 1e-3)
+    assert [c.update(c.h, 0.0) for _ in range(3)] == [1e-3] * 3
+    assert c.update(1e-3, 2.0) == 1e-3
+    h = c.update(1e-3, 2.0)
+    assert h == pytest.approx(1e-3 * 0.8 * 2.0 ** -0.35 * 2.0 ** 0.2, rel=1e-15)
+    assert c.update(h, 0.0) == h
