@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     from cosim.engine.catalog import catalog
     shipped = ", ".join(catalog().topologies())
     parser = argparse.ArgumentParser(
-        prog="cosim", description="FMI 2.0 co-simulation with port-energy accounting.",
+        prog="cosim", description="FMI 2.0 and 3.0 co-simulation with port-energy accounting.",
         epilog=f"Shipped topologies (run them by name): {shipped}.")
     parser.add_argument("--version", action="version", version=f"cosim {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
