@@ -7,7 +7,10 @@ Short runs (stop <= 1 s) of the built-in FMUs; the stiff teleoperator is ``tests
 from __future__ import annotations
 
 import csv
+import functools
 import json
+import math
+import operator
 from pathlib import Path
 
 import pytest
@@ -129,6 +132,55 @@ def test_passive_on_theorem_map_points_keeps_the_verdict(builtin_dir, tmp_path, 
         verdicts[label] = summary["passivity"]["theorem1"]["verdict"]
     assert verdicts["passive"] == verdicts["map"] != "inconclusive", verdicts
     assert_passive_books(tmp_path / "passive")
+
+
+#: The map point (quick map, f_CC = 1.25 f_cb2, Delta_comp = 0.75 Delta_tendon, stuck-joint stroke)
+#: that ``passive`` leaves inconclusive (docs/coupling.md, the map under passive).
+STUCK_POINT = {"compensator.k_c2": 16666.666666666668, "compensator.delta_c2": 6.75e-05,
+               "operator.amplitude": 3.375000000000001e-05, "operator.period": 0.25}
+
+
+def test_damper_energy_widens_only_the_lower_end_of_the_margin(builtin_dir, tmp_path, capsys):
+    """Under passive the damper's energy D moves the margin of an account by -D or 0, never +D
+    (docs/passivity.md): recomputed from energy.csv (every 1 ms step), margin_lower =
+    min(m - sum(c_k + max(D_k, 0))) and margin_upper = min(m + sum(c_k + max(-D_k, 0))) over the
+    bonds whose corrected side (the joint) has no energy output, bit for bit; D >= 0 at every
+    row, so the lower end is the two-sided rule's and the upper end strictly below it."""
+    sets = [a for k, v in STUCK_POINT.items() for a in ("--set", f"{k}={v!r}")]
+    out = tmp_path / "q"
+    cosim(capsys, "run", "theorem1_map", "--stop", "1", *sets, "--algorithm", "jacobi",
+          "--coupling", "passive", "-o", out)
+    summary = json.loads((out / "summary.json").read_text())
+    p = summary["passivity"]["theorem1"]
+    rows = energy(out)
+    touched = ("slave", "compensator", "environment")
+    unseen = [b for b in touched if not _sides(summary["bonds"], b)[1]]   # corrected at the joint
+    assert unseen == ["slave", "compensator"]
+    lower = upper = two_sided = math.inf
+    bound = 0.0
+    for r in rows:
+        lo, up, sym = [], [], []
+        for b in touched:
+            E = r[f"{b}.energy"]
+            c = sum(abs(r[f"{b}.{s}"] - E) for s in ("effort_energy", "flow_energy")
+                    if not math.isnan(r[f"{b}.{s}"]))
+            lo.append(c)
+            up.append(c)
+            sym.append(c)
+            if b in unseen:
+                D = r[f"{b}.correction_energy"]
+                assert D >= 0.0, (b, r["time"])          # the damper only removes energy
+                lo.append(max(D, 0.0))
+                up.append(max(-D, 0.0))
+                sym.append(abs(D))
+        bl, bu = functools.reduce(operator.add, lo), functools.reduce(operator.add, up)
+        m = r["theorem1.margin"]
+        lower, upper = min(lower, m - bl), min(upper, m + bu)
+        bound = max(bound, bl, bu)
+        two_sided = min(two_sided, m + functools.reduce(operator.add, sym))
+    assert (p["margin_lower"], p["margin_upper"], p["residual_bound"]) == (lower, upper, bound)
+    assert upper < two_sided and p["margin_lower"] <= p["min_margin"] <= p["margin_upper"]
+    assert max(r["slave.correction_energy"] for r in rows) > 1e-5     # the damper acted
 
 
 def test_nepce_pays_the_residual_back(builtin_dir, tmp_path, capsys):

@@ -29,19 +29,25 @@ Energy-aware coupling
     exchanges ``E_k - D_k`` (a corrected effort at the flow side) or ``E_k + D_k`` (a
     corrected flow at the effort side), ``D_k`` the correction energy of the books (J,
     removed > 0). When that side declares an energy output, its account ``dE_s`` has
-    seen the correction and the sum above holds it; otherwise the corrected side's
-    account is the bus energy with ``D_k``, and ``c_k`` gains ``|D_k|``. So the margin
-    of any account -- the damper's removed energy counted on either side of the bond or not at
-    all -- lies within the bound: the damper can neither make an entry ``passive`` by
-    being left out nor ``active`` by being counted.
+    seen the correction and the sum above holds it. Otherwise the corrected side's account
+    is the bus energy with ``D_k``, and the correction moves the margin of an account by
+    ``-D_k`` or by 0, never by ``+D_k`` (``e * f`` is power from the effort side to the
+    flow side, a port's sign makes its term power into the port set): a port set on the
+    corrected side receives ``E_k - D_k`` or delivers ``E_k + D_k``, one on the other side
+    exchanges the bus energy its own inputs and outputs carried, and a correction inside the
+    port set dissipates ``D_k`` there, energy the network without it would have kept or
+    given out through its ports. So ``max(D_k, 0)`` widens only the lower end of the
+    interval, ``max(-D_k, 0)`` only the upper end (docs/passivity.md: the derivation).
 
 Bound and verdict
-    ``b(t) = sum over touched k of c_k(t)``. At every communication point the
-    margin any mix of the accounts gives lies in ``[m(t) - b(t), m(t) + b(t)]``,
-    so the minimum over the run of any of them lies in ``[L, U]`` with
-    ``L = min_t (m - b)`` and ``U = min_t (m + b)``. The verdict is
+    ``b(t) = sum over touched k of c_k(t)``; with the correction terms, ``b_lo(t) = b(t) +
+    sum max(D_k, 0)`` and ``b_up(t) = b(t) + sum max(-D_k, 0)`` over the touched bonds whose
+    corrected side has no energy output (``b_lo = b_up = b`` without a correction). At every
+    communication point the margin any mix of the accounts gives lies in ``[m(t) - b_lo(t),
+    m(t) + b_up(t)]``, so the minimum over the run of any of them lies in ``[L, U]`` with
+    ``L = min_t (m - b_lo)`` and ``U = min_t (m + b_up)``. The verdict is
     ``passive`` when ``L >= -atol``, ``active`` when ``U < -atol``, else
-    ``inconclusive``; ``residual_bound = max_t b(t)`` bounds the margin's
+    ``inconclusive``; ``residual_bound = max_t max(b_lo, b_up)`` bounds the margin's
     error at every time. An entry with a port on which no bond is declared,
     or touching a bond without any side energy output, has no bound
     (``residual_bound`` None) and is ``inconclusive``: nothing states how far
@@ -120,15 +126,17 @@ class Envelope:
     Attributes
     ----------
     margin_lower, t_lower : float
-        ``L = min_t (m(t) - b(t))`` and its time.
+        ``L = min_t (m(t) - b_lo(t))`` and its time.
     margin_upper, t_upper : float
-        ``U = min_t (m(t) + b(t))`` and its time.
+        ``U = min_t (m(t) + b_up(t))`` and its time.
     bound, t_bound : float
-        ``max_t b(t)`` and its time.
+        ``max_t max(b_lo(t), b_up(t))`` and its time.
     at_lower, at_upper : dict of str to float
-        Each touched bond's ``c_k`` at ``t_lower`` / ``t_upper``.
+        Each touched bond's share of ``b_lo`` at ``t_lower`` (``c_k + max(D_k, 0)``) / of
+        ``b_up`` at ``t_upper`` (``c_k + max(-D_k, 0)``); ``c_k`` without a correction term.
     bond_max : dict of str to float
-        Each touched bond's ``max_t c_k(t)``.
+        Each touched bond's ``max_t (c_k(t) + |D_k(t)|)`` (``max_t c_k(t)`` without a
+        correction term).
     """
 
     margin_lower: float
@@ -153,13 +161,14 @@ class Verdict:
     min_margin, t_min, e0 : float
         The margin's minimum over the run, its time, the initial-energy constant.
     residual_bound : float or None
-        ``max_t b(t)``: the most the coupling's energy error at the touched bonds
-        moves the margin at any time; None when no bound exists.
+        ``max_t max(b_lo(t), b_up(t))``: the most the coupling's energy error at the
+        touched bonds moves the margin either way at any time; None when no bound exists.
     margin_lower, margin_upper : float or None
         ``L`` and ``U``: the minimum margin of any of the co-simulation's accounts
         lies in ``[L, U]``.
     bond_errors : dict of str to float
-        Each touched bond's largest coupling error ``max_t c_k(t)``.
+        Each touched bond's largest coupling error ``max_t c_k(t)`` (with ``|D_k|`` added
+        where the correction counts, module docstring).
     dominant_bond : str or None
         For an inconclusive verdict, the touched bond with the largest ``c_k`` at
         the time that decides it; else the one with the largest ``max_t c_k``.
@@ -311,6 +320,17 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
+def _damper_sides(k: int, d: str) -> list[str]:
+    """Source lines: how bond ``k``'s correction energy ``d`` (J, removed > 0) widens the margin's
+    interval when the corrected side has no energy output of its own (module docstring).
+
+    The correction moves the margin of an account by ``-d`` (the corrected side's account) or
+    by 0 (the bus's, the uncorrected side's), never by ``+d``: ``dl = max(d, 0)`` widens the
+    lower end, ``du = max(-d, 0)`` the upper one (docs/passivity.md, the derivation).
+    """
+    return [f"        d = {d}", f"        dl{k} = d if d > 0.0 else 0.0", f"        du{k} = dl{k} - d"]
+
+
 class CouplingErrorObserver(Observer):
     """Tracks ``L``, ``U`` and ``max b`` (module docstring) of every bounded passivity entry.
 
@@ -373,24 +393,36 @@ class CouplingErrorObserver(Observer):
             cells += [f"L{j}", f"TL{j}", f"U{j}", f"TU{j}", f"B{j}", f"TB{j}", f"CL{j}", f"CU{j}"]
             init += self._values[j]
         body = []
+        damped = set()
         for k in used:
             E = f"W[{books.i_energy + k}]"
             terms = [f"abs(Y[{s}] - {_num(self._e0[s])} - e)" for s in self._sides[k]]
+            body += [f"        e = {E}", f"        c{k} = {' + '.join(terms)}"]
             if books.corrected and not books.seen[k]:
-                terms.append(f"abs(W[{books.i_corr + k}])")     # the corrected side's account
-            body += [f"        e = {E}", f"        c{k} = {' + '.join(terms)}",
-                     f"        if c{k} > M{k}:", f"            M{k} = c{k}"]
+                damped.add(k)
+                body += _damper_sides(k, f"W[{books.i_corr + k}]")
+                body += [f"        a = c{k} + dl{k} + du{k}", f"        if a > M{k}:", f"            M{k} = a"]
+            else:
+                body += [f"        if c{k} > M{k}:", f"            M{k} = c{k}"]
+
+        def side(k: int, d: str) -> str:
+            return f"c{k} + d{d}{k}" if k in damped else f"c{k}"
+
         for j in self.entries:
-            cs = [f"c{k}" for k in self.covers[j].bonds]
-            tup = "(" + ", ".join(cs) + ("," if len(cs) == 1 else "") + ")"
-            body += [f"        b = {' + '.join(cs)}",
-                     f"        m = W[{books.i_pas + 2 * j + 1}]",
-                     "        x = m - b",
+            ks = self.covers[j].bonds
+            lo, up = [side(k, "l") for k in ks], [side(k, "u") for k in ks]
+            comma = "," if len(ks) == 1 else ""
+            one = not damped.intersection(ks)       # no correction energy: bl = bu = b
+            body += ([f"        b = {' + '.join(lo)}", "        bl = bu = b"] if one else
+                     [f"        bl = {' + '.join(lo)}", f"        bu = {' + '.join(up)}",
+                      "        b = bl if bl > bu else bu"])
+            body += [f"        m = W[{books.i_pas + 2 * j + 1}]",
+                     "        x = m - bl",
                      f"        if x < L{j}:",
-                     f"            L{j} = x", f"            TL{j} = t", f"            CL{j} = {tup}",
-                     "        x = m + b",
+                     f"            L{j} = x", f"            TL{j} = t", f"            CL{j} = ({', '.join(lo)}{comma})",
+                     "        x = m + bu",
                      f"        if x < U{j}:",
-                     f"            U{j} = x", f"            TU{j} = t", f"            CU{j} = {tup}",
+                     f"            U{j} = x", f"            TU{j} = t", f"            CU{j} = ({', '.join(up)}{comma})",
                      f"        if b > B{j}:",
                      f"            B{j} = b", f"            TB{j} = t"]
         names = ", ".join(cells)
