@@ -88,12 +88,13 @@ def _actions(command: str) -> list[list[str]]:
             if a.option_strings and "--help" not in a.option_strings]
 
 
-@pytest.mark.parametrize("command", ["run", "check"])
+@pytest.mark.parametrize("command", ["run", "check", "sweep"])
 def test_readme_names_every_option_of_run_and_check(command):
     """Each option (by one of its names) is in the README's row of the command, or, for
     ``check``, in the ``run`` row it refers to; ``--[no-]X`` names both forms."""
     readme = (ROOT / "README.md").read_text(encoding="utf-8").replace("--[no-]", "--")
-    rows = [line for line in readme.splitlines() if line.startswith(("| `cosim run ", "| `cosim check "))]
+    rows = [line for line in readme.splitlines()
+            if line.startswith(("| `cosim run ", "| `cosim check ", "| `cosim sweep "))]
     row = next(r for r in rows if r.startswith(f"| `cosim {command} "))
     text = row + (rows[0] if command == "check" else "")
     missing = [names for names in _actions(command)

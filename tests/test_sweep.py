@@ -9,6 +9,7 @@ failure tests run ``teleop_foam`` for 0.3 s.
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -213,6 +214,52 @@ def test_another_grid_in_the_same_folder_widens_the_header(builtin_dir, tmp_path
     assert header[:4] == ["id", "joint.k_t", "joint.c1", "status"]
     assert [(r["joint.k_t"], r["joint.c1"]) for r in rows] == [(10000, None), (10000, 0.5)]
     assert all(len(line.split(",")) == len(header) for line in (out / "sweep.csv").read_text().splitlines())
+
+
+# --------------------------------------------------------------------------- time options
+TIME_OPTIONS = ["-b", "0.5", "-d", "0.05", "--interval", "0.01"]
+
+
+def test_time_options_run_each_point_as_cosim_run(builtin_dir, tmp_path, capsys):
+    """``-b/-d/--interval`` reach every point: its files are those of ``cosim run`` with the
+    same options and ``--set``, byte for byte; sweep.json keeps them for the resume check."""
+    out = tmp_path / "sw"
+    argv = ["sweep", "figure5", "--grid", "joint.k_t=10000,20000", *TIME_OPTIONS, "--workers", "0",
+            "--keep-runs", "--metrics", "none", "-o", str(out)]
+    assert main(argv) == 0
+    rows = read_sweep(out / "sweep.csv")
+    assert [r["joint.k_t"] for r in rows] == [10000, 20000] and {r["t_end"] for r in rows} == {0.55}
+    for r in rows:
+        run = tmp_path / f"run{r['joint.k_t']}"
+        assert main(["run", "figure5", *TIME_OPTIONS, "--set", f"joint.k_t={r['joint.k_t']}",
+                     "-o", str(run), "--no-progress"]) == 0
+        point = out / "points" / r["id"]
+        times = [line.split(",")[0] for line in (run / "results.csv").read_text().splitlines()[1:]]
+        assert times == ["0.5", "0.51", "0.52", "0.53", "0.54", "0.55"]
+        for name in ("results.csv", "energy.csv"):
+            assert (point / name).read_bytes() == (run / name).read_bytes(), name
+        summary = json.loads((run / "summary.json").read_text())
+        assert r["passivity.figure5.min_margin"] == summary["passivity"]["figure5"]["min_margin"]
+    assert json.loads((out / "sweep.json").read_text())["duration"] == 0.05
+    capsys.readouterr()
+    # the same stop time by --stop is another shared setting: refused, naming both
+    assert main([*argv[:4], "-b", "0.5", "--stop", "0.55", "--interval", "0.01", *argv[10:]]) == 2
+    assert "other shared settings: stop None (now 0.55), duration 0.05 (now None)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["--stop", "0.5", "-d", "0.3"], "--duration: --duration 0.3 s from the start 0 s"),
+    (["-b", "1", "--stop", "0.5"], "--stop: stop = 0.5 s (--stop) must be greater than start = 1 s (--begin)"),
+    (["--interval", "0.0015", "--stop", "0.1"],
+     "--interval: --interval 0.0015 s is not an integer multiple of the base step 0.001 s"),
+])
+def test_time_option_mistakes_exit_2_naming_the_option(builtin_dir, tmp_path, capsys, argv, fragment):
+    out = tmp_path / "sw"
+    assert main(["sweep", "teleop_foam", "--grid", "joint.k_t=1e4", *argv, "--workers", "0",
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"command line: {fragment}" in err and "Traceback" not in err
+    assert not (out / "sweep.csv").exists()
 
 
 # --------------------------------------------------------------------------- metrics

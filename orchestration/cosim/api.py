@@ -657,7 +657,9 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
           set: Mapping | Sequence[str] | None = None, workers: int | None = None,
           scheduler: str | None = None, metrics: str | None = None,
           record: bool = True, out: str | os.PathLike | None = None, progress: bool = False,
-          base_dir: str | os.PathLike | None = None, max_steps: int | None = None):
+          base_dir: str | os.PathLike | None = None, max_steps: int | None = None,
+          begin: float | None = None, duration: float | None = None,
+          interval: float | None = None):
     """Run every point of a parameter grid (``cosim sweep``, :mod:`cosim.engine.sweep`).
 
     Parameters
@@ -668,7 +670,7 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
     grid : mapping
         ``{"comp.var": values}``: the cartesian product is swept, the first
         axis varying slowest.
-    stop, step, algorithm, set, base_dir, max_steps
+    stop, step, algorithm, set, base_dir, max_steps, begin, duration, interval
         As :func:`run`; ``set`` values are fixed for every point (a grid value wins).
     workers : int, optional
         ``LocalCluster`` worker processes (default: the CPU count); 0 runs the
@@ -708,7 +710,7 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
         spec = SweepSpec(_topology_file(topology, folder, base_dir), axes, folder, stop=stop,
                          step=step, algorithm=algorithm, sets=tuple(texts), metrics=metrics,
                          record=record, workers=workers, scheduler=scheduler,
-                         max_steps=max_steps)
+                         max_steps=max_steps, begin=begin, duration=duration, interval=interval)
         result = run_sweep(spec, progress=progress)
         with open(result.path, newline="") as f:
             columns = next(csv.reader(f), [])

@@ -10,7 +10,7 @@ from typing import Sequence
 
 from cosim.exit_codes import EXIT_BAD_INPUT
 
-__all__ = ["err", "report_problems", "fmt", "table", "load_system", "overrides", "add_overrides",
+__all__ = ["err", "report_problems", "fmt", "table", "load_system", "overrides", "add_overrides", "add_time_options",
            "progress_wanted", "default_topology", "output_problem", "check_outputs", "add_max_steps",
            "input_problem", "LOG_LEVELS", "add_log_level"]
 
@@ -157,22 +157,9 @@ def load_system(args, topology: str):
 
 
 def add_overrides(p: argparse.ArgumentParser) -> None:
-    """The options ``run`` and ``check`` share: begin, stop, duration, step, interval,
-    algorithm, coupling, set, energy, progress, max-steps (cosim-cli's ``-b``, ``-d``)."""
-    p.add_argument("-b", "--begin", type=float, metavar="T",
-                   help="start time t0 (s), overrides experiment.start; time is t0 + n*step")
-    p.add_argument("--stop", type=float, metavar="T", help="stop time (s), overrides experiment.stop")
-    p.add_argument("-d", "--duration", type=float, metavar="T",
-                   help="simulated time (s): stop = begin + duration; with --stop both must "
-                        "name the same stop time")
-    p.add_argument("--step", type=float, metavar="H",
-                   help="base communication step (s), overrides experiment.step; component "
-                        "steps keep their ratio to it, and the file's output interval is kept "
-                        "when it is a multiple of the new base step, else it keeps its ratio "
-                        "to the step too")
-    p.add_argument("--interval", type=float, metavar="H",
-                   help="output interval of results.csv (s), overrides outputs.interval; an "
-                        "integer multiple of the base step")
+    """The options ``run`` and ``check`` share: the time options (:func:`add_time_options`),
+    algorithm, coupling, set, energy, progress, max-steps."""
+    add_time_options(p)
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel, jacobi or ecco (adaptive step, "
                         "settings in experiment.ecco)")
     p.add_argument("--coupling", metavar="C",
@@ -187,6 +174,25 @@ def add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
     add_max_steps(p)
+
+
+def add_time_options(p: argparse.ArgumentParser) -> None:
+    """The time options of ``run``, ``check`` and ``sweep`` (cosim-cli's ``-b``, ``-d``,
+    ``--interval``; :func:`overrides` reads them): begin, stop, duration, step, interval."""
+    p.add_argument("-b", "--begin", type=float, metavar="T",
+                   help="start time t0 (s), overrides experiment.start; time is t0 + n*step")
+    p.add_argument("--stop", type=float, metavar="T", help="stop time (s), overrides experiment.stop")
+    p.add_argument("-d", "--duration", type=float, metavar="T",
+                   help="simulated time (s): stop = begin + duration; with --stop both must "
+                        "name the same stop time")
+    p.add_argument("--step", type=float, metavar="H",
+                   help="base communication step (s), overrides experiment.step; component "
+                        "steps keep their ratio to it, and the file's output interval is kept "
+                        "when it is a multiple of the new base step, else it keeps its ratio "
+                        "to the step too")
+    p.add_argument("--interval", type=float, metavar="H",
+                   help="output interval of results.csv (s), overrides outputs.interval; an "
+                        "integer multiple of the base step")
 
 
 def _positive_int(text: str) -> int:

@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.cli.common import add_log_level, add_max_steps, check_outputs, err, progress_wanted, report_problems
+from cosim.cli.common import (add_log_level, add_max_steps, add_time_options, check_outputs, err,
+                              overrides, progress_wanted, report_problems)
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["add_parser", "command", "DEFAULT_METRICS"]
@@ -24,8 +25,7 @@ def add_parser(subparsers):
                         "START:STOP:N for N evenly spaced values")
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="fixed parameter override of every point (repeatable)")
-    p.add_argument("--stop", type=float, metavar="T", help="stop time (s)")
-    p.add_argument("--step", type=float, metavar="H", help="communication step (s)")
+    add_time_options(p)                  # -b, --stop, -d, --step, --interval: as cosim run
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
     p.add_argument("--workers", type=int, metavar="N",
                    help="LocalCluster worker processes (default: CPU count); 0: serial, no Dask")
@@ -57,11 +57,13 @@ def command(args) -> int:
     try:
         grid = parse_grid(args.grid)
         name = _system_name(resolve_topology(args.topology))
+        ov = overrides(args)             # the options cosim run reads, the same way
         spec = SweepSpec(args.topology, grid, Path(args.output or Path("cosim-results") / f"{name}-sweep"),
-                         stop=args.stop, step=args.step, algorithm=args.algorithm, sets=tuple(args.set),
+                         stop=ov.stop, step=ov.step, algorithm=ov.algorithm, sets=ov.sets,
+                         begin=ov.begin, duration=ov.duration, interval=ov.interval,
                          metrics=None if args.metrics.lower() == "none" else args.metrics,
                          record=args.record, keep_runs=args.keep_runs, workers=args.workers,
-                         scheduler=args.scheduler, max_steps=args.max_steps)
+                         scheduler=args.scheduler, max_steps=ov.max_steps)
         progress = progress_wanted(args)
         result = run_sweep(spec, progress=progress)
     except TopologyError as exc:

@@ -18,9 +18,10 @@ import copy
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping
 
 from cosim.engine.errors import CosimError
+from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System
 from cosim.engine.structure.topology import load_document
 
@@ -111,10 +112,13 @@ def pack_topology(document: dict, source: str | Path, system: System) -> tuple[P
     return PackedTopology(copy.deepcopy(document), str(source), tuple(fmus)), files
 
 
-def unpack(packed: PackedTopology, files: Mapping[str, Path], *, stop: float | None = None,
-           step: float | None = None, algorithm: str | None = None,
-           sets: Sequence[str] = (), max_steps: int | None = None) -> System:
+def unpack(packed: PackedTopology, files: Mapping[str, Path], overrides: Overrides | None = None,
+           **given) -> System:
     """Load ``packed`` with its FMUs at ``files`` (sha256 -> local file).
+
+    ``overrides`` and the keyword fields ``given`` (``stop=``, ``sets=``, ...)
+    are the load-time :class:`~cosim.engine.structure.overrides.Overrides`, as
+    for :func:`~cosim.engine.structure.topology.load_document`.
 
     Raises
     ------
@@ -133,5 +137,5 @@ def unpack(packed: PackedTopology, files: Mapping[str, Path], *, stop: float | N
                              "was not shipped to this process")
         doc["components"][comp]["fmu"] = str(path)
         folder = folder or Path(path).parent
-    return load_document(doc, packed.source, base_dir=folder or Path.cwd(), stop=stop, step=step,
-                         algorithm=algorithm, sets=sets, max_steps=max_steps)
+    return load_document(doc, packed.source, base_dir=folder or Path.cwd(),
+                         overrides=Overrides.of(overrides, **given))

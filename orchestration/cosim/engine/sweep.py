@@ -33,7 +33,8 @@ bond ``bond.NAME.residual`` (J, end of run: the energy the coupling made,
 see docs/topology.md) and every metric as ``metric.KEY``. The columns are the
 union over the rows; a row that brings a new column rewrites the file once.
 ``OUT/sweep.json`` records the settings every point shares (topology, stop,
-step, algorithm, fixed ``--set`` overrides, metrics, recording).
+step, algorithm, fixed ``--set`` overrides, metrics, recording, and begin,
+duration, interval when given).
 
 Resume
 ------
@@ -72,6 +73,7 @@ from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Sequence
 from cosim.engine.errors import ConfigurationError
 from cosim.engine.outlock import FolderLock
 from cosim.engine.packing import PackedTopology, cosim_version, local_fmus, pack_topology, unpack
+from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_document, model_description,
                        number_or_text, read_topology, resolve_topology)
@@ -109,7 +111,8 @@ class SweepSpec:
     out_dir : Path
         ``sweep.csv`` goes here; per-point run folders under ``out_dir/"points"/ID``.
     stop, step : float, optional
-        Override ``experiment.stop`` / ``experiment.step`` (s).
+        Override ``experiment.stop`` / ``experiment.step`` (s), as ``cosim run
+        --stop/--step``.
     max_steps : int, optional
         Most base steps a point may take (default
         :data:`cosim.engine.structure.topology.MAX_STEPS`).
@@ -134,6 +137,17 @@ class SweepSpec:
         Its workers need only cosim installed, in this client's version:
         they get the topology and the FMUs from the client, and the rows
         (and kept runs) come back to it.
+    begin : float, optional
+        Start time t0 (s), overrides ``experiment.start`` (``-b/--begin``).
+    duration : float, optional
+        Simulated time (s): stop = begin + duration (``-d/--duration``; with
+        ``stop`` both must name the same stop time).
+    interval : float, optional
+        Output interval of each point's ``results.csv`` (s), an integer
+        multiple of the base step (``--interval``).
+
+    Every point is loaded with :attr:`overrides` plus its grid values, so it
+    runs as ``cosim run`` with the same options and ``--set`` values would.
     """
 
     topology: str
@@ -149,6 +163,17 @@ class SweepSpec:
     workers: int | None = None
     scheduler: str | None = None
     max_steps: int | None = None
+    begin: float | None = None
+    duration: float | None = None
+    interval: float | None = None
+
+    @property
+    def overrides(self) -> Overrides:
+        """The load-time overrides every point shares (:class:`~cosim.engine.structure.overrides.Overrides`):
+        the time options, the algorithm, the fixed ``sets`` and ``max_steps``."""
+        return Overrides(begin=self.begin, stop=self.stop, duration=self.duration, step=self.step,
+                         interval=self.interval, algorithm=self.algorithm, sets=tuple(self.sets),
+                         max_steps=self.max_steps)
 
 
 @dataclass
@@ -362,15 +387,20 @@ def _preflight(spec: SweepSpec) -> tuple[dict, Path, System]:
 def _load(spec: SweepSpec) -> tuple[dict, Path, System]:
     """The topology document, its file, and the system with the fixed overrides (TopologyError)."""
     doc, file = read_topology(spec.topology)
-    system = load_document(doc, file, stop=spec.stop, step=spec.step, algorithm=spec.algorithm,
-                           sets=list(spec.sets), max_steps=spec.max_steps)
+    system = load_document(doc, file, overrides=spec.overrides)
     return doc, file, system
 
 
+#: Shared settings that sweep.json holds only when given (a folder written without them still resumes).
+_OPTIONAL_SETTINGS = ("begin", "duration", "interval")
+
+
 def _manifest(spec: SweepSpec) -> dict:
-    return {"topology": spec.topology, "stop": spec.stop, "step": spec.step,
+    mine = {"topology": spec.topology, "stop": spec.stop, "step": spec.step,
             "algorithm": spec.algorithm, "sets": list(spec.sets), "metrics": spec.metrics,
             "record": spec.record}
+    mine.update({k: getattr(spec, k) for k in _OPTIONAL_SETTINGS if getattr(spec, k) is not None})
+    return mine
 
 
 def _check_manifest(spec: SweepSpec) -> None:
@@ -378,7 +408,9 @@ def _check_manifest(spec: SweepSpec) -> None:
     mine = _manifest(spec)
     if path.is_file():
         theirs = json.loads(path.read_text())
-        diff = [f"{k} {theirs.get(k)!r} (now {v!r})" for k, v in mine.items() if theirs.get(k) != v]
+        keys = [*mine, *(k for k in _OPTIONAL_SETTINGS if k in theirs and k not in mine)]
+        diff = [f"{k} {theirs.get(k)!r} (now {mine.get(k)!r})" for k in keys
+                if theirs.get(k) != mine.get(k)]
         if diff:
             raise TopologyError([Problem(f"-o {spec.out_dir}", "the folder holds a sweep with other "
                                          "shared settings: " + ", ".join(diff), None,
@@ -478,15 +510,11 @@ class _Job:
     """
 
     topology: PackedTopology
-    stop: float | None
-    step: float | None
-    algorithm: str | None
-    sets: tuple[str, ...]
+    overrides: Overrides             # shared by every point; its grid values are added as sets
     metrics: str | None
     record: bool
     keep_runs: bool
     version: str
-    max_steps: int | None = None
     log_level: int | None = None     # the client's ``cosim`` logger level, for the worker's messages
 
 
@@ -494,8 +522,7 @@ def _pack(spec: SweepSpec, doc: dict, file: Path, system: System) -> tuple[_Job,
     """The job of ``spec`` and its FMU files on this machine (sha256 -> path)."""
     import logging
     packed, files = pack_topology(doc, file, system)
-    return _Job(packed, spec.stop, spec.step, spec.algorithm, tuple(spec.sets), spec.metrics,
-                spec.record, spec.keep_runs, cosim_version(), spec.max_steps,
+    return _Job(packed, spec.overrides, spec.metrics, spec.record, spec.keep_runs, cosim_version(),
                 logging.getLogger("cosim").getEffectiveLevel()), files
 
 
@@ -600,8 +627,8 @@ def _scratch() -> str | None:
 
 def _simulate_point(job: _Job, point: dict, run_dir: Path, files: dict[str, Path]) -> dict:
     from cosim.engine.execution import RunOptions, simulate
-    system = unpack(job.topology, files, stop=job.stop, step=job.step, algorithm=job.algorithm,
-                    sets=[*job.sets, *_set_texts(point)], max_steps=job.max_steps)
+    system = unpack(job.topology, files, job.overrides,
+                    sets=(*job.overrides.sets, *_set_texts(point)))
     if run_dir.exists():
         shutil.rmtree(run_dir)
     # format_child=False: every core already runs a worker; a formatter process per file
