@@ -11,7 +11,9 @@ Hot path
 Per macro step the loop makes three Python calls: the algorithm's
 :meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step` (one generated function
 with every FMI call inlined, :func:`~cosim.engine.algorithm.algorithms.compile_gauss_seidel`
-or :func:`~cosim.engine.algorithm.algorithms.compile_jacobi`), the bond and passivity books
+or :func:`~cosim.engine.algorithm.algorithms.compile_jacobi`; a variable macro step calls
+:meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step_at`, the same lines
+generated as ``step_at(t, h)``), the bond and passivity books
 (:class:`~cosim.engine.observer.books.EnergyBooks`, one generated function, whose numbers
 ``summary.json`` reports up to the last finished step, normally or not), and
 the recording (:class:`~cosim.engine.observer.observers.BlockRecording`: one raw row copied
@@ -531,6 +533,7 @@ class _Run:
         stop = interrupt.STATE
         t, n_out, rows = start, 0, 0
         self.t_done = start
+        step_at = alg.fast_step_at()
         try:
             try:
                 while n_out < N:
@@ -538,7 +541,7 @@ class _Run:
                     target = start + n_next * h
                     while True:
                         dt, lands = alg.schedule(t, target)
-                        alg.step_at(t, dt)
+                        step_at(t, dt)
                         t_new = target if lands else t + dt
                         self.books.set_step(dt)
                         for f in calls:

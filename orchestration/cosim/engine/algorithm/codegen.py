@@ -2,8 +2,10 @@
 
 Each master algorithm is one generated ``step(n)`` per system
 (:func:`~cosim.engine.algorithm.gauss_seidel.compile_gauss_seidel`,
-:func:`~cosim.engine.algorithm.jacobi.compile_jacobi`): the algorithm only
-arranges the parts made here, and there is no other implementation of them.
+:func:`~cosim.engine.algorithm.jacobi.compile_jacobi`; :func:`generate`), and
+for a variable macro step (:mod:`~cosim.engine.algorithm.ecco`) the same body
+as ``step_at(t, h)`` beside it: the algorithm only arranges the parts made
+here, and there is no other implementation of them.
 
 * A connection's value (:func:`connection_value`): a copy passes ``Y[y]`` on
   as it is; any other connection is ``gain * (0.0 + Y[y1] + Y[y2] ...) +
@@ -34,10 +36,11 @@ from __future__ import annotations
 
 import ctypes
 import math
+from typing import Callable, NamedTuple
 
 __all__ = ["number", "connection_value", "transfer_lines", "compile_residual",
            "input_lines", "step_lines", "feed_lines", "publish_lines", "solve_lines",
-           "compile_sweep", "when_due", "when_ended", "generate"]
+           "compile_sweep", "when_due", "when_ended", "Steps", "generate"]
 
 _PAD = "    "
 
@@ -207,17 +210,56 @@ def compile_sweep(units, jacobi: bool, stepping: bool, label: str = "sweep"):
                     env, "sweep", label)
 
 
-def generate(alg, body: list[str], env: dict, coupling=([], [])):
+class Steps(NamedTuple):
+    """The generated macro steps of one system (:func:`generate`), compiled from one source.
+
+    Attributes
+    ----------
+    step : callable
+        ``step(n)``: the fixed step from ``t_n = start + n * h`` to ``t_{n+1}`` (``h``
+        ``experiment.step``, s).
+    step_at : callable or None
+        ``step_at(t, h)``: the same body from ``t`` over ``h`` (s), for a variable macro
+        step (:mod:`cosim.engine.algorithm.ecco`); None unless asked for.
+    source : str
+        The generated source of both.
+    """
+    step: Callable[[int], None]
+    step_at: Callable[[float, float], None] | None
+    source: str
+
+
+def generate(alg, body: list[str], env: dict, coupling=([], [])) -> Steps:
     """Compile ``def step(n)`` with ``body`` in ``env`` plus the shared names: ``t_n`` as
     ``t`` (and in ``tv``), ``h``, ``N``, the bus ``Y`` and ``U``; ``coupling``: the
     coupling's lines at ``t_n`` and at ``t_{n+1}``
     (:func:`cosim.engine.algorithm.coupling.coupling_lines`) around ``body``; with a third
     item true, ``body`` alone is also compiled as ``body(n)`` in ``env`` (a coupling that
-    redoes the step)."""
+    redoes the step).
+
+    For an algorithm of variable step (``alg.variable_step``) the same lines are also
+    compiled as ``def step_at(t, h)``: ``t`` and ``h`` (s) are its arguments, and the raw
+    ``fmi2DoStep`` takes the step from a ``c_double`` of its own, ``hv_at``, set per call
+    (``step(n)``'s ``hv`` holds ``experiment.step``, set once here, so the fixed step makes
+    no extra work). Only for lines that do not depend on ``n``: every unit at the base
+    step and no coupling that redoes the step (else ``ValueError``).
+    """
+    redo = len(coupling) > 2 and coupling[2]
+    variable = alg.variable_step
+    if variable and (redo or any(u.m != 1 for u in alg.units.values())):
+        raise ValueError(f"{alg.name}: a variable macro step needs every component at the base "
+                         f"step and a coupling that does not redo the step")
     head = ["    t = start + n * h", "    tv.value = t"]
-    redo = ["def body(n):"] + head + indent(body) if len(coupling) > 2 and coupling[2] else []
-    body = coupling[0] + body + coupling[1]
+    lines = coupling[0] + body + coupling[1]
     env.update({"start": alg.start, "h": alg.h, "N": alg.n_steps, "Y": alg.bus.Y, "U": alg.bus.U,
                 "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()})
-    lines = ["def step(n):"] + head + indent(body) + redo
-    return _compile("\n".join(lines) + "\n", env, "step", f"{alg.name} step of {alg.system.name}")
+    source = ["def step(n):"] + head + indent(lines)
+    if redo:
+        source += ["def body(n):"] + head + indent(body)
+    if variable:
+        env["hv_at"] = ctypes.c_double()
+        source += ["def step_at(t, h):", "    tv.value = t", "    hv = hv_at",
+                   "    hv.value = h"] + indent(lines)
+    step = _compile("\n".join(source) + "\n", env, "step", f"{alg.name} step of {alg.system.name}")
+    step_at = env["step_at"] if variable else None
+    return Steps(step, step_at, step.source)

@@ -5,9 +5,10 @@ Pedersen, "Energy conservation and power bonds in co-simulations:
 non-iterative adaptive step size control and error estimation", Engineering
 with Computers 33, 2017; in libcosim as ``ecco_algorithm``). Each macro step
 ``t_n -> t_{n+1} = t_n + h_n`` exchanges values exactly as Gauss-Seidel or
-Jacobi does (the same generated step, :mod:`~cosim.engine.algorithm.gauss_seidel`,
-:mod:`~cosim.engine.algorithm.jacobi`; ``experiment.ecco.exchange``); only
-``h_n`` changes from step to step. Non-iterative: a step is never repeated.
+Jacobi does (the same generated lines, :mod:`~cosim.engine.algorithm.gauss_seidel`,
+:mod:`~cosim.engine.algorithm.jacobi`; ``experiment.ecco.exchange``, compiled as
+``step_at(t, h)`` beside the fixed ``step(n)``, :func:`~cosim.engine.algorithm.codegen.generate`);
+only ``h_n`` changes from step to step. Non-iterative: a step is never repeated.
 
 Error estimate
 --------------
@@ -203,19 +204,6 @@ class Ecco(MasterAlgorithm):
                                      "drives the step; declare effort_energy or flow_energy "
                                      "on a bond (docs/topology.md)")
         self._reset, self._error = _error_function(books, self.bus, ks, self.settings)
-
-    def step_at(self, t: float, h: float):
-        """Advance every component from ``t`` over ``h`` (s) with the generated exchange.
-
-        The generated ``step(n)`` reads its time ``start + n*h`` and step ``h`` (and the
-        ``c_double`` ``hv`` the raw ``fmi2DoStep`` takes) from its globals: they are set
-        to this step's ``t`` and ``h`` and ``step(0)`` is called.
-        """
-        fn = self.fast_step()
-        g = fn.__globals__
-        g["start"], g["h"] = t, h
-        g["hv"].value = h
-        fn(0)
 
     def begin(self) -> None:
         """Take the books' values at ``t_0`` as the start of the first step (after the books'

@@ -31,10 +31,10 @@ class Jacobi(MasterAlgorithm):
 
 
 def compile_jacobi(alg: MasterAlgorithm):
-    """The Jacobi ``step(n)`` of ``alg``'s system (module docstring): the three phases
-    with the units' calls inlined as in
-    :func:`~cosim.engine.algorithm.gauss_seidel.compile_gauss_seidel`, the coupling's
-    corrections first and last."""
+    """The Jacobi ``step(n)`` (and ``step_at(t, h)``) of ``alg``'s system (module docstring),
+    as :class:`~cosim.engine.algorithm.codegen.Steps`: the three phases with the units' calls
+    inlined as in :func:`~cosim.engine.algorithm.gauss_seidel.compile_gauss_seidel`, the
+    coupling's corrections first and last."""
     env: dict = {}
     coupling = coupling_lines(alg, env)
     step, solve, publish = [], [], []

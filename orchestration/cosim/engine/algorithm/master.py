@@ -7,7 +7,8 @@ order (:func:`~cosim.engine.algorithm.loops.component_order`), with the
 components of each iterated algebraic loop in one
 :class:`~cosim.engine.algorithm.units.LoopBlock`. A subclass says how a macro
 step arranges them by generating its ``step(n)`` from the templates of
-:mod:`cosim.engine.algorithm.codegen`.
+:mod:`cosim.engine.algorithm.codegen` (and, for an algorithm of variable step,
+``step_at(t, h)`` from the same lines).
 
 Algebraic loops
 ---------------
@@ -73,6 +74,8 @@ class MasterAlgorithm(abc.ABC):
     """
     name = "base"
     jacobi = False
+    #: True: the macro step varies (:meth:`fast_step_at`; :mod:`cosim.engine.algorithm.ecco`).
+    variable_step = False
 
     def __init__(self, system: System, slaves: Mapping, bus: Bus):
         self.system, self.slaves, self.bus = system, slaves, bus
@@ -90,7 +93,7 @@ class MasterAlgorithm(abc.ABC):
                                             {c for g in groups for c in g}, slaves)
         self.books = None
         self.passive = None
-        self._step = None
+        self._steps = None
 
     # -- planning
     def _loop_groups(self) -> list[list[str]]:
@@ -220,18 +223,36 @@ class MasterAlgorithm(abc.ABC):
 
     @abc.abstractmethod
     def _generate(self):
-        """This algorithm's ``step(n)``, generated for the system (:mod:`cosim.engine.algorithm.codegen`)."""
+        """This algorithm's generated steps (:class:`~cosim.engine.algorithm.codegen.Steps`,
+        :func:`~cosim.engine.algorithm.codegen.generate`)."""
+
+    def _generated(self):
+        """The generated steps, made once per system on first use (after the slaves are
+        instantiated)."""
+        if self._steps is None:
+            self._steps = self._generate()
+        return self._steps
 
     def fast_step(self):
-        """The callable ``step(n)`` the time loop uses: the algorithm's one implementation,
-        generated once per system on first use (after the slaves are instantiated)."""
-        if self._step is None:
-            self._step = self._generate()
-        return self._step
+        """The callable ``step(n)`` the fixed-step time loop uses: the algorithm's one
+        implementation, from ``t_n = start + n * h`` to ``t_{n+1}``."""
+        return self._generated().step
+
+    def fast_step_at(self):
+        """The callable ``step_at(t, h)`` the variable-step time loop uses: the same generated
+        lines from ``t`` over ``h`` (s); only for an algorithm with :attr:`variable_step`."""
+        step_at = self._generated().step_at
+        if step_at is None:
+            raise TypeError(f"{self.name}: the macro step is fixed; step(n) only")
+        return step_at
 
     def step(self, n: int) -> None:
         """Advance the whole system from ``t_n`` to ``t_{n+1}`` (calls :meth:`fast_step`'s function)."""
         self.fast_step()(n)
+
+    def step_at(self, t: float, h: float) -> None:
+        """Advance the whole system from ``t`` over ``h`` (s) (calls :meth:`fast_step_at`'s function)."""
+        self.fast_step_at()(t, h)
 
     def close(self) -> None:
         """Free saved FMU states of the loop blocks and of the ``"passive"`` coupling."""
