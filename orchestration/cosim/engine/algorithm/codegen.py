@@ -222,7 +222,7 @@ class Steps(NamedTuple):
         ``step_at(t, h)``: the same body from ``t`` over ``h`` (s), for a variable macro
         step (:mod:`cosim.engine.algorithm.ecco`); None unless asked for.
     source : str
-        The generated source of both.
+        The one generated source of ``step``, ``step_at`` and the ``"passive"`` redo's ``body(n)``.
     """
     step: Callable[[int], None]
     step_at: Callable[[float, float], None] | None

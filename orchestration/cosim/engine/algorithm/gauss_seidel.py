@@ -31,7 +31,8 @@ class GaussSeidel(MasterAlgorithm):
 
 def compile_gauss_seidel(alg: MasterAlgorithm):
     """The Gauss-Seidel ``step(n)`` of ``alg``'s system (module docstring), and for an
-    algorithm of variable step its ``step_at(t, h)``, as :class:`~cosim.engine.algorithm.codegen.Steps`.
+    algorithm of variable step its ``step_at(t, h)``
+    (:class:`~cosim.engine.algorithm.codegen.Steps`).
 
     Per entry in order: a loop block is solved; a unit due at ``n`` is fed,
     stepped and published (:mod:`cosim.engine.algorithm.codegen`), every index,
