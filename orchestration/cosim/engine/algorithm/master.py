@@ -251,7 +251,7 @@ class MasterAlgorithm(abc.ABC):
         self.fast_step()(n)
 
     def step_at(self, t: float, h: float) -> None:
-        """Advance the whole system from ``t`` over ``h`` (s) (calls :meth:`fast_step_at`'s function)."""
+        """Advance the whole system from ``t`` over ``h`` (s) (:meth:`fast_step_at`'s function)."""
         self.fast_step_at()(t, h)
 
     def close(self) -> None:
