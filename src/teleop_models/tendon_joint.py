@@ -599,7 +599,7 @@ class TendonJoint(Block):
         E_fric1, E_fric2, E_num = self._E_fric1, self._E_fric2, self._E_num
         s1, s2 = self._reg
         if plain:
-            f01, cf1, a1, hr1, nhr1, ga1, f02, cf2, a2, hr2, nhr2, ga2 = surfaces
+            f01, cf1, a1, hr1, ga1, f02, cf2, a2, hr2, ga2 = surfaces
             hfa = h * (f_a - f01)
             hfe = h * (f_e + f02)
         linear_U = energy is None        # a LinearTendon: U = k s^2 / 2
@@ -608,8 +608,8 @@ class TendonJoint(Block):
         stale, missed_at = True, -1
         for i in range(n):
             if not plain:                # Stribeck level, LuGre: the step laws of this sub-step
-                f01, cf1, a1, hr1, nhr1, ga1 = _surface(m1, c1, h, fr1.step_law(z1, v1, h))
-                f02, cf2, a2, hr2, nhr2, ga2 = _surface(m2, c2, h, fr2.step_law(z2, v2, h))
+                f01, cf1, a1, hr1, ga1 = _surface(m1, c1, h, fr1.step_law(z1, v1, h))
+                f02, cf2, a2, hr2, ga2 = _surface(m2, c2, h, fr2.step_law(z2, v2, h))
                 hfa = h * (f_a - f01)
                 hfe = h * (f_e + f02)
                 stale = True
@@ -629,24 +629,10 @@ class TendonJoint(Block):
                 hF = h * F
                 y1 = p1 - hF
                 y2 = p2 + hF
-                if y1 > hr1:             # implicit_velocity, with the regime t_i it finds
-                    v1n = (y1 - hr1) / a1
-                    w1, t1 = v1n, 1
-                elif y1 < nhr1:
-                    v1n = (y1 + hr1) / a1
-                    w1, t1 = -v1n, -1
-                else:
-                    v1n = w1 = 0.0       # stuck: exactly
-                    t1 = 0
-                if y2 > hr2:
-                    v2n = (y2 - hr2) / a2
-                    w2, t2 = v2n, 1
-                elif y2 < nhr2:
-                    v2n = (y2 + hr2) / a2
-                    w2, t2 = -v2n, -1
-                else:
-                    v2n = w2 = 0.0
-                    t2 = 0
+                v1n = implicit_velocity(a1, y1, hr1)   # stuck: exactly 0.0
+                v2n = implicit_velocity(a2, y2, hr2)
+                t1 = (v1n > 0.0) - (v1n < 0.0)          # the regime each surface is in
+                t2 = (v2n > 0.0) - (v2n < 0.0)
                 if k and (t1 != s1 or t2 != s2) and missed_at != i:   # the warm start missed:
                     s1, s2 = _kink_regimes(_Step(h, xi, a1, p1, hr1, a2, p2, hr2), k)
                     stale, missed_at = True, i   # again on the active set of the root
@@ -664,8 +650,8 @@ class TendonJoint(Block):
             xin = q1 - q2
             dv1 = v1n - v1
             dv2 = v2n - v2
-            wf1 = hv1 * (f01 + cf1 * v1n) + hr1 * w1     # friction work over the sub-step
-            wf2 = hv2 * (f02 + cf2 * v2n) + hr2 * w2
+            wf1 = hv1 * (f01 + cf1 * v1n) + hr1 * abs(v1n)   # friction work over the sub-step
+            wf2 = hv2 * (f02 + cf2 * v2n) + hr2 * abs(v2n)
             if not plain:                # minus the change of the energy a surface stores
                 z1n, z2n = fr1.new_state(z1, v1, v1n, h), fr2.new_state(z2, v2, v2n, h)
                 wf1 = wf1 - (fr1.stored_energy(z1n) - fr1.stored_energy(z1))
@@ -688,12 +674,12 @@ class TendonJoint(Block):
 
 def _surface(m: float, c: float, h: float, law: tuple[float, float, float]) -> tuple:
     """Coefficients of one surface over a sub-step of ``h`` s, from its step law
-    ``law = (f0, c_f, r)`` (N, N s/m, N): ``(f0, c_f, a, h r, -h r, h/a)`` with the
+    ``law = (f0, c_f, r)`` (N, N s/m, N): ``(f0, c_f, a, h r, h/a)`` with the
     effective mass ``a = m + h (c + c_f)`` (kg) and the friction impulse bound ``h r`` (N s)."""
     f0, cf, r = law
     a = m + h * (c + cf)
     hr = h * r
-    return f0, cf, a, hr, -hr, h / a
+    return f0, cf, a, hr, h / a
 
 
 def _check_friction(name: str, law: FrictionLaw | None, f_c: float) -> FrictionLaw:
