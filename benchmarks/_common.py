@@ -138,3 +138,28 @@ def print_report(header: str, samples: dict[str, list[float]], sim_time: float, 
     width = max(len(name) for name in samples)
     for name, xs in samples.items():
         print(f"RTF {name:<{width}} {sim_time / statistics.median(xs):8.2f}")
+
+
+def use_cpu_clock() -> None:
+    """Make the floor's and the engine's loop timers read this thread's CPU time."""
+    import types
+    import cosim.engine.execution as execution
+    clock = types.SimpleNamespace(**{k: getattr(time, k) for k in dir(time) if not k.startswith("_")})
+    clock.perf_counter = time.thread_time
+    execution._time = clock
+    globals()["time"] = clock
+
+
+def clocked_setup(doc: str, repeat: int, argv=None):
+    """The command line of an engine-loop comparison (:func:`parser` and ``--clock wall|cpu``,
+    applied): ``(args, system, n_steps)``, the system loaded with ``--stop``."""
+    p = parser(doc, repeat=repeat)
+    p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                   help="time the loops by the wall clock (default) or by this thread's CPU time")
+    args = p.parse_args(argv)
+    from cosim.engine.structure.topology import load_topology
+    system = load_topology(args.topology, stop=args.stop)
+    ex = system.experiment
+    if args.clock == "cpu":
+        use_cpu_clock()
+    return args, system, round((ex.stop - ex.start) / ex.step)

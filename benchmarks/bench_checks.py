@@ -30,8 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import alternate, engine_run, parser  # noqa: E402
-from bench_engine import _use_cpu_clock  # noqa: E402
+from _common import alternate, clocked_setup, engine_run  # noqa: E402
 
 
 def without_checks(system):
@@ -55,16 +54,8 @@ def without_checks(system):
 
 def main(argv=None) -> int:
     """Run the comparison and print the table."""
-    p = parser(__doc__.splitlines()[0], repeat=11)
-    p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                   help="time the loops by the wall clock (default) or by this thread's CPU time")
-    args = p.parse_args(argv)
-    from cosim.engine.structure.topology import load_topology
-    system = load_topology(args.topology, stop=args.stop)
+    args, system, n_steps = clocked_setup(__doc__.splitlines()[0], 11, argv)
     ex = system.experiment
-    n_steps = round((ex.stop - ex.start) / ex.step)
-    if args.clock == "cpu":
-        _use_cpu_clock()
     contenders = {
         "engine": lambda: engine_run(system, record=True).wall_time,
         "engine without the checks": lambda: without_checks(system),

@@ -28,23 +28,11 @@ from __future__ import annotations
 
 import statistics
 import sys
-import time
-import types
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _common  # noqa: E402
-from _common import alternate, engine_run, floor_run, parser  # noqa: E402
-
-
-def _use_cpu_clock() -> None:
-    """Make the floor's and the engine's loop timers read this thread's CPU time."""
-    import cosim.engine.execution as execution
-    clock = types.SimpleNamespace(**{k: getattr(time, k) for k in dir(time) if not k.startswith("_")})
-    clock.perf_counter = time.thread_time
-    execution._time = clock
-    _common.time = clock
+from _common import alternate, clocked_setup, engine_run, floor_run  # noqa: E402
 
 
 def floor_recording_bus(system) -> float:
@@ -71,16 +59,8 @@ def floor_recording_bus(system) -> float:
 
 def main(argv=None) -> int:
     """Run the comparison and print the table."""
-    p = parser(__doc__.splitlines()[0], repeat=9)
-    p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                   help="time the loops by the wall clock (default) or by this thread's CPU time")
-    args = p.parse_args(argv)
-    from cosim.engine.structure.topology import load_topology
-    system = load_topology(args.topology, stop=args.stop)
+    args, system, n_steps = clocked_setup(__doc__.splitlines()[0], 9, argv)
     ex = system.experiment
-    n_steps = round((ex.stop - ex.start) / ex.step)
-    if args.clock == "cpu":
-        _use_cpu_clock()
     contenders = {
         "floor (bare ctypes loop)": lambda: floor_run(system),
         "engine, recording off": lambda: engine_run(system, record=False).wall_time,
