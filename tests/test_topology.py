@@ -194,7 +194,7 @@ def test_expression_lookup_errors_propagate():
 
 
 # --------------------------------------------------------------------------- schema
-def test_schema_is_valid_draft_2020_12_and_accepts_the_design_example(fmus):
+def test_schema_is_valid_draft_2020_12_and_accepts_a_full_example_and_the_shipped_files(fmus):
     schema = load_schema()
     jsonschema.Draft202012Validator.check_schema(schema)
     jsonschema.validate(good_doc(fmus), schema)
