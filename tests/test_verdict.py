@@ -228,22 +228,24 @@ def test_refine_halves_the_step_until_the_bound_decides(tmp_path, capsys, builti
     assert 1 <= MAX_HALVINGS
 
 
-def test_ten_second_step_case_is_decided_by_its_bound(tmp_path, capsys, builtin_dir):
+def test_ten_second_step_case_is_too_coarse_to_carry_a_verdict(tmp_path, capsys, builtin_dir):
     """teleop_foam with experiment.step = 10 s, stop 4 s and the joint at 0.5 ms: every other
     component takes one 4 s step. The operator's reference is 0 at both of its samples (t = 0 and 4 s,
     probe period 4 s), so nothing drives the port set but the compensator's held -0.9 N; the
     coupling makes 0.22 mJ at the slave and compensator bonds (vs 1.6 uJ of bond energy), the bound
-    says so, and it stays below the 0.83 mJ margin: decided passive, not a blind PASS."""
+    says so and stays below the 0.83 mJ margin, yet one step of the slowest components is fewer
+    than MIN_STEPS: inconclusive, "too coarse", not a PASS of an experiment that was not run."""
     doc = shipped("teleop_foam")
     doc["experiment"].update(step=10.0, stop=4.0)
     doc["components"]["joint"]["step"] = 5e-4
     del doc["outputs"]
     path = write(tmp_path, doc, "step10.json")
     code, out, err = run_cli(capsys, "check", path, "-o", tmp_path)
-    assert code == EXIT_OK, err
+    assert code == EXIT_INCONCLUSIVE, err
+    assert "too coarse: the slowest component makes 1 step over the run" in out
     p = json.loads((tmp_path / "teleop_foam" / "summary.json").read_text())["passivity"]["figure5"]
     bonds = json.loads((tmp_path / "teleop_foam" / "summary.json").read_text())["bonds"]
-    assert p["step"] == 5e-4 and p["verdict"] == "passive"
+    assert p["step"] == 5e-4 and p["verdict"] == "inconclusive" and p["steps_coarsest"] == 1
     # the bound holds the slave and compensator residuals (one-sided bonds: |residual| at the end)
     for b in ("slave", "compensator"):
         assert p["bond_errors"][b] >= abs(bonds[b]["residual"])

@@ -101,7 +101,8 @@ from cosim.engine.errors import (ConfigurationError, CosimError, FMUError, Recor
 from cosim.engine.observer.finite import FiniteGuard
 from cosim.engine.observer.memory import MemoryRecording
 from cosim.engine.observer.observers import BlockRecording, EnergyBooks
-from cosim.engine.observer.verdict import CouplingErrorObserver, coverage, decide
+from cosim.engine.observer.verdict import (CouplingErrorObserver, coverage, decide,
+                                           overall_verdict)
 from cosim.engine.outlock import FolderLock
 from cosim.engine.pacing import Pacer
 from cosim.engine.fmi.importer import open_slave
@@ -255,6 +256,7 @@ class RunResult:
         data = {
             "name": system.name if system else None,
             "status": self.status,
+            "verdict": overall_verdict(p.get("verdict") for p in self.passivity.values()),
             "algorithm": self.algorithm,
             "coupling": system.experiment.coupling if system else None,
             "feedthrough": system.experiment.feedthrough if system else None,
@@ -713,12 +715,17 @@ def _verdicts(run: _Run, complete: bool, atol: float) -> dict:
     out = {}
     coupling = getattr(run, "coupling", None)
     ex = run.system.experiment
+    slowest = max([c.step or ex.step for c in run.system.components.values()] or [ex.step])
+    steps = (ex.stop - ex.start) / slowest
     for j, (name, p) in enumerate(run.books.passivity_summary().items()):
         spec = run.system.passivity[j]
         cover = coupling.covers[j] if coupling else coverage(spec, run.system.bonds)
+        found = [r for r in (run.books.non_finite_of(j, cover.bonds),
+                             coupling.non_finite.get(j) if coupling else None) if r is not None]
         verdict = decide(p["min_margin"], p["t_min"], p["e0"], cover,
                          coupling.envelope(j) if coupling else None, ex.step, atol, complete,
-                         ex.default_step)
+                         ex.default_step, steps=steps,
+                         non_finite=min(found, key=lambda r: r["time"]) if found else None)
         out[name] = {**p, **verdict.to_dict()}
     return out
 

@@ -169,6 +169,10 @@ class EnergyBooks:
                             slot[b.flow_energy] if b.flow_energy else None) for b in self.bonds)
         self._ports = tuple(tuple((slot[p.effort], slot[p.flow], float(p.sign)) for p in spec.ports)
                             for spec in self.passivity)
+        self._slot = slot
+        #: ``("bond", k)`` / ``("check", j)`` -> ``{"time", "bond", "variable", "text"}``: the first
+        #: time (s) that bond's or check's energy, power or margin was not finite.
+        self.non_finite: dict = {}
         self._present = [(k, side) for k, pair in enumerate(self._side)
                          for side, s in enumerate(pair) if s is not None]
         nb, npr = len(self.bonds), len(self._present)
@@ -218,12 +222,67 @@ class EnergyBooks:
             power_and_margin = [f"PP{j} = 0.0{terms}",
                                 f"m = PE{j} + {number(self.e0[j], env, f'e0_{j}')}",
                                 f"W[{iE + 1}] = m",
-                                f"if m < MIN{j}:",
+                                f"if m < MIN{j} and m - m == 0.0:",
                                 f"    MIN{j} = m",
                                 f"    TMIN{j} = t"]
             step += [f"PE{j} = PE{j} + PP{j} * {hb}", f"W[{iE}] = PE{j}"] + power_and_margin
             first += power_and_margin
-        return cells, read + first, read + step
+        guard = self._guard(env)
+        return cells, read + first + guard, read + step + guard
+
+    def _guard(self, env: dict) -> list[str]:
+        """Source lines: one sum of every energy, power and margin the books hold, and of the
+        correction energies; a non-finite sum (an overflowing product ``e * f`` of finite
+        values, a NaN) calls :meth:`_non_finite_at`. ``x - x`` is 0 for a finite ``x`` and NaN
+        for an infinite or NaN one."""
+        nb, npas = len(self.bonds), len(self.passivity)
+        terms = ([f"E{k} + P{k}" for k in range(nb)] + [f"PE{j} + PP{j}" for j in range(npas)]
+                 + [f"W[{self.i_pas + 2 * j + 1}]" for j in range(npas)]
+                 + ([f"W[{i}]" for i in range(self.i_corr, self.n_recorded)] if self.corrected else []))
+        if not terms:
+            return []
+        env["books_non_finite"] = self._non_finite_at
+        return [f"s = {' + '.join(terms)}", "if s - s != 0.0:", "    books_non_finite(t)"]
+
+    def _non_finite_at(self, t: float) -> None:
+        """Record, for each bond and check not recorded yet, the first time (s) its energy,
+        power or margin is not finite, and what made it so (:attr:`non_finite`)."""
+        cells = self._cells()
+        nb, Y = len(self.bonds), self._Y
+        for k, b in enumerate(self.bonds):
+            if ("bond", k) in self.non_finite:
+                continue
+            e, f = Y[self._ef[k][0]], Y[self._ef[k][1]]
+            extra = ([self.W[i + k] for i in (self.i_corr, self.i_corr_min, self.i_corr_max)]
+                     if self.corrected else [])
+            if not all(math.isfinite(x) for x in (cells[k], cells[nb + k], *extra)):
+                self.non_finite[("bond", k)] = {
+                    "time": t, "bond": b.name, "variable": f"{b.effort} x {b.flow}",
+                    "text": (f"bond {b.name!r}: power {b.effort} x {b.flow} = {e!r} x {f!r} or its "
+                             f"energy is not finite at t = {t:.6g} s")}
+        base = 2 * nb
+        for j, spec in enumerate(self.passivity):
+            if ("check", j) in self.non_finite:
+                continue
+            energy, power = cells[base + 4 * j], cells[base + 4 * j + 1]
+            if math.isfinite(energy) and math.isfinite(power) and math.isfinite(energy + self.e0[j]):
+                continue
+            port = next((p for p in spec.ports
+                         if not math.isfinite(Y[self._slot[p.effort]] * Y[self._slot[p.flow]])),
+                        None) or spec.ports[0]
+            e, f = Y[self._slot[port.effort]], Y[self._slot[port.flow]]
+            self.non_finite[("check", j)] = {
+                "time": t, "bond": None, "variable": f"{port.effort} x {port.flow}",
+                "text": (f"passivity {spec.name!r}: port power {port.effort} x {port.flow} = {e!r} "
+                         f"x {f!r} or the port energy is not finite at t = {t:.6g} s")}
+
+    def non_finite_of(self, j: int, bonds: Sequence[int] = ()) -> dict | None:
+        """The earliest non-finite record (:attr:`non_finite`) of check ``j`` or of one of
+        ``bonds`` (indices into the books' bonds), else None; a bond's before the check's at the
+        same time (the cause before its effect)."""
+        found = [self.non_finite[key] for key in [*(("bond", k) for k in bonds), ("check", j)]
+                 if key in self.non_finite]
+        return min(found, key=lambda r: r["time"]) if found else None
 
     def _initial(self) -> tuple:
         """The cells before ``t_0``: energies and powers 0, minimum margins inf, times nan."""
@@ -248,6 +307,7 @@ class EnergyBooks:
         source = "\n".join(lines) + "\n"
         for i in range(len(self.W)):
             self.W[i] = 0.0
+        self.non_finite = {}
         exec(compile(source, "<cosim energy books>", "exec"), env)  # noqa: S102 - own plans
         begin, observe, self._state = env["make"](self._initial())
         begin(t0)

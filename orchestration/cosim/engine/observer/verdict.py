@@ -81,7 +81,7 @@ from typing import Sequence
 from cosim.engine.observer.observers import Observer
 from cosim.engine.structure.system import Bond, PassivitySpec
 
-__all__ = ["VERDICTS", "MAX_HALVINGS", "Coverage", "coverage", "Envelope", "Verdict", "decide",
+__all__ = ["VERDICTS", "MAX_HALVINGS", "MIN_STEPS", "coarse_halvings", "step_count", "overall_verdict", "Coverage", "coverage", "Envelope", "Verdict", "decide",
            "halvings_needed", "CouplingErrorObserver"]
 
 #: The verdicts of a passivity entry.
@@ -89,6 +89,10 @@ VERDICTS = ("passive", "active", "inconclusive")
 
 #: ``cosim check --refine`` halves the step at most this many times (1/64 of the step).
 MAX_HALVINGS = 6
+
+#: A run whose slowest component makes fewer communication steps than this carries no verdict:
+#: ``inconclusive``, "too coarse" (docs/passivity.md: the shipped topologies measured).
+MIN_STEPS = 100
 
 
 # --------------------------------------------------------------------------- which bonds
@@ -199,6 +203,13 @@ class Verdict:
         Why there is no bound (see :class:`Coverage`).
     reason : str
         One line: why this verdict.
+    t_lower, t_upper : float or None
+        The times (s) of ``L`` and ``U`` (not of the least margin: that is ``t_min``).
+    steps_coarsest : int or None
+        Communication steps of the slowest component over the run (:data:`MIN_STEPS`).
+    non_finite : dict or None
+        The first energy, power, margin or bound of the entry that was not finite:
+        ``time`` (s), ``bond`` (or None), ``variable`` and ``text``.
     """
 
     verdict: str
@@ -216,6 +227,10 @@ class Verdict:
     unbonded_ports: tuple[str, ...] = ()
     unmeasured_bonds: tuple[str, ...] = ()
     reason: str = ""
+    t_lower: float | None = None
+    t_upper: float | None = None
+    steps_coarsest: int | None = None
+    non_finite: dict | None = None
 
     @property
     def passed(self) -> bool:
@@ -229,6 +244,15 @@ class Verdict:
         d["unmeasured_bonds"] = list(self.unmeasured_bonds)
         d["passed"] = self.passed
         return d
+
+
+def overall_verdict(verdicts) -> str | None:
+    """The verdict of a whole check: ``active`` if any entry is, else ``inconclusive`` if any
+    is, else ``passive``; None when there is no entry (nothing was checked)."""
+    seen = set(verdicts)
+    if not seen:
+        return None
+    return "active" if "active" in seen else "inconclusive" if seen - {"passive"} else "passive"
 
 
 def halvings_needed(bound: float, margin: float) -> int | None:
@@ -247,9 +271,31 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
+def coarse_halvings(steps: float) -> int:
+    """Smallest ``k >= 1`` with ``steps * 2**k >= MIN_STEPS``: the halvings of every step that
+    give a run too coarse to carry a verdict enough steps (``steps``: the span over the slowest
+    component's step, below 1 when that step is longer than the run)."""
+    return max(1, math.ceil(math.log2(MIN_STEPS / steps) - 1e-9))
+
+
+def step_count(steps: float) -> int:
+    """The communication steps a slowest component makes when ``steps`` = span / its step
+    (a step longer than the rest of the run is cut: at least 1)."""
+    return max(1, math.ceil(steps - 1e-9))
+
+
+def _not_finite(min_margin: float, env: Envelope) -> str | None:
+    """The first number the verdict would use that is not finite, as ``name = value``."""
+    named = [("min_margin", min_margin), ("margin_lower", env.margin_lower),
+             ("margin_upper", env.margin_upper), ("residual_bound", env.bound)]
+    named += [(f"bond_errors[{k!r}]", v) for k, v in env.bond_max.items()]
+    return next((f"{n} = {v!r}" for n, v in named if not math.isfinite(v)), None)
+
+
 def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
            envelope: Envelope | None, step: float, atol: float = 1e-9,
-           complete: bool = True, default_step: float | None = None) -> Verdict:
+           complete: bool = True, default_step: float | None = None,
+           steps: int | None = None, non_finite: dict | None = None) -> Verdict:
     """The verdict of one passivity entry (module docstring).
 
     Parameters
@@ -269,33 +315,60 @@ def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
     default_step : float, optional
         ``experiment.step`` of the run (s; the value ``--step`` replaces), for
         :attr:`Verdict.suggested_step`; default ``step``.
+    steps : float, optional
+        The run's span over its slowest component's step (the largest). Fewer than
+        :data:`MIN_STEPS` steps (:func:`step_count`): the run is too coarse to carry a verdict,
+        ``inconclusive``. None: not judged.
+    non_finite : dict, optional
+        The first energy, power, margin or bound of this entry that was not finite (the
+        books' or the observer's record: ``time``, ``bond``, ``variable``, ``text``): nothing
+        after that time is booked; ``active`` can be proven before it, ``passive`` cannot.
     """
     finite = math.isfinite(min_margin)
     alone = "passive" if finite and min_margin >= -atol else "active"
     base = dict(min_margin=min_margin, t_min=t_min, e0=e0, step=step, margin_alone=alone,
-                unbonded_ports=cover.unbonded_ports, unmeasured_bonds=cover.unmeasured)
+                unbonded_ports=cover.unbonded_ports, unmeasured_bonds=cover.unmeasured,
+                steps_coarsest=None if steps is None else step_count(steps),
+                non_finite=non_finite)
+    none = dict(residual_bound=None, margin_lower=None, margin_upper=None, t_lower=None,
+                t_upper=None, bond_errors={}, dominant_bond=None, suggested_step=None)
     if not cover.bounded:
         missing = ([f"no bond is declared on port {p}" for p in cover.unbonded_ports]
                    + [f"bond {b!r} has no energy output on either side" for b in cover.unmeasured])
         why = "; ".join(missing) or "no bound was measured"
-        return Verdict("inconclusive", residual_bound=None, margin_lower=None, margin_upper=None,
-                       bond_errors={}, dominant_bond=None, suggested_step=None,
-                       reason=f"unbounded: {why}; the margin alone says {alone}", **base)
+        return Verdict("inconclusive", reason=f"unbounded: {why}; the margin alone says {alone}",
+                       **none, **base)
     if envelope is None:
-        return Verdict("inconclusive", residual_bound=None, margin_lower=None, margin_upper=None,
-                       bond_errors={}, dominant_bond=None, suggested_step=None,
-                       reason="the run stopped before the coupling error was measured", **base)
+        return Verdict("inconclusive", reason="the run stopped before the coupling error was "
+                                              "measured", **none, **base)
     env = envelope
     numbers = dict(residual_bound=env.bound, margin_lower=env.margin_lower,
-                   margin_upper=env.margin_upper, bond_errors=dict(env.bond_max))
-    if not finite:
+                   margin_upper=env.margin_upper, t_lower=env.t_lower, t_upper=env.t_upper,
+                   bond_errors=dict(env.bond_max))
+    h0 = step if default_step is None else default_step
+    if env.margin_upper < -atol and math.isfinite(env.margin_upper):
+        if steps is None or step_count(steps) >= MIN_STEPS:
+            return Verdict("active", dominant_bond=_worst(env.at_upper) or _worst(env.bond_max),
+                           suggested_step=None,
+                           reason=(f"margin + coupling error = {_fmt(env.margin_upper)} J < 0 at "
+                                   f"t = {env.t_upper:.6g} s (t_upper): active whichever account "
+                                   f"is right"), **numbers, **base)
+    if non_finite is not None:
+        return Verdict("inconclusive", dominant_bond=non_finite.get("bond"), suggested_step=None,
+                       reason=(f"not finite: {non_finite['text']}; nothing after that time is "
+                               f"booked, so passivity over the run is not shown"),
+                       **numbers, **base)
+    bad = _not_finite(min_margin, env)
+    if bad is not None:
         return Verdict("inconclusive", dominant_bond=None, suggested_step=None,
-                       reason="no margin was measured", **numbers, **base)
-    if env.margin_upper < -atol:
-        return Verdict("active", dominant_bond=_worst(env.at_upper) or _worst(env.bond_max),
-                       suggested_step=None,
-                       reason=(f"margin + coupling error = {_fmt(env.margin_upper)} J < 0 at "
-                               f"t = {env.t_upper:.6g} s: active whichever account is right"),
+                       reason=f"not finite: {bad}; no verdict rests on it", **numbers, **base)
+    if steps is not None and step_count(steps) < MIN_STEPS:
+        k, n = coarse_halvings(steps), step_count(steps)
+        return Verdict("inconclusive", dominant_bond=_worst(env.bond_max),
+                       suggested_step=h0 / 2 ** k,
+                       reason=(f"too coarse: the slowest component makes {n} step"
+                               f"{'s' if n != 1 else ''} over the run, fewer than {MIN_STEPS}; "
+                               f"try --step {h0 / 2 ** k:.4g} (cosim check --refine measures it)"),
                        **numbers, **base)
     if not complete:
         return Verdict("inconclusive", dominant_bond=_worst(env.bond_max), suggested_step=None,
@@ -304,9 +377,9 @@ def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
     if env.margin_lower >= -atol:
         return Verdict("passive", dominant_bond=_worst(env.bond_max), suggested_step=None,
                        reason=(f"margin - coupling error >= {_fmt(env.margin_lower)} J at every "
-                               f"time (least at t = {env.t_lower:.6g} s; round-off forgiven: "
-                               f"{atol:g} J): passive whichever account is right"),
-                       **numbers, **base)
+                               f"time (that lower end at t = {env.t_lower:.6g} s, t_lower; "
+                               f"round-off forgiven: {atol:g} J): passive whichever account is "
+                               f"right"), **numbers, **base)
     # undecided: the margin at the deciding time against the coupling error there
     if alone == "passive":
         t_dec, errors = env.t_lower, env.at_lower
@@ -317,7 +390,6 @@ def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
     b_dec = sum(errors.values())
     k = halvings_needed(b_dec, m_dec)
     dominant = _worst(errors) or _worst(env.bond_max)
-    h0 = step if default_step is None else default_step
     times = "once" if k == 1 else f"{k} times"
     hint = (f"; try --step {h0 / 2 ** k:.4g} (the steps halved {times}; cosim check --refine "
             f"measures it)" if k is not None else "; the margin is 0 there: no step decides it")
@@ -406,6 +478,9 @@ class CouplingErrorObserver(Observer):
         self._fn = None
         self._values: dict[int, list] = {}
         self._bond_max: dict[int, float] = {k: 0.0 for k in used}
+        #: entry -> ``{"time", "bond", "variable", "text"}``: the first time (s) its margin or
+        #: bound was not finite (that step and the later ones are not booked into L, U, max b).
+        self.non_finite: dict[int, dict] = {}
 
     def observe(self, n: int, t: float) -> None:
         """At ``n = 0``: read the side outputs' values at ``t_0`` and start ``L = U = e0``;
@@ -446,9 +521,10 @@ class CouplingErrorObserver(Observer):
             if books.corrected and not books.seen[k]:
                 damped.add(k)
                 body += _damper_sides(k, f"W[{books.i_corr_min + k}]", f"W[{books.i_corr_max + k}]")
-                body += [f"        a = c{k} + dl{k} + du{k}", f"        if a > M{k}:", f"            M{k} = a"]
+                body += [f"        a = c{k} + dl{k} + du{k}", f"        if a > M{k} and a - a == 0.0:",
+                         f"            M{k} = a"]
             else:
-                body += [f"        if c{k} > M{k}:", f"            M{k} = c{k}"]
+                body += [f"        if c{k} > M{k} and c{k} - c{k} == 0.0:", f"            M{k} = c{k}"]
 
         def side(j: int, k: int, d: str) -> str:
             return f"{d}{j}_{k} + d{d}{k}" if k in damped else f"{d}{j}_{k}"
@@ -464,14 +540,22 @@ class CouplingErrorObserver(Observer):
             body += [f"        bl = {' + '.join(lo)}", f"        bu = {' + '.join(up)}",
                      "        b = bl if bl > bu else bu"]
             body += [f"        m = W[{books.i_pas + 2 * j + 1}]",
-                     "        x = m - bl",
-                     f"        if x < L{j}:",
-                     f"            L{j} = x", f"            TL{j} = t", f"            CL{j} = ({', '.join(lo)}{comma})",
-                     "        x = m + bu",
-                     f"        if x < U{j}:",
-                     f"            U{j} = x", f"            TU{j} = t", f"            CU{j} = ({', '.join(up)}{comma})",
-                     f"        if b > B{j}:",
-                     f"            B{j} = b", f"            TB{j} = t"]
+                     "        s = m + bl + bu",
+                     "        if s - s != 0.0:",        # not finite: not booked, recorded
+                     f"            coupling_non_finite({j}, t, ({', '.join(lo)}{comma}), "
+                     f"({', '.join(up)}{comma}))",
+                     "        else:",
+                     "            x = m - bl",
+                     f"            if x < L{j}:",
+                     f"                L{j} = x", f"                TL{j} = t",
+                     f"                CL{j} = ({', '.join(lo)}{comma})",
+                     "            x = m + bu",
+                     f"            if x < U{j}:",
+                     f"                U{j} = x", f"                TU{j} = t",
+                     f"                CU{j} = ({', '.join(up)}{comma})",
+                     f"            if b > B{j}:",
+                     f"                B{j} = b", f"                TB{j} = t"]
+        env["coupling_non_finite"] = self._non_finite_at
         names = ", ".join(cells)
         source = "\n".join([f"def make(init):", f"    ({names},) = init",
                             "    def observe(n, t):", f"        nonlocal {names}", *body,
@@ -482,6 +566,25 @@ class CouplingErrorObserver(Observer):
         fn.source = source
         self._fn = fn
         return fn
+
+    def _non_finite_at(self, j: int, t: float, lo: tuple, up: tuple) -> None:
+        """Record the first time (s) entry ``j``'s margin or bound is not finite, naming the
+        touched bond and its energy outputs (:attr:`non_finite`)."""
+        if j in self.non_finite:
+            return
+        ks = self.covers[j].bonds
+        k = next((k for k, a, b in zip(ks, lo, up) if not (math.isfinite(a) and math.isfinite(b))),
+                 None)
+        if k is None:
+            self.non_finite[j] = {"time": t, "bond": None, "variable": f"{self.specs[j].name}.margin",
+                                  "text": f"the margin of {self.specs[j].name!r} is not finite at "
+                                          f"t = {t:.6g} s"}
+            return
+        b = self.bonds[k]
+        outputs = " and ".join(str(r) for r in (b.effort_energy, b.flow_energy) if r is not None)
+        self.non_finite[j] = {"time": t, "bond": b.name, "variable": outputs,
+                              "text": f"bond {b.name!r}: the coupling error from {outputs} is not "
+                                      f"finite at t = {t:.6g} s"}
 
     def sync(self) -> None:
         """Read the generated call's state back (after the last step, or a failure)."""
