@@ -245,9 +245,11 @@ def test_check_failed_run_is_exit_3(tmp_path, capsys, failing_fmu):
     doc = {"experiment": {"stop": 0.2, "step": 0.01},
            "components": {"ramp": {"fmu": str(failing_fmu)}}}
     junit = tmp_path / "r.xml"
-    code, _, err = run_cli(capsys, "check", write(tmp_path, doc), "--junit", junit)
+    code, _, err = run_cli(capsys, "check", write(tmp_path, doc), "--junit", junit, "--allow-empty")
     assert code == 3 and "component 'ramp'" in err
     assert ET.parse(junit).getroot().get("errors") == "1"
+    code, _, err = run_cli(capsys, "check", write(tmp_path, doc), "--junit", junit)
+    assert code == 2 and "nothing to check" in err          # nothing checked is no run at all
 
 
 # --------------------------------------------------------------------------- inspect / graph / build

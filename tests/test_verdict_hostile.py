@@ -113,3 +113,65 @@ def test_without_the_overflow_the_same_port_is_active(overflow_fmu):
     p = c.passivity["src_port"]
     assert p["margin_upper"] == pytest.approx(-1.5) and p["non_finite"] is None
     assert c.summary["verdict"] == "active"
+
+
+# --------------------------------------------------------------------------- nothing checked
+def test_nothing_to_check_is_not_a_pass(tmp_path, capsys, overflow_fmu):
+    doc = overflow_doc(overflow_fmu, t_bad=5.0)
+    del doc["passivity"]
+    path, junit = write(tmp_path, doc), tmp_path / "j.xml"
+    code, out, err = run_cli(capsys, "check", path, "--junit", junit)
+    assert code == EXIT_BAD_INPUT and "nothing to check" in err and "--allow-empty" in err
+    root = ET.parse(junit).getroot()
+    assert root.get("errors") == "1" and "nothing to check" in next(root.iter("error")).get("message")
+    with pytest.raises(cosim.ConfigurationError, match="nothing to check"):
+        cosim.check(doc)
+    code, out, err = run_cli(capsys, "check", path, "--junit", junit, "--allow-empty")
+    assert code == EXIT_OK and "nothing to check" in out
+    root = ET.parse(junit).getroot()
+    assert (root.get("skipped"), root.get("failures"), root.get("errors")) == ("1", "0", "0")
+    c = cosim.check(doc, allow_empty=True)
+    assert (c.verdicts, c.exit_code, c.summary["verdict"]) == ({}, EXIT_OK, None)
+
+
+# --------------------------------------------------------------------------- a run too coarse
+def test_theorem1_broken_at_a_four_second_step_is_not_passive(capsys, builtin_dir):
+    code, out, err = run_cli(capsys, "check", "theorem1_broken", "--step", 4)
+    assert code == EXIT_INCONCLUSIVE and "PASS" not in out and "too coarse" in out
+    c = cosim.check("theorem1_broken", step=4)
+    assert c.verdicts == {"figure5": "inconclusive"} and c.passivity["figure5"]["steps_coarsest"] == 1
+    assert c.passivity["figure5"]["suggested_step"] == pytest.approx(4 / 128)
+
+
+# --------------------------------------------------------------------------- a closed stdout
+def test_closed_stdout_changes_neither_exit_code_nor_junit(tmp_path, builtin_dir):
+    """``cosim check A B --junit j.xml | head -0``: the reader is gone before anything is
+    printed; the checks finish, exit 0, and the JUnit report records two passes."""
+    junit = tmp_path / "j.xml"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "check", "teleop_foam", "figure5",
+                             "--stop", "0.2", "--junit", str(junit)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=os.environ.copy())
+    proc.stdout.close()                             # | head -0
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == EXIT_OK, err
+    assert "BrokenPipe" not in err and "Traceback" not in err
+    root = ET.parse(junit).getroot()
+    assert (root.get("tests"), root.get("failures"), root.get("errors")) == ("2", "0", "0")
+
+
+# --------------------------------------------------------------------------- one headline
+def test_one_headline_in_console_summary_and_junit(tmp_path, capsys, builtin_dir):
+    junit = tmp_path / "j.xml"
+    code, out, err = run_cli(capsys, "check", "theorem1_broken", "--stop", 0.5, "-o", tmp_path,
+                             "--junit", junit)
+    summary = json.loads((tmp_path / "theorem1_broken" / "summary.json").read_text())
+    p = summary["passivity"]["figure5"]
+    assert summary["verdict"] == p["verdict"] == "passive" and code == EXIT_OK
+    head = (f"PASS  theorem1_broken.figure5: passive: least margin in [{p['margin_lower']:+.4e}, "
+            f"{p['margin_upper']:+.4e}] J (signed")
+    assert out.splitlines()[0].startswith(head)
+    assert f"at t = {p['t_min']:.6g} s (t_min)" in out              # one time of the least margin
+    assert f"t = {p['t_lower']:.6g} s, t_lower" in out and "least at" not in out
+    props = {e.get("name"): e.get("value") for e in ET.parse(junit).getroot().iter("property")}
+    assert list(props)[:3] == ["verdict", "margin_lower", "margin_upper"]
+    assert float(props["margin_lower"]) == p["margin_lower"] and props["t_min"] == str(p["t_min"])

@@ -597,19 +597,29 @@ class Check:
 
 def check(topology, overrides: Overrides | None = None, *,
           out: str | os.PathLike | None = None, progress: bool = False,
-          base_dir: str | os.PathLike | None = None, **given) -> Check:
+          base_dir: str | os.PathLike | None = None, allow_empty: bool = False,
+          **given) -> Check:
     """Run a topology and judge every passivity entry (``cosim check``, one topology).
 
     Parameters are those of :func:`run` (without ``real_time``); without ``out`` nothing is recorded
     (only the energy books run), with it the run's ``results.csv``,
     ``energy.csv`` and ``summary.json`` are kept there (no plots).
+    ``allow_empty``: a topology without a passivity entry is run (and passes) instead of
+    refused (``--allow-empty``).
 
     Raises
     ------
     TopologyError, ConfigurationError
-        As :func:`run`.
+        As :func:`run`; a :class:`~cosim.engine.errors.ConfigurationError` too when the
+        topology has no passivity entry and ``allow_empty`` is False (nothing to check is
+        not a pass; ``cosim check``'s exit 2).
     """
+    from cosim.engine.errors import ConfigurationError
     system = _system(topology, overrides, base_dir, given)
+    if not system.passivity and not allow_empty:
+        raise ConfigurationError(
+            f"nothing to check: {system.name} has no passivity entry ($.passivity); declare one, "
+            f"or allow it (cosim check --allow-empty, cosim.check(..., allow_empty=True))")
     result = simulate(system, out=out, progress=progress, memory=False, record=out is not None,
                       plots=False)
     engine = result.run_result

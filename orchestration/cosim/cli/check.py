@@ -7,7 +7,8 @@ error at the bonds the entry touches cannot flip the margin's sign
 (component steps and their ratios, as ``--step`` does) until each bounded
 entry is decided, at most :data:`~cosim.engine.observer.verdict.MAX_HALVINGS`
 times. Exit codes (:mod:`cosim.exit_codes`): 0 every entry passive, 1 any
-active, 4 any inconclusive and none active, 2 bad input, 3 a run failed.
+active, 4 any inconclusive and none active, 2 bad input (a topology without a passivity
+entry too, unless ``--allow-empty``), 3 a run failed. A closed stdout stops the printing only.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 from cosim.cli.common import (add_log_level, add_overrides, check_outputs, err, fmt, load_system,
                               progress_wanted, report_problems)
 from cosim.cli.run import failure_text, interrupted_text
-from cosim.cli.verdicts import TAGS, hint_line, verdict_line
+from cosim.cli.verdicts import TAGS, flush_stdout, headline, hint_line, say, verdict_line
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, most_severe
 
 __all__ = ["add_parser", "command", "TAGS", "verdict_line", "hint_line"]
@@ -44,7 +45,8 @@ def _run(args, system, out_dir: Path | None):
     from cosim.api import check
     from cosim.engine.errors import ConfigurationError
     try:
-        return None, check(system, out=out_dir, progress=progress_wanted(args))
+        return None, check(system, out=out_dir, progress=progress_wanted(args),
+                           allow_empty=getattr(args, "allow_empty", False))
     except ConfigurationError as exc:
         err(f"{system.name}: error: {exc}")
         return EXIT_BAD_INPUT, exc
@@ -56,7 +58,7 @@ def _refine(args, topology: str, system, result, out_dir: Path):
     from cosim.engine.structure.topology import TopologyError
     h0 = system.experiment.default_step
     if h0 is None:
-        print(f"{system.name}: --refine: the system sets no step to halve")
+        say(f"{system.name}: --refine: the system sets no step to halve")
         return system, result, 0
     k = 0
     while _refinable(result.passivity) and k < MAX_HALVINGS:
@@ -68,7 +70,7 @@ def _refine(args, topology: str, system, result, out_dir: Path):
             report_problems(exc)
             break
         if finer.experiment.step >= system.experiment.step:
-            print(f"{system.name}: --refine: the step cannot be overridden for this input")
+            say(f"{system.name}: --refine: the step cannot be overridden for this input")
             break
         code, finer_result = _run(args, finer, out_dir / f"refine-{k}" if out_dir is not None else None)
         if code is not None or finer_result.status != "ok":
@@ -77,10 +79,10 @@ def _refine(args, topology: str, system, result, out_dir: Path):
             break
         system, result = finer, finer_result
         states = ", ".join(f"{n} {p.get('verdict')}" for n, p in result.passivity.items())
-        print(f"{system.name}: --refine: --step {step:.6g} s (base step "
+        say(f"{system.name}: --refine: --step {step:.6g} s (base step "
               f"{system.experiment.step:.6g} s): {states}")
     if _refinable(result.passivity):
-        print(f"{system.name}: --refine: still inconclusive after {k} halving"
+        say(f"{system.name}: --refine: still inconclusive after {k} halving"
               f"{'s' if k != 1 else ''} (at most {MAX_HALVINGS})")
     return system, result, k
 
@@ -108,8 +110,10 @@ def _check_one(args, topology: str, out_root: Path | None):
         names = [p.name for p in system.passivity] or ["run"]
         suite.cases = [Case(n, classname, result.wall_time, error=str(result.error)) for n in names]
         return EXIT_FAILED, suite
-    if not system.passivity:
-        print(f"{system.name}: no passivity entries to check")
+    if not system.passivity:            # --allow-empty: said, and a skipped JUnit case
+        say(f"{system.name}: nothing to check: no passivity entry (allowed by --allow-empty)")
+        suite.cases.append(Case("passivity", classname, result.wall_time,
+                                skipped="nothing to check: no passivity entry (--allow-empty)"))
     halvings = 0
     if getattr(args, "refine", False) and _refinable(result.passivity):
         system, result, halvings = _refine(args, topology, system, result, out_dir)
@@ -133,15 +137,16 @@ def _passivity_case(system, name: str, result, classname: str, halvings: int):
     if hint:
         lines.append(f"  {hint}")
     text = "\n".join(lines)
-    print(text)
-    props = {k: p.get(k) for k in ("verdict", "min_margin", "t_min", "e0", "residual_bound",
-                                   "margin_lower", "margin_upper", "dominant_bond")}
+    say(text)
+    props = {k: p.get(k) for k in ("verdict", "margin_lower", "margin_upper", "min_margin",
+                                   "t_min", "e0", "residual_bound", "t_lower", "t_upper",
+                                   "dominant_bond", "steps_coarsest")}
     props["step"] = system.experiment.step
     failure, kind = None, None
     if verdict == "active":
-        failure, kind = f"active: {p.get('reason', '')}", "PassivityViolation"
+        failure, kind = f"{headline(p)}: {p.get('reason', '')}", "PassivityViolation"
     elif verdict == "inconclusive":
-        failure, kind = f"inconclusive: {p.get('reason', '')}", "PassivityInconclusive"
+        failure, kind = f"{headline(p)}: {p.get('reason', '')}", "PassivityInconclusive"
     return Case(name, classname, result.wall_time, failure=failure, details=text,
                 properties=props, failure_type=kind or "PassivityViolation")
 
@@ -168,6 +173,7 @@ def command(args) -> int:
             return code             # a stop signal: no report, the signal's exit code
     if args.junit:
         write_junit(args.junit, suites)
+    flush_stdout()
     return most_severe(codes)
 
 
@@ -183,6 +189,9 @@ def add_parser(sub) -> None:
     p.add_argument("--refine", action="store_true",
                    help="an inconclusive verdict: halve every step (ratios kept) and run again, "
                         "until decided or 6 halvings")
+    p.add_argument("--allow-empty", action="store_true",
+                   help="a topology without a passivity entry runs and passes (default: exit 2, "
+                        "nothing to check)")
     add_overrides(p)
     add_log_level(p)
     p.set_defaults(func=command)

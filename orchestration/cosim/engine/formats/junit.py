@@ -28,6 +28,7 @@ class Case:
 
     ``failure`` / ``error``: message when it failed / could not run (else None).
     ``failure_type``: the ``type`` of the ``<failure>`` element.
+    ``skipped``: message when nothing was checked and that was allowed (``--allow-empty``).
     ``properties``: name -> value, written as ``<property>`` elements.
     """
 
@@ -39,6 +40,7 @@ class Case:
     details: str = ""
     properties: dict[str, object] = field(default_factory=dict)
     failure_type: str = "PassivityViolation"
+    skipped: str | None = None
 
 
 @dataclass
@@ -63,6 +65,8 @@ def _case(parent: ET.Element, case: Case) -> None:
     if case.error is not None:
         ET.SubElement(el, "error", message=case.error.splitlines()[0] if case.error else "",
                       type="CosimError").text = case.details or case.error
+    if case.skipped is not None:
+        ET.SubElement(el, "skipped", message=case.skipped)
     if case.details and case.failure is None and case.error is None:
         ET.SubElement(el, "system-out").text = case.details
 
@@ -70,11 +74,12 @@ def _case(parent: ET.Element, case: Case) -> None:
 def to_xml(suites: Sequence[Suite]) -> str:
     """The JUnit XML text of ``suites``."""
     root = ET.Element("testsuites", name="cosim check")
-    totals = {"tests": 0, "failures": 0, "errors": 0}
+    totals = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
     for suite in suites:
         counts = {"tests": len(suite.cases),
                   "failures": sum(c.failure is not None for c in suite.cases),
-                  "errors": sum(c.error is not None for c in suite.cases)}
+                  "errors": sum(c.error is not None for c in suite.cases),
+                  "skipped": sum(c.skipped is not None for c in suite.cases)}
         for k in totals:
             totals[k] += counts[k]
         el = ET.SubElement(root, "testsuite", name=suite.name, time=f"{suite.time:.6f}",
