@@ -175,3 +175,57 @@ def test_one_headline_in_console_summary_and_junit(tmp_path, capsys, builtin_dir
     props = {e.get("name"): e.get("value") for e in ET.parse(junit).getroot().iter("property")}
     assert list(props)[:3] == ["verdict", "margin_lower", "margin_upper"]
     assert float(props["margin_lower"]) == p["margin_lower"] and props["t_min"] == str(p["t_min"])
+
+
+# --------------------------------------------------------------------------- units at load
+def shipped(name: str) -> dict:
+    from cosim.engine.structure.topology import resolve_topology
+    return json.loads(resolve_topology(name).read_text())
+
+
+def test_energy_output_in_metres_is_bad_input(tmp_path, capsys, builtin_dir):
+    """A bond's flow_energy naming a position (joint.q2, m): exit 2 at its JSON path, with the
+    variable, its unit, the unit wanted and the joint's outputs in J."""
+    doc = shipped("figure5")
+    doc["bonds"][2]["flow_energy"] = "joint.q2"
+    code, out, err = run_cli(capsys, "check", write(tmp_path, doc))
+    assert code == EXIT_BAD_INPUT and "PASS" not in out and "Traceback" not in err
+    assert "$.bonds[2].flow_energy" in err and "joint.q2 is in m" in err and "must be in J" in err
+    assert "joint.E_e" in err and "joint.E_a" in err                 # the candidates
+    from cosim.engine.structure.topology import TopologyError
+    with pytest.raises(TopologyError) as info:
+        cosim.check(doc)
+    (problem,) = info.value.problems
+    assert problem.path == "$.bonds[2].flow_energy"
+
+
+def test_effort_times_flow_must_be_a_power(tmp_path, capsys, builtin_dir):
+    doc = shipped("figure5")
+    doc["passivity"][0]["ports"][0]["flow"] = "joint.q1"              # N x m: an energy
+    code, out, err = run_cli(capsys, "check", write(tmp_path, doc))
+    assert code == EXIT_BAD_INPUT and "$.passivity[0].ports[0]" in err
+    assert "controller.f_s in N x flow joint.q1 in m is in kg.m2/s2, not a power" in err
+
+
+def test_unconnected_input_warns_and_strict_refuses(tmp_path, capsys, builtin_dir):
+    """The foam's force left off the joint: a warning naming joint.f_e; --strict: exit 2."""
+    doc = shipped("figure5")
+    doc["connections"] = [c for c in doc["connections"] if c["to"] != "joint.f_e"]
+    path = write(tmp_path, doc)
+    code, out, err = run_cli(capsys, "check", path, "--stop", 0.2)
+    assert "warning: input joint.f_e (N) is not connected" in err and code != EXIT_BAD_INPUT
+    code, out, err = run_cli(capsys, "check", path, "--stop", 0.2, "--strict")
+    assert code == EXIT_BAD_INPUT and "joint.f_e" in err and "PASS" not in out
+    assert cosim.check(doc, stop=0.2).warnings[0].startswith("input joint.f_e (N)")
+    with pytest.raises(cosim.ConfigurationError, match="joint.f_e"):
+        cosim.check(doc, stop=0.2, strict=True)
+    assert cosim.check("figure5", stop=0.2).warnings == ()          # shipped: nothing forgotten
+
+
+def test_bond_without_energy_output_hint_names_the_outputs_in_joules(tmp_path, capsys, builtin_dir):
+    doc = shipped("figure5")
+    doc["bonds"][0]["effort_energy"] = None                           # slave: no side declared
+    code, out, err = run_cli(capsys, "check", write(tmp_path, doc), "--stop", 0.2)
+    assert code == EXIT_INCONCLUSIVE
+    assert "give bond slave an effort_energy or flow_energy output" in out
+    assert "controller.E_s" in out and "joint.E_a" in out

@@ -561,7 +561,9 @@ class Check:
     signal : int or None
         The stop signal of an interrupted run.
     summary : dict
-        The ``summary.json`` content.
+        The ``summary.json`` content (its ``verdict``: the whole check's, :attr:`verdict`).
+    warnings : tuple of str
+        The inputs with a physical unit that no connection feeds (they keep their start value).
     """
 
     name: str
@@ -574,6 +576,15 @@ class Check:
     steps: int = 0
     signal: int | None = None
     summary: dict = field(default_factory=dict, repr=False)
+    warnings: tuple = ()
+
+    @property
+    def verdict(self) -> str | None:
+        """The whole check's verdict: ``active`` if any entry is, else ``inconclusive`` if any
+        is (a run that did not finish: each entry's status counts as inconclusive), else
+        ``passive``; None when nothing was checked."""
+        from cosim.engine.observer.verdict import overall_verdict
+        return overall_verdict(v if v in VERDICTS else "inconclusive" for v in self.verdicts.values())
 
     @property
     def exit_code(self) -> int:
@@ -598,35 +609,41 @@ class Check:
 def check(topology, overrides: Overrides | None = None, *,
           out: str | os.PathLike | None = None, progress: bool = False,
           base_dir: str | os.PathLike | None = None, allow_empty: bool = False,
-          **given) -> Check:
+          strict: bool = False, **given) -> Check:
     """Run a topology and judge every passivity entry (``cosim check``, one topology).
 
     Parameters are those of :func:`run` (without ``real_time``); without ``out`` nothing is recorded
     (only the energy books run), with it the run's ``results.csv``,
     ``energy.csv`` and ``summary.json`` are kept there (no plots).
     ``allow_empty``: a topology without a passivity entry is run (and passes) instead of
-    refused (``--allow-empty``).
+    refused (``--allow-empty``). An input with a physical unit left unconnected (it keeps its
+    start value: :func:`cosim.engine.structure.topology.unconnected_inputs`) is named in
+    :attr:`Check.warnings`; with ``strict`` (``--strict``) it is refused before the run.
 
     Raises
     ------
     TopologyError, ConfigurationError
         As :func:`run`; a :class:`~cosim.engine.errors.ConfigurationError` too when the
         topology has no passivity entry and ``allow_empty`` is False (nothing to check is
-        not a pass; ``cosim check``'s exit 2).
+        not a pass; ``cosim check``'s exit 2), or when ``strict`` and an input is unconnected.
     """
     from cosim.engine.errors import ConfigurationError
+    from cosim.engine.structure.topology import unconnected_inputs
     system = _system(topology, overrides, base_dir, given)
     if not system.passivity and not allow_empty:
         raise ConfigurationError(
             f"nothing to check: {system.name} has no passivity entry ($.passivity); declare one, "
             f"or allow it (cosim check --allow-empty, cosim.check(..., allow_empty=True))")
+    warned = tuple(unconnected_inputs(system))
+    if strict and warned:
+        raise ConfigurationError(f"--strict: {'; '.join(warned)}")
     result = simulate(system, out=out, progress=progress, memory=False, record=out is not None,
                       plots=False)
     engine = result.run_result
     passivity = dict(engine.passivity)
     verdicts = {name: verdict_of(p) if engine.ok else engine.status for name, p in passivity.items()}
     return Check(system.name, engine.status, verdicts, passivity, engine.error, engine.wall_time,
-                 engine.t_end, engine.steps, engine.signal, result.summary)
+                 engine.t_end, engine.steps, engine.signal, result.summary, warned)
 
 
 # --------------------------------------------------------------------------- sweep

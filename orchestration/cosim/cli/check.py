@@ -45,11 +45,15 @@ def _run(args, system, out_dir: Path | None):
     from cosim.api import check
     from cosim.engine.errors import ConfigurationError
     try:
-        return None, check(system, out=out_dir, progress=progress_wanted(args),
-                           allow_empty=getattr(args, "allow_empty", False))
+        result = check(system, out=out_dir, progress=progress_wanted(args),
+                       allow_empty=getattr(args, "allow_empty", False),
+                       strict=getattr(args, "strict", False))
     except ConfigurationError as exc:
         err(f"{system.name}: error: {exc}")
         return EXIT_BAD_INPUT, exc
+    for line in result.warnings:
+        err(f"{system.name}: warning: {line} (--strict makes it an error)")
+    return None, result
 
 
 def _refine(args, topology: str, system, result, out_dir: Path):
@@ -133,7 +137,9 @@ def _passivity_case(system, name: str, result, classname: str, halvings: int):
                      f"{system.experiment.step:.6g} s, {halvings} halving{'s' if halvings != 1 else ''})"
                      if verdict != "inconclusive" else
                      f"  still inconclusive at --step {system.experiment.default_step:.6g} s")
-    hint = hint_line(p)
+    from cosim.engine.structure.topology import energy_candidates
+    hint = hint_line(p, {b.name: energy_candidates(system, b) for b in system.bonds
+                         if b.name in (p.get("unmeasured_bonds") or ())})
     if hint:
         lines.append(f"  {hint}")
     text = "\n".join(lines)
@@ -192,6 +198,9 @@ def add_parser(sub) -> None:
     p.add_argument("--allow-empty", action="store_true",
                    help="a topology without a passivity entry runs and passes (default: exit 2, "
                         "nothing to check)")
+    p.add_argument("--strict", action="store_true",
+                   help="an input with a physical unit that no connection feeds is an error "
+                        "(exit 2), not a warning")
     add_overrides(p)
     add_log_level(p)
     p.set_defaults(func=command)

@@ -29,7 +29,10 @@ did-you-mean suggestion):
   declared unit mismatch;
 * bonds, passivity ports, ``e0`` expressions and recorded outputs: unknown
   variables, non-Real variables, expressions that do not parse or whose
-  constant value cannot be computed (``1/0``, ``9**9**9``);
+  constant value cannot be computed (``1/0``, ``9**9**9``); where the FMUs
+  declare units (:mod:`cosim.engine.structure.dimensions`), a bond's or port's
+  effort x flow that is not a power, a bond's energy output that is not an
+  energy (the component's outputs in J suggested);
 * FMU archives: unsafe member names and expanded sizes above the cap
   (:mod:`cosim.engine.archive`).
 
@@ -65,7 +68,7 @@ from cosim.engine.algorithm.feedthrough import FEEDTHROUGHS
 from cosim.engine.catalog import catalog
 from cosim.engine.fmi import choices
 from cosim.engine.fmi.importer import INT_RANGES, SCALAR_TYPES, engine_variables, interface_problem
-from cosim.engine.structure import expr
+from cosim.engine.structure import dimensions, expr
 from cosim.engine.structure.system import (Bond, Component, Connection, Experiment, OutputSpec, PassivitySpec,
                      Port, System, VarRef)
 from cosim.engine.structure.overrides import Overrides
@@ -75,7 +78,7 @@ __all__ = ["Problem", "TopologyError", "ALGORITHMS", "load_topology", "load_docu
            "load_schema",
            "shipped_topologies", "resolve_topology", "model_description", "parse_set",
            "SCHEMA_VERSION_URI", "did_you_mean", "number_or_text", "MAX_STEPS", "MAX_JSON_DEPTH",
-           "parse_json"]
+           "parse_json", "unconnected_inputs", "energy_candidates"]
 
 SCHEMA_VERSION_URI = "https://json-schema.org/draft/2020-12/schema"
 #: Most base steps a run may have unless ``max_steps`` (``--max-steps N``) allows more:
@@ -241,6 +244,7 @@ class _FmuInfo:
     path: Path
     variables: dict  # name -> fmpy ScalarVariable
     allowed: dict = field(default_factory=dict)  # String variable -> its allowed values
+    units: dict = field(default_factory=dict)    # unit name -> dimension (dimensions.definitions)
 
 
 @dataclass
@@ -498,7 +502,7 @@ def _load_fmu(ctx: _Context, name: str, fmu_path: Path, path: str,
         allowed = choices.allowed_values(fmu_path)
     except Exception:   # noqa: BLE001 - fmpy read it; an odd annotation only loses the check
         allowed = {}
-    return _FmuInfo(fmu_path, engine_variables(md), allowed)
+    return _FmuInfo(fmu_path, engine_variables(md), allowed, dimensions.definitions(md))
 
 
 def _components(ctx: _Context) -> None:
@@ -1043,8 +1047,58 @@ def _bonds(ctx: _Context) -> tuple[Bond, ...]:
         ok_f, f_energy = _energy_ref(ctx, bond, "flow_energy", flow[0] if flow else None,
                                      f"{base}.flow_energy")
         if effort and flow and ok_e and ok_f and isinstance(bond.get("name"), str):
-            out.append(Bond(bond["name"], effort[0], flow[0], e_energy, f_energy))
+            made = Bond(bond["name"], effort[0], flow[0], e_energy, f_energy)
+            if _bond_units(ctx, base, made, bond):
+                out.append(made)
     return tuple(out)
+
+
+def _dimension(ctx: _Context, ref: VarRef):
+    """(declared unit, dimension) of a resolved variable; the dimension None when unknown."""
+    info = ctx.fmus.get(ref.component)
+    var = info.variables.get(ref.variable) if info else None
+    if var is None:
+        return None, None
+    return dimensions.unit_of(var), dimensions.dimension(var, info.units)
+
+
+def _energy_candidates(ctx: _Context, *components: str) -> list[str]:
+    """``comp.var`` of every output declared as an energy of the given components."""
+    out = []
+    for comp in dict.fromkeys(components):
+        info = ctx.fmus.get(comp)
+        if info is not None:
+            out += [f"{comp}.{n}" for n in dimensions.energy_outputs(info.variables, info.units)]
+    return out
+
+
+def _power_units(ctx: _Context, path: str, what: str, effort: VarRef, flow: VarRef) -> bool:
+    """A problem when the declared units of ``effort`` times ``flow`` are not a power (W)."""
+    (eu, ed), (fu, fd) = _dimension(ctx, effort), _dimension(ctx, flow)
+    if ed is None or fd is None or dimensions.product(ed, fd) == dimensions.POWER:
+        return True
+    got = dimensions.text(dimensions.product(ed, fd))
+    ctx.add(path, f"{what}: effort {effort} in {eu} x flow {flow} in {fu} is in {got}, not a power "
+            f"(W = kg.m2/s3)", "effort x flow must be a power: N x m/s, N.m x rad/s, V x A")
+    return False
+
+
+def _bond_units(ctx: _Context, base: str, bond: Bond, raw: dict) -> bool:
+    """The declared units of a bond: effort x flow a power, each energy output an energy."""
+    ok = _power_units(ctx, base, f"bond {bond.name!r}", bond.effort, bond.flow)
+    for key, ref, side in (("effort_energy", bond.effort_energy, bond.effort),
+                           ("flow_energy", bond.flow_energy, bond.flow)):
+        unit, dim = _dimension(ctx, ref) if ref is not None else (None, None)
+        if dim is None or dim == dimensions.ENERGY:
+            continue
+        where = f"{base}.{key}" if key in raw else base
+        found = _energy_candidates(ctx, side.component)
+        ctx.add(where, f"bond {bond.name!r}: {key} {ref} is in {unit} ({dimensions.text(dim)}), "
+                f"not an energy: a side's energy output must be in J (kg.m2/s2)",
+                f"outputs in J of {side.component}: {', '.join(found)}" if found
+                else f"{side.component} declares no output in J")
+        ok = False
+    return ok
 
 
 def _e0(ctx: _Context, value: Any, path: str):
@@ -1091,7 +1145,8 @@ def _passivity(ctx: _Context) -> tuple[PassivitySpec, ...]:
             effort = ctx.real_variable(port.get("effort"), f"{base}.ports[{k}].effort", "port effort")
             flow = ctx.real_variable(port.get("flow"), f"{base}.ports[{k}].flow", "port flow")
             sign = port.get("sign", 1.0)
-            if effort and flow and sign in (1, -1):
+            if effort and flow and sign in (1, -1) and _power_units(
+                    ctx, f"{base}.ports[{k}]", "port", effort[0], flow[0]):
                 ports.append(Port(effort[0], flow[0], float(sign)))
         e0 = _e0(ctx, spec.get("e0", 0.0), f"{base}.e0")
         if e0 is not None and raw_ports and len(ports) == len(raw_ports) \
@@ -1228,3 +1283,66 @@ def load_document(doc: dict, source: str | Path | None, *, base_dir: str | Path 
                   for name in ctx.components()}
     return System(doc.get("name") or (file.stem if file is not None else "topology"), experiment,
                   components, connections, bonds, passivity, outputs, file)
+
+
+# --------------------------------------------------------------------------- physics warnings
+def _fmu_units(path) -> tuple[dict, dict]:
+    """(variables, unit definitions) of an FMU (:func:`model_description`, cached)."""
+    md = model_description(path)
+    return engine_variables(md), dimensions.definitions(md)
+
+
+def _used_outputs(system: System) -> set[VarRef]:
+    """The variables the system's physics reads: connection sources, bond and port signals and
+    the bonds' energy outputs."""
+    used = {ref for c in system.connections for ref in c.sources}
+    used |= {r for b in system.bonds for r in (b.effort, b.flow, b.effort_energy, b.flow_energy)
+             if r is not None}
+    return used | {r for p in system.passivity for port in p.ports for r in (port.effort, port.flow)}
+
+
+def _feeds_only_unused(md, var: str, component: str, used: set[VarRef]) -> bool:
+    """The FMU's ModelStructure names ``var`` among the dependencies of some outputs, and the
+    system uses none of them (an input that drives only unused outputs leaves the physics alone)."""
+    readers = [o.variable.name for o in getattr(md, "outputs", None) or ()
+               if o.dependencies is not None and any(d.name == var for d in o.dependencies)]
+    return bool(readers) and not any(VarRef(component, r) in used for r in readers)
+
+
+def unconnected_inputs(system: System) -> list[str]:
+    """One line per Real input declared with a physical unit that no connection feeds and the
+    topology does not set: it holds its start value over the whole run (a forgotten
+    connection changes the physics). An input the FMU's ModelStructure declares a direct
+    dependency only of outputs the system does not use is left out. ``cosim check`` warns
+    of each; ``--strict`` refuses them."""
+    fed, used = {c.target for c in system.connections}, _used_outputs(system)
+    out = []
+    for name, comp in system.components.items():
+        try:
+            md = model_description(comp.fmu)
+        except Exception:   # noqa: BLE001 - the loader read it; a warning is not worth a failure
+            continue
+        variables = engine_variables(md)
+        for var in dimensions.physical_inputs(variables, dimensions.definitions(md)):
+            if (VarRef(name, var) in fed or var in comp.parameters
+                    or _feeds_only_unused(md, var, name, used)):
+                continue
+            v = variables[var]
+            start = getattr(v, "start", None)
+            out.append(f"input {name}.{var} ({dimensions.unit_of(v)}) is not connected: it "
+                       f"keeps its start value {start if start is not None else 0} over the run; "
+                       f"connect it ($.connections) or set it ($.components.{name}.parameters)")
+    return out
+
+
+def energy_candidates(system: System, bond: Bond) -> list[str]:
+    """``comp.var`` of every output declared in J of the two components a bond joins (the
+    candidates for its ``effort_energy`` / ``flow_energy``)."""
+    out = []
+    for comp in dict.fromkeys((bond.effort.component, bond.flow.component)):
+        try:
+            variables, units = _fmu_units(system.components[comp].fmu)
+        except Exception:   # noqa: BLE001 - only a hint
+            continue
+        out += [f"{comp}.{n}" for n in dimensions.energy_outputs(variables, units)]
+    return out
