@@ -21,9 +21,13 @@ SHIPPED = ("teleop_foam", "figure5", "teleop_foam_nocomp", "figure5_nocomp", "th
 STEPS = (4.0, 2.0, 1.0, 0.4, 0.2, 0.1, 0.04, 0.02, 0.01, 0.004, 0.002, 0.001, 0.0004, 0.0001)
 
 
-def row(topology: str, step: float) -> dict:
+def row(topology: str, step: float) -> dict | None:
+    """One check at ``--step step``; None when the step does not fit the topology's span."""
     t0 = time.perf_counter()
-    c = cosim.check(topology, step=step)
+    try:
+        c = cosim.check(topology, step=step)
+    except cosim.TopologyError:
+        return None
     return {"topology": topology, "step": step, "wall": time.perf_counter() - t0,
             "status": c.status, "verdicts": dict(c.verdicts),
             "entries": {n: (p.get("margin_lower"), p.get("margin_upper"), p.get("steps_coarsest"))
@@ -39,6 +43,9 @@ def main() -> None:
     for topology in a.topology:
         for step in a.steps:
             r = row(topology, step)
+            if r is None:
+                print(f"{topology:20s} --step {step:<8g} (not a whole number of steps: skipped)")
+                continue
             rows.append(r)
             for name, (lo, up, n) in r["entries"].items():
                 print(f"{topology:20s} --step {step:<8g} {name:12s} {r['verdicts'][name]:13s} "
