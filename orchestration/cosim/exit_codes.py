@@ -5,7 +5,8 @@ code  meaning
 ====  ==========================================================================
 0     done; for ``check``: every passivity entry passive
 1     ``check``: a passivity entry is active; ``report``: a paper claim fails
-2     bad input (file, JSON path or argument named on stderr)
+2     bad input (file, JSON path or argument named on stderr); for ``check`` also a
+      topology with nothing to check (no passivity entry) unless ``--allow-empty``
 3     a simulation or an FMU build failed, or a file could not be written (partial
       results kept)
 4     ``check``: a passivity entry is inconclusive (its margin's sign is within

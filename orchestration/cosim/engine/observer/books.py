@@ -58,6 +58,14 @@ correction times the output at ``t_{n+1}``, times ``h``), summed since
 ``t_0``. ``D_min <= D <= D_max``; for an output monotone within each step the
 true correction energy lies in ``[D_min, D_max]`` (docs/passivity.md).
 
+Non-finite numbers
+------------------
+Every value on the bus is finite (:mod:`cosim.engine.observer.finite`), but their products
+need not be (``1e200 * 1e200``). Each observation adds every energy, power and margin (and
+correction energy) into one sum; a non-finite sum records, per bond and per check, the first
+time it went non-finite and what did it (:attr:`EnergyBooks.non_finite`), and a non-finite
+margin is never taken as the minimum (docs/passivity.md, "Non-finite numbers").
+
 One source each
 ---------------
 The per-step laws (the two Riemann sums, the powers, the margin and its

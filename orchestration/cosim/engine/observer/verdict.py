@@ -66,6 +66,18 @@ Bound and verdict
     (``residual_bound`` None) and is ``inconclusive``: nothing states how far
     its margin could be off.
 
+Finite or not decided
+    The books and the observer check every energy, power, margin and bound they hold at every
+    step (one sum each, ``x - x != 0`` for a non-finite ``x``): the first non-finite one is
+    recorded with its time, bond and variables, and nothing after it is booked into the
+    minimum margin, ``L``, ``U`` or ``max b``. Such an entry is ``inconclusive`` unless a
+    violation was proven before (``active``).
+
+Too coarse
+    A run whose slowest component makes fewer than :data:`MIN_STEPS` communication steps
+    carries no verdict: ``inconclusive``, the step that reaches them suggested
+    (docs/passivity.md: the rule and the shipped topologies measured).
+
 :class:`CouplingErrorObserver` tracks ``L``, ``U`` and ``max b`` at every
 communication point (one generated call per step, like
 :class:`~cosim.engine.observer.observers.EnergyBooks`); :func:`decide` is a
