@@ -104,7 +104,7 @@ def test_overflowing_products_are_never_passive(tmp_path, capsys, overflow_fmu):
     assert case.find("failure").get("type") == "PassivityInconclusive"
     c = cosim.check(overflow_doc(overflow_fmu))           # the Python API: the same verdict
     assert c.verdicts == {"src_port": "inconclusive"} and c.exit_code == EXIT_INCONCLUSIVE
-    assert c.summary["verdict"] == "inconclusive"
+    assert c.summary["verdict"] == c.verdict == "inconclusive"
 
 
 def test_without_the_overflow_the_same_port_is_active(overflow_fmu):
@@ -112,7 +112,7 @@ def test_without_the_overflow_the_same_port_is_active(overflow_fmu):
     assert c.verdicts == {"src_port": "active"} and c.exit_code == EXIT_ACTIVE
     p = c.passivity["src_port"]
     assert p["margin_upper"] == pytest.approx(-1.5) and p["non_finite"] is None
-    assert c.summary["verdict"] == "active"
+    assert c.summary["verdict"] == c.verdict == "active"
 
 
 # --------------------------------------------------------------------------- nothing checked
@@ -131,7 +131,7 @@ def test_nothing_to_check_is_not_a_pass(tmp_path, capsys, overflow_fmu):
     root = ET.parse(junit).getroot()
     assert (root.get("skipped"), root.get("failures"), root.get("errors")) == ("1", "0", "0")
     c = cosim.check(doc, allow_empty=True)
-    assert (c.verdicts, c.exit_code, c.summary["verdict"]) == ({}, EXIT_OK, None)
+    assert (c.verdicts, c.exit_code, c.summary["verdict"], c.verdict) == ({}, EXIT_OK, None, None)
 
 
 # --------------------------------------------------------------------------- a run too coarse
