@@ -239,6 +239,10 @@ def generate(alg, body: list[str], env: dict, coupling=([], [])) -> Steps:
     item true, ``body`` alone is also compiled as ``body(n)`` in ``env`` (a coupling that
     redoes the step).
 
+    With ``experiment.step_to_grid`` the step from ``t_n`` is ``t_(n+1) - t_n`` (both from
+    ``n``; fmpy's ``simulate_fmu`` steps so), in ``h`` and ``hv`` per step, instead of
+    ``experiment.step``: the two differ in the last bit at some ``n``.
+
     For an algorithm of variable step (``alg.variable_step``) the same lines are also
     compiled as ``def step_at(t, h)``: ``t`` and ``h`` (s) are its arguments, and the raw
     ``fmi2DoStep`` takes the step from a ``c_double`` of its own, ``hv_at``, set per call
@@ -252,9 +256,13 @@ def generate(alg, body: list[str], env: dict, coupling=([], [])) -> Steps:
         raise ValueError(f"{alg.name}: a variable macro step needs every component at the base "
                          f"step and a coupling that does not redo the step")
     head = ["    t = start + n * h", "    tv.value = t"]
+    if getattr(alg.system.experiment, "step_to_grid", False):   # h_n = t_(n+1) - t_n
+        head = ["    t = start + n * h0", "    tv.value = t", "    h = start + (n + 1) * h0 - t",
+                "    hv.value = h"]
     lines = coupling[0] + body + coupling[1]
-    env.update({"start": alg.start, "h": alg.h, "N": alg.n_steps, "Y": alg.bus.Y, "U": alg.bus.U,
-                "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h), "hkv": ctypes.c_double()})
+    env.update({"start": alg.start, "h": alg.h, "h0": alg.h, "N": alg.n_steps, "Y": alg.bus.Y,
+                "U": alg.bus.U, "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h),
+                "hkv": ctypes.c_double()})
     source = ["def step(n):"] + head + indent(lines)
     if redo:
         source += ["def body(n):"] + head + indent(body)

@@ -43,7 +43,8 @@ def _usability(md, file_name: str) -> str:
         return f"cosim: cannot run it: {problem}"
     if major_version(md) == "3":
         return ("cosim: runs it as FMI 3.0 co-simulation (Float64, Float32 as Real; Int8...UInt64 as "
-                "Integer); array, Binary and Clock variables cannot be set, connected or recorded")
+                "Integer; an array element by element, y[1], ...); Binary and Clock variables "
+                "cannot be set, connected or recorded")
     return f"cosim: runs it as FMI {md.fmiVersion} co-simulation"
 
 

@@ -48,10 +48,11 @@ def interface_problem(md, file_name: str) -> str | None:
 
 def engine_variables(md) -> dict:
     """Name -> variable of ``md``, each with the engine's ``type`` (FMI 2.0: fmpy's own objects;
-    FMI 3.0: :class:`~cosim.engine.fmi.v3.EngineVariable`, ``Float64`` seen as ``Real`` ...)."""
+    FMI 3.0: :class:`~cosim.engine.fmi.v3.EngineVariable`, ``Float64`` seen as ``Real`` ...,
+    an array's elements ``y[1]``, ``y[2]``, ... after it: :func:`~cosim.engine.fmi.v3.engine_view`)."""
     if major_version(md) == "3":
-        from cosim.engine.fmi.v3 import EngineVariable
-        return {v.name: EngineVariable(v) for v in md.modelVariables}
+        from cosim.engine.fmi.v3 import engine_view
+        return engine_view(md)
     return {v.name: v for v in md.modelVariables}
 
 

@@ -76,7 +76,8 @@ from cosim.engine.errors import ConfigurationError, FMUError, StopRequested
 from cosim.engine.fmi.slave import (FMUSlave, log_record, quoted_log, read_model_description,
                                     read_variables, register_log, unregister_log)
 
-__all__ = ["ENGINE_TYPES", "engine_type", "start_value", "EngineVariable", "interface_problem",
+__all__ = ["ENGINE_TYPES", "engine_type", "start_value", "array_elements", "EngineVariable",
+           "engine_view", "interface_problem",
            "FMI3Error", "FMI3Slave", "status_name3"]
 
 _OK_MAX = 1          # fmi3Warning: anything above is a failure
@@ -131,20 +132,61 @@ def start_value(kind: str, text):
     return text
 
 
+def array_elements(var) -> list[tuple[str, int]]:
+    """The elements of an FMI 3.0 array variable as ``(name, flat index)``: ``y[1]``, ``y[2]``,
+    ... (``y[1,2]`` for two dimensions), 1-based, in the FMU's row-major order; [] for a
+    scalar or an array whose size fmpy cannot tell (a dimension held by a variable without
+    a start value)."""
+    shape = getattr(var, "shape", None) or ()
+    if not getattr(var, "dimensions", None) or not shape or 0 in shape:
+        return []
+    import itertools
+    return [(f"{var.name}[{','.join(str(i + 1) for i in idx)}]", k)
+            for k, idx in enumerate(itertools.product(*(range(n) for n in shape)))]
+
+
+def _element_start(var, k: int):
+    """Element ``k`` of an array's start value (fmpy keeps it as text ``"1 2"``), or None."""
+    text = var.start
+    if text is None:
+        return None
+    parts = str(text).split()
+    return parts[k] if k < len(parts) else None
+
+
 class EngineVariable:
     """An fmpy FMI 3.0 variable seen with the engine's type (``type``);
-    ``fmi_type`` is its FMI 3.0 type, every other attribute is fmpy's."""
+    ``fmi_type`` is its FMI 3.0 type, every other attribute is fmpy's. For an array
+    element (``element`` its flat index), ``name`` is the element's (``y[1]``) and the
+    type the scalar one."""
 
-    __slots__ = ("_var", "type", "fmi_type", "start")
+    __slots__ = ("_var", "type", "fmi_type", "start", "name", "element")
 
-    def __init__(self, var):
+    def __init__(self, var, element: tuple[str, int] | None = None):
         self._var = var
-        self.type = engine_type(var)
         self.fmi_type = var.type
-        self.start = start_value(self.type, var.start)
+        if element is None:
+            self.name, self.element = var.name, None
+            self.type = engine_type(var)
+            self.start = start_value(self.type, var.start)
+        else:
+            self.name, self.element = element
+            self.type = ENGINE_TYPES.get(var.type, var.type)
+            self.start = start_value(self.type, _element_start(var, self.element))
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._var, name)
+
+
+def engine_view(md) -> dict:
+    """Name -> :class:`EngineVariable` of every variable of ``md``, each array followed by
+    its elements (:func:`array_elements`)."""
+    out = {}
+    for v in md.modelVariables:
+        out[v.name] = EngineVariable(v)
+        for element in array_elements(v):
+            out[element[0]] = EngineVariable(v, element)
+    return out
 
 
 def interface_problem(md, file_name: str) -> str | None:
@@ -174,7 +216,7 @@ def _log_callback():
 
 
 class _Group:
-    """Variables of one FMI 3.0 type exchanged through an own buffer of that C type."""
+    """Scalar variables of one FMI 3.0 type exchanged through an own buffer of that C type."""
 
     def __init__(self, fmi_type: str, vrs, index, ctype):
         self.n = len(vrs)
@@ -185,6 +227,78 @@ class _Group:
                      "float" if fmi_type.startswith("Float") else "int")
         self.set_name = f"fmi3Set{'Int64' if fmi_type == 'Enumeration' else fmi_type}"
         self.get_name = self.set_name.replace("Set", "Get", 1)
+
+    def bind(self, f) -> "_Group":
+        """Take the FMU's set and get functions from ``f`` (fmpy's function table)."""
+        self.set_fn, self.get_fn = f[self.set_name], f[self.get_name]
+        return self
+
+    def set(self, slave, U) -> None:
+        """The bus values ``U[index]`` into the FMU (converted to the C type)."""
+        buf, kind = self.buf, self.kind
+        for k, i in enumerate(self.index):
+            buf[k] = _to_c(kind, U[i])
+        slave.checked(self.set_fn, self.set_name, self.vr, self.n, buf, self.n)
+
+    def get(self, slave, Y) -> None:
+        """The FMU's values into ``Y[index]`` (as doubles)."""
+        buf = self.buf
+        slave.checked(self.get_fn, self.get_name, self.vr, self.n, buf, self.n)
+        for k, i in enumerate(self.index):
+            Y[i] = float(buf[k])
+
+
+class _ArrayGroup(_Group):
+    """Elements of one array variable: the whole array through an own buffer, ``picks``
+    ``(flat index, bus slot)`` the elements exchanged. Setting reads the array first, so
+    the elements not connected keep their values."""
+
+    def __init__(self, fmi_type: str, vr: int, size: int, picks, ctype):
+        super().__init__(fmi_type, [vr], [], ctype)
+        self.size, self.buf, self.picks = size, (ctype * size)(), tuple(picks)
+
+    def set(self, slave, U) -> None:
+        buf, kind = self.buf, self.kind
+        slave.checked(self.get_fn, self.get_name, self.vr, 1, buf, self.size)
+        for k, i in self.picks:
+            buf[k] = _to_c(kind, U[i])
+        slave.checked(self.set_fn, self.set_name, self.vr, 1, buf, self.size)
+
+    def get(self, slave, Y) -> None:
+        buf = self.buf
+        slave.checked(self.get_fn, self.get_name, self.vr, 1, buf, self.size)
+        for k, i in self.picks:
+            Y[i] = float(buf[k])
+
+
+class _StrGroup3:
+    """String variables: texts through ``fmi3String`` buffers, on the bus the numbers of a
+    :class:`~cosim.engine.observer._csvformat.StringTable`."""
+
+    set_name, get_name = "fmi3SetString", "fmi3GetString"
+
+    def __init__(self, vrs, index, table):
+        self.n = len(vrs)
+        self.vr = (c_uint * self.n)(*vrs)
+        self.buf = (c_char_p * self.n)()
+        self.index = tuple(index)
+        self.table = table
+
+    def bind(self, f) -> "_StrGroup3":
+        self.set_fn, self.get_fn = f[self.set_name], f[self.get_name]
+        return self
+
+    def set(self, slave, U) -> None:
+        raw = self.table.raw
+        for k, i in enumerate(self.index):
+            self.buf[k] = raw[int(U[i])]
+        slave.checked(self.set_fn, self.set_name, self.vr, self.n, self.buf, self.n)
+
+    def get(self, slave, Y) -> None:
+        slave.checked(self.get_fn, self.get_name, self.vr, self.n, self.buf, self.n)
+        number = self.table.number
+        for k, i in enumerate(self.index):
+            Y[i] = number((self.buf[k] or b"").decode("utf-8", "replace"))
 
 
 class FMI3Slave(FMUSlave):
@@ -219,13 +333,17 @@ class FMI3Slave(FMUSlave):
         if problem:
             raise ConfigurationError(f"component {name!r}: {problem}")
         self.name, self.path, self.model_description = name, path, md
-        variables, self.feedthrough = read_variables(md)
-        by_name = {v.name: v for v in md.modelVariables}
+        variables, feed = read_variables(md)
+        view = engine_view(md)
         #: name -> FMI 3.0 type ("Float64", "Int32", ...); ``variables`` hold the engine's.
-        self.fmi_types = {n: by_name[n].type for n in variables}
-        self.variables = {n: replace(info, type=engine_type(by_name[n]),
-                                     start=start_value(engine_type(by_name[n]), info.start))
-                          for n, info in variables.items()}
+        self.fmi_types = {n: v.fmi_type for n, v in view.items()}
+        self.variables = {n: replace(variables[v._var.name], name=n, type=v.type, start=v.start)
+                          for n, v in view.items()}
+        #: array element name -> (its array's name, flat index, the array's size)
+        self.elements = {n: (v._var.name, v.element, len(array_elements(v._var)))
+                         for n, v in view.items() if v.element is not None}
+        self.feedthrough = _element_feedthrough(feed, self.elements)
+        self._md_vars = {v.name: v for v in md.modelVariables}
         self.can_get_set_state = bool(md.coSimulation.canGetAndSetFMUstate)
         self.takes_gil = False
         self._own_dir = unzip_dir is None
@@ -325,42 +443,55 @@ class FMI3Slave(FMUSlave):
         if info.type not in ENGINE_TYPES.values():
             raise ConfigurationError(
                 f"component {self.name!r}: {name!r} is a {info.type} variable; cosim exchanges "
-                f"scalar Float, Int, Boolean, Enumeration and String variables only")
+                f"scalar Float, Int, Boolean, Enumeration and String variables and array "
+                f"elements ({name}[1], ...) only")
         return info, self.fmi_types[name]
 
-    def set_value(self, name: str, value) -> None:
-        """Set one variable by name (any supported type); slow path."""
+    def checked(self, fn, function: str, *args) -> None:
+        """``fn(instance, *args)`` (the raw ctypes ``function``); :class:`FMI3Error` on
+        Discard/Error/Fatal."""
+        st = fn(self._c, *args)
+        if st > _OK_MAX:
+            raise self.fail(function, st, self.time)
+
+    def _one(self, name: str):
+        """A group exchanging variable ``name`` alone (slot 0), bound to the FMU."""
         info, kind = self._scalar(name)
-        vr = (c_uint * 1)(info.vr)
         if kind == "String":
-            self.call("fmi3SetString", vr, 1, (c_char_p * 1)(str(value).encode("utf-8")), 1)
-            return
-        g = _Group(kind, [info.vr], [0], _ctype(kind))
-        g.buf[0] = _to_c(g.kind, value)
-        self.call(g.set_name, vr, 1, g.buf, 1)
+            from cosim.engine.observer._csvformat import StringTable
+            return _StrGroup3([info.vr], [0], StringTable()).bind(self.f)
+        if name in self.elements:
+            _, k, size = self.elements[name]
+            return _ArrayGroup(kind, info.vr, size, [(k, 0)], _ctype(kind)).bind(self.f)
+        return _Group(kind, [info.vr], [0], _ctype(kind)).bind(self.f)
+
+    def set_value(self, name: str, value) -> None:
+        """Set one variable or array element by name (any supported type); slow path."""
+        g = self._one(name)
+        if isinstance(g, _StrGroup3):
+            g.set(self, [g.table.number(str(value))])
+        else:
+            g.set(self, [value])
 
     def get_value(self, name: str):
-        """Value of one variable by name (float, int, bool or str); slow path."""
-        info, kind = self._scalar(name)
-        vr = (c_uint * 1)(info.vr)
-        if kind == "String":
-            buf = (c_char_p * 1)()
-            self.call("fmi3GetString", vr, 1, buf, 1)
-            return (buf[0] or b"").decode("utf-8")
-        g = _Group(kind, [info.vr], [0], _ctype(kind))
-        self.call(g.get_name, vr, 1, g.buf, 1)
-        v = g.buf[0]
-        return bool(v) if g.kind == "bool" else float(v) if g.kind == "float" else int(v)
+        """Value of one variable or array element by name (float, int, bool or str); slow path."""
+        g, Y = self._one(name), [0.0]
+        g.get(self, Y)
+        if isinstance(g, _StrGroup3):
+            return g.table.texts[int(Y[0])]
+        return bool(Y[0]) if g.kind == "bool" else Y[0] if g.kind == "float" else int(Y[0])
 
     # ------------------------------------------------------------ hot path
     def bind(self, inputs: Sequence[str], u_index: Sequence[int], U,
-             reads: Sequence[str], y_index: Sequence[int], Y) -> None:
+             reads: Sequence[str], y_index: Sequence[int], Y, strings=None) -> None:
         """Wire the slave to the engine's buffers (as :meth:`FMUSlave.bind`).
 
         Float64 variables on contiguous slots are exchanged in place through
-        a pointer into the bus; the other types through own buffers.
+        a pointer into the bus; the other types, array elements and Strings
+        (``strings``: the run's StringTable) through own buffers.
         """
         self._U, self._Y = U, Y
+        self._strings = strings
         self._in = self._groups(inputs, u_index, U, "input")
         self._out = self._groups(reads, y_index, Y, "read")
         self.set_inputs = self._set_all if (self._in[0] or self._in[3]) else self._noop
@@ -368,13 +499,18 @@ class FMI3Slave(FMUSlave):
 
     def _groups(self, names, index, buf, role):
         by_type: dict[str, list] = {}
+        arrays: dict[str, list] = {}
         for n, i in zip(names, index):
             info = self.variable(n, role)
-            if info.type not in ("Real", "Integer", "Enumeration", "Boolean"):
+            if info.type not in ENGINE_TYPES.values():
                 raise ConfigurationError(
                     f"component {self.name!r}: {n!r} is a {info.type} variable; only scalar "
-                    f"Float, Int, Enumeration and Boolean variables can be connected or observed")
-            by_type.setdefault(self.fmi_types[n], []).append((info.vr, i))
+                    f"Float, Int, Enumeration, Boolean and String variables and array elements "
+                    f"can be connected or observed")
+            if n in self.elements:
+                arrays.setdefault(self.elements[n][0], []).append((self.elements[n][1], i))
+            else:
+                by_type.setdefault(self.fmi_types[n], []).append((info.vr, i))
         direct = by_type.pop("Float64", [])
         slots = [i for _, i in direct]
         if slots and slots != list(range(slots[0], slots[0] + len(slots))):
@@ -383,43 +519,29 @@ class FMI3Slave(FMUSlave):
         vr = (c_uint * n)(*[v for v, _ in direct]) if n else None
         ptr = (ctypes.cast(ctypes.addressof(buf) + 8 * slots[0], ctypes.POINTER(c_double))
                if n else None)   # buf is kept alive by self._U / self._Y
-        groups = tuple(_Group(t, [v for v, _ in g], [i for _, i in g], _ctype(t))
-                       for t, g in by_type.items())
-        for g in groups:
-            g.set_fn, g.get_fn = self.f[g.set_name], self.f[g.get_name]
-        return (n, vr, ptr, groups)
+        groups = [_StrGroup3([v for v, _ in g], [i for _, i in g], self._strings) if t == "String"
+                  else _Group(t, [v for v, _ in g], [i for _, i in g], _ctype(t))
+                  for t, g in by_type.items()]
+        for array, picks in arrays.items():
+            kind, size = self.fmi_types[array], len(array_elements(self._md_vars[array]))
+            groups.append(_ArrayGroup(kind, self.variables[array].vr, size, picks, _ctype(kind)))
+        return (n, vr, ptr, tuple(g.bind(self.f) for g in groups))
 
     def _set_all(self) -> None:
         n, vr, ptr, groups = self._in
-        c = self._c
         if n:
-            st = self._fSet64(c, vr, n, ptr, n)
-            if st > _OK_MAX:
-                raise self.fail("fmi3SetFloat64", st, self.time)
+            self.checked(self._fSet64, "fmi3SetFloat64", vr, n, ptr, n)
         U = self._U
         for g in groups:
-            buf, kind = g.buf, g.kind
-            for k, i in enumerate(g.index):
-                buf[k] = _to_c(kind, U[i])
-            st = g.set_fn(c, g.vr, g.n, buf, g.n)
-            if st > _OK_MAX:
-                raise self.fail(g.set_name, st, self.time)
+            g.set(self, U)
 
     def _get_all(self) -> None:
         n, vr, ptr, groups = self._out
-        c = self._c
         if n:
-            st = self._fGet64(c, vr, n, ptr, n)
-            if st > _OK_MAX:
-                raise self.fail("fmi3GetFloat64", st, self.time)
+            self.checked(self._fGet64, "fmi3GetFloat64", vr, n, ptr, n)
         Y = self._Y
         for g in groups:
-            st = g.get_fn(c, g.vr, g.n, g.buf, g.n)
-            if st > _OK_MAX:
-                raise self.fail(g.get_name, st, self.time)
-            buf = g.buf
-            for k, i in enumerate(g.index):
-                Y[i] = float(buf[k])
+            g.get(self, Y)
 
     def raw_real_calls(self):
         """None: the FMI 3.0 hot path is :meth:`set_inputs`, :meth:`do_step`, :meth:`get_outputs`."""
@@ -479,6 +601,22 @@ class FMI3Slave(FMUSlave):
         """``fmi3FreeFMUState``."""
         if state is not None and state.value:
             self.call("fmi3FreeFMUState", byref(state))
+
+
+def _element_feedthrough(feed: dict, elements: dict) -> dict:
+    """``feed`` (output -> inputs it depends on) with array inputs replaced by their elements
+    and each element of an array output depending on what the array does."""
+    of = {}
+    for name, (array, _, _) in elements.items():
+        of.setdefault(array, []).append(name)
+
+    def expand(deps):
+        return None if deps is None else frozenset(e for d in deps for e in of.get(d, [d]))
+    out = {name: expand(deps) for name, deps in feed.items()}
+    for name, (array, _, _) in elements.items():
+        if array in feed:
+            out[name] = out[array]
+    return out
 
 
 def _ctype(fmi_type: str):

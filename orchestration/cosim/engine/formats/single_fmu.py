@@ -28,6 +28,7 @@ import csv
 import difflib
 import math
 import re
+import warnings
 import zipfile
 from bisect import bisect_left
 from dataclasses import replace
@@ -59,6 +60,27 @@ def _model(path: Path):
         return read_model_description(str(path), validate=False)
     except (zipfile.BadZipFile, OSError, KeyError, Exception) as exc:  # noqa: BLE001 - any bad archive
         raise ConfigurationError(f"{path}: cannot read the FMU: {exc}") from None
+
+
+def recordable_outputs(md, file_name: str) -> list[str]:
+    """The outputs of ``md`` a run records, in the model's order: every scalar output and
+    every element of an array output (``y[1]``, ... for FMI 3.0); the others (Binary,
+    Clock, an array of unknown size) are named in one warning (fmpy records no Binary and
+    no Clock either)."""
+    from cosim.engine.fmi.importer import SCALAR_TYPES, engine_variables
+    kept, left = [], []
+    for name, v in engine_variables(md).items():
+        if v.causality != "output":
+            continue
+        if v.type in SCALAR_TYPES:
+            kept.append(name)
+        elif not getattr(v, "dimensions", None) or not getattr(v, "shape", None):
+            left.append(f"{name} ({v.type})")
+    if left:
+        warnings.warn(f"{file_name}: not recorded: {', '.join(left)}; cosim records scalar "
+                      f"outputs and array elements (docs/foreign-fmus.md#value-types)",
+                      stacklevel=3)
+    return kept
 
 
 def load_fmu(path, overrides=None):
@@ -108,13 +130,14 @@ def load_fmu(path, overrides=None):
     else:
         from fmpy.util import auto_interval
         h = float(auto_interval(t_stop - start))
-    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    outputs = recordable_outputs(md, path.name)
     doc = {"name": name,
            "experiment": {"start": start, "stop": t_stop, "step": h,
                           "algorithm": "jacobi" if inputs is not None else "gauss-seidel"},
            "components": {name: {"fmu": str(path)}},
            "outputs": {"variables": [f"{name}.{v}" for v in outputs]}}
     system = load_document(doc, path, base_dir=path.parent, overrides=replace(ov, inputs=None))
+    system = replace(system, experiment=replace(system.experiment, step_to_grid=True))
     if inputs is None:
         return system
     try:

@@ -52,6 +52,9 @@ class Experiment:
     feedthrough: str = "held"         # "held" | "resolved" (cosim.engine.algorithm.feedthrough)
     # experiment.ecco (cosim.engine.algorithm.ecco.EccoSettings) with algorithm "ecco"; None: defaults
     ecco: object | None = None
+    # each fixed step is doStep(t_n, t_(n+1) - t_n), as fmpy's simulate_fmu steps (a single
+    # FMU run alone); False: doStep(t_n, step), the same h every step (topologies)
+    step_to_grid: bool = False
 
 
 @dataclass(frozen=True)

@@ -1123,8 +1123,10 @@ def _not_scalar(ctx: _Context, path: str, ref: VarRef, var) -> bool:
     """Report (and say True for) an array, Binary or Clock variable of an FMI 3.0 FMU."""
     if var.type in SCALAR_TYPES:
         return False
-    ctx.add(path, f"{ref} is a {var.type} variable; cosim connects and records scalar variables only",
-            "see the FMI 3.0 section of docs/fmus.md")
+    hint = (f"give its elements, {ref}[1], ..." if getattr(var, "dimensions", None) and
+            getattr(var, "shape", None) else "see docs/foreign-fmus.md#value-types")
+    ctx.add(path, f"{ref} is a {var.type} variable; cosim connects and records scalar variables "
+            f"and array elements only", hint)
     return True
 
 
