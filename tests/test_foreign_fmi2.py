@@ -1,8 +1,9 @@
 """Foreign FMI 2.0 FMUs under ``cosim run``, value for value against fmpy.
 
 The FMUs are written in C here (``tests/foreign/fmi2``: ``Stopper`` asks to
-end the run at t = 0.37 s, ``Ports`` has an input and an output of every
-type), compiled with ``cc`` once per test session.
+end the run at t = 0.37 s, refusing the step from there; ``Counter`` makes the
+step to t = 9 s and then asks to stop; ``Ports`` has an input and an output of
+every type), compiled with ``cc`` once per test session.
 """
 
 from __future__ import annotations
@@ -91,6 +92,43 @@ def test_stop_request_ends_the_run_normally_as_fmpy(foreign, tmp_path, capsys):
     assert {k: v for k, v in summary["ended_by"].items() if k != "message"} == {
         "component": "Stopper", "function": "fmi2DoStep", "time": summary["t_end"],
         "last_successful_time": summary["t_end"], "reason": "stop requested by FMU"}
+
+
+def test_stop_request_after_a_completed_step_keeps_its_row_as_fmpy(foreign, tmp_path, capsys):
+    """fmi2Discard + fmi2Terminated with fmi2LastSuccessfulTime the step's end (Counter, as the
+    Reference FMUs' Stair): the step's row is the last, at t = 9 s with counter = 10."""
+    from fmpy import simulate_fmu
+    code, out, err = run(capsys, "run", foreign["Counter"], "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    assert "ended at t = 9 s: stop requested by FMU ('Counter')" in out
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1] == ["9", "9.0", "10"] and len(rows) == 46
+    assert_columns_equal(header, rows, simulate_fmu(str(foreign["Counter"])), "Counter")
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["t_end"] == pytest.approx(9.0, abs=1e-12)
+    ended = summary["ended_by"]
+    assert (ended["component"], ended["function"]) == ("Counter", "fmi2DoStep")
+    assert ended["time"] == pytest.approx(9.0, abs=1e-12) == ended["last_successful_time"]
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_completed_stop_in_a_network_off_the_output_interval(foreign, tmp_path, capsys, algorithm):
+    """The other components make the same step; the row at the stop is written although
+    outputs.interval (0.4 s) skips 9 s."""
+    topo = {"name": "pair", "experiment": {"start": 0.0, "stop": 10.0, "step": 0.2,
+                                           "algorithm": algorithm},
+            "components": {"c": {"fmu": str(foreign["Counter"])}, "p": {"fmu": str(foreign["Ports"])}},
+            "connections": [{"from": "c.x", "to": "p.r_in"}],
+            "outputs": {"interval": 0.4, "variables": ["c.counter", "p.r_out"]}}
+    path = tmp_path / "pair.json"
+    path.write_text(json.dumps(topo))
+    code, out, err = run(capsys, "run", path, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert [r[0] for r in rows[-2:]] == ["8.8", "9"] and rows[-1][1] == "10"
+    lag = 0.2 if algorithm == "jacobi" else 0.0          # p.r_in = c.x at t_(n+1) or t_n
+    assert float(rows[-1][2]) == pytest.approx(2 * (9.0 - lag) + 45)   # r_out = 2 r_in + n
+    assert len((tmp_path / "o" / "energy.csv").read_text().splitlines()) == len(rows) + 1
 
 
 def test_refusal_with_an_error_logged_is_a_failure(foreign, tmp_path, capsys):

@@ -114,10 +114,13 @@ class StopRequested(CosimError):
     """An FMU asked to end the simulation: a legal end of the run, not a failure.
 
     FMI 2.0 (section 4.2.3): ``fmi2DoStep`` returned ``fmi2Discard`` and
-    ``fmi2GetBooleanStatus(fmi2Terminated)`` is true; the run ends at the
-    communication point the refused step started from (every component is
-    there). FMI 3.0: ``fmi3DoStep`` set ``terminateSimulation``; the run ends
-    at the last communication point the whole system completed
+    ``fmi2GetBooleanStatus(fmi2Terminated)`` is true. When
+    ``fmi2LastSuccessfulTime`` is the step's end, the FMU made the step: the
+    step counts as made, its row is recorded and the run ends there (as fmpy
+    ends it); otherwise the run ends at the communication point the refused
+    step started from (every component is there). FMI 3.0: ``fmi3DoStep`` set
+    ``terminateSimulation``; with ``fmi3OK`` the step was made and the run
+    ends at its end, its row recorded, with ``fmi3Discard`` at its start
     (:mod:`cosim.engine.fmi.v3`). Every slave is then terminated normally.
 
     Parameters

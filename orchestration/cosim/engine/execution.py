@@ -43,12 +43,20 @@ Errors
 Stop requests
 -------------
 An FMU may end the run (FMI 2.0 section 4.2.3: ``fmi2DoStep`` returns
-``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true). The
-run then ends normally (``status == "ok"``) at the communication point the
-refused step started from, where every component is: the files keep every
-row up to and including it (its row is there when it falls on
-``outputs.interval``), and ``summary.json``'s ``ended_by`` names the
-component, that time, the FMU's ``fmi2LastSuccessfulTime`` and the reason.
+``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true; FMI 3.0:
+``fmi3DoStep`` sets ``terminateSimulation``). The run then ends normally
+(``status == "ok"``), and ``summary.json``'s ``ended_by`` names the
+component, the time, the FMU's last successful time and the reason:
+
+* the FMU made the step (FMI 2.0: ``fmi2LastSuccessfulTime`` is the step's
+  end; FMI 3.0: status ``fmi3OK``): every component makes that macro step,
+  its row is written (also off ``outputs.interval``) and the run ends at its
+  end, as fmpy's ``simulate_fmu`` ends it (the slave notes the request in its
+  ``stop_requests``, a list the time loop looks at after every step);
+* the step was refused (FMI 2.0 ``fmi2LastSuccessfulTime`` before its end,
+  FMI 3.0 ``fmi3Discard``): the run ends at the communication point the step
+  started from, where every component is; the files keep every row up to
+  and including it (its row is there when it falls on ``outputs.interval``).
 
 Signals
 -------
@@ -212,7 +220,8 @@ class RunResult:
         ``summary.json``).
     ended_by : dict or None
         An FMU's stop request that ended the run normally (``status == "ok"``,
-        ``t_end`` the communication point the refused step started from):
+        ``t_end`` the end of the step that asked, or the start of a refused step;
+        module docstring):
         ``{"component", "function", "time", "last_successful_time", "reason", "message"}``
         (:class:`~cosim.engine.errors.StopRequested`); None otherwise.
     ecco : dict or None
@@ -400,6 +409,7 @@ class _Run:
         self.pacer = (Pacer(system.experiment.step, system.experiment.start) if options.real_time
                       else None)
         self.ended_by: StopRequested | None = None   # an FMU's stop request ended the run
+        self.stops: list[StopRequested] = []   # stop requests made with a completed step
         self.t_done: float | None = None   # set by a variable-step loop (the last time reached)
 
     # -- setup
@@ -412,6 +422,9 @@ class _Run:
                       else multiple(sy.outputs.interval, ex.step, "outputs.interval"))
         self.slaves = {}
         _open_slaves(sy, tmp, self.factory, self.slaves)
+        for slave in self.slaves.values():   # one list: the loop ends after the step that fills it
+            if hasattr(slave, "stop_requests"):
+                slave.stop_requests = self.stops
         self.bonds = sy.bonds   # side energies resolved by the loader (None: that side has none)
         self.recorded = recorded_variables(sy, self.slaves) if self.options.record else ()
         self.bus = Bus(sy, self.slaves, _observed(sy, self.bonds, self.recorded))
@@ -479,6 +492,7 @@ class _Run:
         step = alg.fast_step()
         t = start
         stop = interrupt.STATE       # a stop signal, looked at after every step (~20 ns)
+        stops = self.stops           # a stop request with a completed step, likewise
         if self.pacer is not None:
             self.pacer.begin()
         try:
@@ -495,13 +509,16 @@ class _Run:
                             bar.update(tick)
                         if opt.progress_callback is not None:
                             opt.progress_callback(t, sy.experiment.stop)
-                    if stop.signum is not None:
+                    if stop.signum is not None or stops:
                         break
             except StopRequested as request:
                 self.ended_by = request   # the bus may hold values of the refused step
+            made = self.ended_by is None  # the last step was made: its row is written
+            if made and stops:
+                self.ended_by = stops[0]
             n_end = self.n_done      # N, or the last step made before a stop signal or request
             for r in self.recorders:
-                if self.ended_by is None:
+                if made:
                     r.finish(n_end, start + n_end * h)
                 r.end_writing()
             for r in self.recorders:
@@ -535,6 +552,7 @@ class _Run:
         t, n_out, rows = start, 0, 0
         self.t_done = start
         step_at = alg.fast_step_at()
+        stops = self.stops
         try:
             try:
                 while n_out < N:
@@ -551,7 +569,7 @@ class _Run:
                         alg.record(dt)
                         t = self.t_done = t_new
                         self.n_done = alg.n_macro
-                        if lands or stop.signum is not None:
+                        if lands or stop.signum is not None or stops:
                             break
                     if lands:
                         n_out = n_next
@@ -562,15 +580,18 @@ class _Run:
                             bar.update(n_next - bar.n)
                         if opt.progress_callback is not None and rows % max(1, N // every // 200) == 0:
                             opt.progress_callback(t, sy.experiment.stop)
-                    if stop.signum is not None:
+                    if stop.signum is not None or stops:
                         if not lands:
                             for r in self.recorders:
                                 r.observe(0, t)
                         break
             except StopRequested as request:   # an FMU ended the run at the last point reached
                 self.ended_by = request
+            made = self.ended_by is None
+            if made and stops:
+                self.ended_by = stops[0]
             for r in self.recorders:
-                if self.ended_by is None:
+                if made:
                     r.finish(0, t)
                 r.end_writing()
             for r in self.recorders:

@@ -1,4 +1,4 @@
-"""Build the foreign FMI 2.0 test FMUs (``stopper.c``, ``ports.c``) into ``.fmu`` archives.
+"""Build the foreign FMI 2.0 test FMUs (``stopper.c``, ``counter.c``, ``ports.c``) into ``.fmu`` archives.
 
 Each model is ``shell.c`` (the FMI 2.0 functions) with the model file
 included, compiled with ``cc`` against the FMI 2.0 headers fmpy ships
@@ -34,6 +34,11 @@ MODELS = {
         ("t_stop", "Real", 3, "parameter", "fixed", 0.37),
         ("steps", "Integer", 0, "output", "discrete", None),
         ("as_error", "Boolean", 0, "parameter", "fixed", False),
+    ]),
+    "Counter": ("counter.c", "", (10.0, 0.2), [
+        ("x", "Real", 0, "output", "continuous", None),
+        ("counter", "Integer", 0, "output", "discrete", None),
+        ("limit", "Integer", 1, "parameter", "fixed", 10),
     ]),
     "Ports": ("ports.c", _MODE, (0.5, 0.1), [
         ("r_in", "Real", 0, "input", "continuous", 0.5),

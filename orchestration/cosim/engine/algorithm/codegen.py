@@ -165,9 +165,9 @@ def step_lines(unit, k: int, env: dict) -> list[str]:
         lines += ["kk = N - n", f"if kk > {unit.m}:", f"{_PAD}kk = {unit.m}", "hk = kk * h"]
         lines += ["hkv.value = hk"] if raw else []
     hk, hv = ("hk", "hkv") if slow else ("h", "hv")
-    if raw:
-        lines += _checked(f"dostep{k}(c{k}, tv, {hv}, noset{k})", k, "fmi2DoStep", "t")
-        lines.append(f"s{k}.time = t + {hk}")
+    if raw:   # a refused step: the slave's step_refused raises, or notes a completed stop
+        lines += [f"st = dostep{k}(c{k}, tv, {hv}, noset{k})", "if st > 1:",
+                  f"{_PAD}s{k}.step_refused(st, t, {hk})", f"s{k}.time = t + {hk}"]
     else:
         lines.append(f"do_step{k}(t, {hk})")
     if slow:

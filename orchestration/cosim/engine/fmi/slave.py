@@ -464,6 +464,10 @@ class FMUSlave:
         self.time = 0.0
         self._state = "loaded"
         self._noset = 1
+        #: Stop requests made with a completed step (:meth:`note_stop`); the run's
+        #: time loop gives every slave one shared list and ends after the step that filled it.
+        self.stop_requests: list = []
+        self._stop_at: StopRequested | None = None
         f = self.api.f
         self._fSetReal, self._fGetReal = f["fmi2SetReal"], f["fmi2GetReal"]
         self._fSetInt, self._fGetInt = f["fmi2SetInteger"], f["fmi2GetInteger"]
@@ -746,10 +750,38 @@ class FMUSlave:
 
     def do_step(self, t: float, h: float) -> None:
         """``fmi2DoStep(t, h)``: advance from communication point ``t`` (s) by ``h`` (s)."""
+        if self._stop_at is not None:
+            raise self._stop_at
         st = self._fDoStep(self._c, t, h, self._noset)
         if st > _OK_MAX:
-            raise self.api.fail("fmi2DoStep", st, t)
+            self.step_refused(st, t, h)
         self.time = t + h
+
+    def step_refused(self, status: int, t: float, h: float) -> None:
+        """What ``fmi2DoStep(t, h)`` returning ``status`` (worse than fmi2Warning) means.
+
+        A stop request (:meth:`FMI2Calls.fail`) whose ``fmi2LastSuccessfulTime``
+        is the step's end ``t + h`` (to 1e-9 relative): the FMU made the whole
+        step, so the step counts as made, its values are read and recorded, and
+        the request is noted (:meth:`note_stop`); the run ends at ``t + h``, as
+        fmpy ends it. Any other refusal raises: :class:`StopRequested` at ``t``
+        (the step not made) or :class:`FMUError`.
+        """
+        exc = self.api.fail("fmi2DoStep", status, t)
+        end = t + h
+        if not (isinstance(exc, StopRequested) and
+                (exc.last_successful_time >= end or
+                 abs(exc.last_successful_time - end) <= 1e-9 * max(1.0, abs(end)))):
+            raise exc
+        self.note_stop(StopRequested(self.name, exc.function, end, exc.last_successful_time,
+                                     exc.message))
+
+    def note_stop(self, request: StopRequested) -> None:
+        """Note a stop request made with a completed step: it goes to :attr:`stop_requests`
+        (the time loop ends after this step, its row recorded), and a further
+        :meth:`do_step` raises it without calling the FMU."""
+        self._stop_at = request
+        self.stop_requests.append(request)
 
     def enable_rollback(self, on: bool = True) -> None:
         """Tell ``fmi2DoStep`` that the master may restore an earlier state

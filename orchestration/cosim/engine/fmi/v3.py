@@ -20,16 +20,22 @@ UInt32, Int64, UInt64                                   range-checked per step);
                                                         to 2**53 in magnitude
 Boolean                                   Boolean       nonzero is true
 Enumeration (Int64 calls)                 Enumeration   as Integer
-String                                    String        start values, get/set by name
+String                                    String        the number of its text in the
+                                                        run's StringTable
+an array's element ``y[1]``, ...          its type's    the whole array is got (and, for
+                                                        an input, set) per step
 ========================================  ============  ===============================
 
 fmpy resolves every function of the FMI 3.0 API when it loads the library, so
 an FMU whose binary lacks one is refused at load (exit 2, "cannot load").
 Connections check the engine type, so an Int32 output may feed an Int64 input
-(or an FMI 2.0 Integer input). Array variables (``<Dimension>``), Binary and
-Clock variables keep their own type (``"Float64 array"``, ``"Binary"``,
-``"Clock"``): they can be neither set, connected nor recorded, and a topology
-that names one is refused (exit 2).
+(or an FMI 2.0 Integer input). An array variable (``<Dimension>``) of known
+size is seen as its elements (:func:`array_elements`: ``y[1]``, ``y[2]``, ...,
+``y[1,2]`` for two dimensions, 1-based, row-major), each one a variable of
+the array's type; the array itself keeps the type ``"Float64 array"``, and
+Binary and Clock variables theirs (``"Binary"``, ``"Clock"``): those can be
+neither set, connected nor recorded, a topology that names one is refused
+(exit 2) and the default recording leaves them out.
 
 Stepping
 --------
@@ -43,20 +49,19 @@ Stop requests
 -------------
 An FMU may ask to end the simulation: ``fmi3DoStep`` sets
 ``terminateSimulation``. With status ``fmi3OK``/``fmi3Warning`` the step is
-complete: the slave returns normally, so the values at the new communication
-point ``t + h`` are read and recorded like any other, and its next
-:meth:`FMI3Slave.do_step` raises :class:`~cosim.engine.errors.StopRequested`
-(component, time ``t + h``) without calling the FMU. With ``fmi3Discard`` the
-step was not made, and :class:`~cosim.engine.errors.StopRequested` is raised
-at once with time ``t``. Either way the last communication point every
-component completed is the stop time, as for an FMI 2.0 FMU that returns
-``fmi2Discard`` with ``fmi2Terminated`` true. A request on the last step of
-the run needs no signal. :class:`~cosim.engine.errors.StopRequested` is a
-:class:`~cosim.engine.errors.CosimError`: the run ends the way
-:func:`cosim.engine.execution.simulate` ends a run on an error it reports
-(the files keep every row up to the stop time; ``summary.json``'s ``error``
-names the component, ``fmi3DoStep`` and the time), and every slave is then
-terminated and freed normally.
+complete: the slave returns normally and notes the request
+(:meth:`~cosim.engine.fmi.slave.FMUSlave.note_stop`), so the values at the new
+communication point ``t + h`` are read and recorded like any other, and the
+run's time loop ends after that step (a further :meth:`FMI3Slave.do_step`
+would raise :class:`~cosim.engine.errors.StopRequested` without calling the
+FMU). With ``fmi3Discard`` the step was not made, and
+:class:`~cosim.engine.errors.StopRequested` is raised at once with time
+``t``. An FMI 2.0 FMU that returns ``fmi2Discard`` with ``fmi2Terminated`` is
+treated the same way: as a made step when ``fmi2LastSuccessfulTime`` is the
+step's end, as a refused one otherwise. The run ends normally
+(:mod:`cosim.engine.execution`), ``summary.json``'s ``ended_by`` naming the
+component, ``fmi3DoStep`` and the time, and every slave is then terminated
+and freed normally.
 
 Failing calls raise :class:`FMI3Error` (an :class:`~cosim.engine.errors.FMUError`
 whose status reads ``fmi3Error`` etc.); FMU log messages go to the slave's
@@ -363,7 +368,8 @@ class FMI3Slave(FMUSlave):
         self._start, self._stop, self._tolerance = 0.0, None, None
         self._state = "loaded"
         self._noset = True
-        self._stop_at: float | None = None
+        self._stop_at: StopRequested | None = None
+        self.stop_requests: list = []
         self._flags = (c_bool(), c_bool(), c_bool(), c_double())
         self._flag_refs = tuple(byref(x) for x in self._flags)
         self._fDoStep = self.f["fmi3DoStep"]
@@ -558,7 +564,7 @@ class FMI3Slave(FMUSlave):
             The step failed, or the FMU returned early although not allowed to.
         """
         if self._stop_at is not None:
-            raise self._stop_request(self._stop_at)
+            raise self._stop_at
         event, terminate, early, last = self._flags
         st = self._fDoStep(self._c, t, h, self._noset, *self._flag_refs)
         if st > _OK_MAX:
@@ -571,7 +577,7 @@ class FMI3Slave(FMUSlave):
                             "earlyReturnAllowed is false")
         self.time = t + h
         if terminate.value:
-            self._stop_at = t + h
+            self.note_stop(self._stop_request(t + h))
 
     def _stop_request(self, time: float) -> StopRequested:
         quoted = quoted_log(self.log, status_name3)
