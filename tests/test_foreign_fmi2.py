@@ -70,9 +70,8 @@ def assert_columns_equal(header, rows, result, prefix):
         if name == "time":      # written with %.15g: the grid t0 + n h without round-off noise
             assert ours == pytest.approx(theirs, rel=0, abs=1e-12)
         elif result.dtype[name].kind == "f":
-            # fmpy steps by t_(n+1) - t_n, we by h: the step sizes differ in the last bit,
-            # so an integrating FMU's Real outputs may differ by a few ulp
-            assert ours == pytest.approx(theirs, rel=1e-14, abs=1e-300), name
+            # a single FMU steps by t_(n+1) - t_n as fmpy does: the same doubles to the last bit
+            assert ours == theirs, name
         else:                   # Integer, Enumeration, Boolean: exactly, written as integers
             assert ours == theirs and all(r[k].lstrip("-").isdigit() for r in rows), name
 
@@ -313,19 +312,68 @@ def test_python_api_gives_integers_and_texts(foreign, tmp_path, memory):
     assert table["Ports.r_out"].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
 
 
-def test_without_default_experiment_the_grid_is_fmpys(foreign, tmp_path, capsys):
+def edited(fmu: Path, out: Path, pattern: bytes, replacement: bytes) -> Path:
+    """A copy of ``fmu`` at ``out`` whose modelDescription.xml has ``pattern`` replaced."""
     import re
     import zipfile
-    from fmpy import simulate_fmu
-    bare = tmp_path / "Bare.fmu"
-    with zipfile.ZipFile(foreign["Ports"]) as src, zipfile.ZipFile(bare, "w") as dst:
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
         for item in src.infolist():
             data = src.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = re.sub(rb"\s*<DefaultExperiment[^>]*/>", b"", data)
+                data, n = re.subn(pattern, replacement, data)
+                assert n == 1
             dst.writestr(item, data)
+    return out
+
+
+def test_without_default_experiment_the_grid_is_fmpys(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    bare = edited(foreign["Ports"], tmp_path / "Bare.fmu", rb"\s*<DefaultExperiment[^>]*/>", b"")
     code, _, err = run(capsys, "run", bare, "-o", tmp_path / "o", "--no-progress")
     assert code == 0, err
     header, rows = read_rows(tmp_path / "o" / "results.csv")
     assert len(rows) == 501 and rows[-1][0] == "1"        # stop 1 s, fmpy's auto_interval 2 ms
     assert_columns_equal(header, rows, simulate_fmu(str(bare)), "Ports")
+
+
+def test_the_fmus_step_is_doubled_to_at_most_1000_steps_as_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    long = edited(foreign["Counter"], tmp_path / "Long.fmu", rb'stopTime="10.0" stepSize="0.2"',
+                  b'stopTime="100" stepSize="0.01"')
+    code, out, err = run(capsys, "run", long, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    assert "base step 0.16 s" in out                       # 0.01 doubled four times: 625 steps
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1] == ["9.12", "9.120000000000001", "10"]  # the stop request's row
+    assert_columns_equal(header, rows, simulate_fmu(str(long)), "Counter")
+    code, out, err = run(capsys, "run", long, "--step", "0.01", "-o", tmp_path / "p",
+                         "--no-progress")                  # a step given is kept, as in fmpy
+    assert code == 0 and "base step 0.01 s" in out
+
+
+def test_a_stop_off_the_grid_shortens_the_last_step_as_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    code, out, err = run(capsys, "run", foreign["Counter"], "--stop", "1", "--step", "0.3",
+                         "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert [r[0] for r in rows] == ["0", "0.3", "0.6", "0.9", "1"]
+    assert_columns_equal(header, rows, simulate_fmu(str(foreign["Counter"]), stop_time=1,
+                                                    output_interval=0.3), "Counter")
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["t_end"] == 1.0 and summary["steps"] == 4 and "ended_by" not in summary
+
+
+def test_a_stop_off_the_grid_of_a_fixed_step_fmu_ends_before_it_as_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    fixed = edited(foreign["Counter"], tmp_path / "Fixed.fmu",
+                   rb'canHandleVariableCommunicationStepSize="true"',
+                   b'canHandleVariableCommunicationStepSize="false"')
+    code, out, err = run(capsys, "run", fixed, "--stop", "1", "--step", "0.3", "-o", tmp_path / "o",
+                         "--no-progress")
+    assert code == 0, err
+    assert "the run ends at 0.9" in err and "canHandleVariableCommunicationStepSize is false" in err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1][0] == "0.9"
+    assert_columns_equal(header, rows, simulate_fmu(str(fixed), stop_time=1, output_interval=0.3),
+                         "Counter")

@@ -114,7 +114,7 @@ from cosim.engine.outlock import FolderLock
 from cosim.engine.pacing import Pacer
 from cosim.engine.fmi.importer import open_slave
 from cosim.engine.structure.system import System, VarRef
-from cosim.engine.structure.timegrid import multiple, step_multiples, time_grid
+from cosim.engine.structure.timegrid import end_time, multiple, step_multiples, time_grid
 
 #: The engine's own messages: INFO one line per run (set-up and stepping times), DEBUG one per FMU.
 LOG = logging.getLogger("cosim.engine")
@@ -491,6 +491,7 @@ class _Run:
         report = bar is not None or opt.progress_callback is not None
         step = alg.fast_step()
         t = start
+        t_last = end_time(sy.experiment, N)   # start + N h, or a single FMU's stop off the grid
         stop = interrupt.STATE       # a stop signal, looked at after every step (~20 ns)
         stops = self.stops           # a stop request with a completed step, likewise
         if self.pacer is not None:
@@ -500,7 +501,7 @@ class _Run:
                 for n in range(N):
                     step(n)
                     n1 = n + 1
-                    t = start + n1 * h
+                    t = start + n1 * h if n1 != N else t_last
                     for f in calls:
                         f(n1, t)
                     self.n_done = n1
@@ -519,7 +520,7 @@ class _Run:
             n_end = self.n_done      # N, or the last step made before a stop signal or request
             for r in self.recorders:
                 if made:
-                    r.finish(n_end, start + n_end * h)
+                    r.finish(n_end, start + n_end * h if n_end != N else t_last)
                 r.end_writing()
             for r in self.recorders:
                 r.close()      # inside the timed loop: the files are complete when it returns
@@ -779,7 +780,9 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         shutil.rmtree(tmp, ignore_errors=True)
         interrupt.unregister_temp(tmp)
     setup_time = _time.perf_counter() - t_wall0 - loop_time
-    t_end = run.t_done if run.t_done is not None else ex.start + run.n_done * ex.step
+    t_end = (run.t_done if run.t_done is not None else
+             end_time(ex, run.n_done) if run.n_done == getattr(run, "n_steps", -1) else
+             ex.start + run.n_done * ex.step)
     sim_time = t_end - ex.start
     signum = interrupt.requested()
     status = "interrupted" if signum is not None else "failed" if error is not None else "ok"

@@ -38,6 +38,8 @@ import ctypes
 import math
 from typing import Callable, NamedTuple
 
+from cosim.engine.structure.timegrid import end_time
+
 __all__ = ["number", "connection_value", "transfer_lines", "compile_residual",
            "input_lines", "step_lines", "feed_lines", "publish_lines", "solve_lines",
            "compile_sweep", "when_due", "when_ended", "Steps", "generate"]
@@ -241,7 +243,8 @@ def generate(alg, body: list[str], env: dict, coupling=([], [])) -> Steps:
 
     With ``experiment.step_to_grid`` the step from ``t_n`` is ``t_(n+1) - t_n`` (both from
     ``n``; fmpy's ``simulate_fmu`` steps so), in ``h`` and ``hv`` per step, instead of
-    ``experiment.step``: the two differ in the last bit at some ``n``.
+    ``experiment.step``: the two differ in the last bit at some ``n``; the last step ends
+    at :func:`~cosim.engine.structure.timegrid.end_time` (``stop`` when it is off the grid).
 
     For an algorithm of variable step (``alg.variable_step``) the same lines are also
     compiled as ``def step_at(t, h)``: ``t`` and ``h`` (s) are its arguments, and the raw
@@ -257,8 +260,9 @@ def generate(alg, body: list[str], env: dict, coupling=([], [])) -> Steps:
                          f"step and a coupling that does not redo the step")
     head = ["    t = start + n * h", "    tv.value = t"]
     if getattr(alg.system.experiment, "step_to_grid", False):   # h_n = t_(n+1) - t_n
-        head = ["    t = start + n * h0", "    tv.value = t", "    h = start + (n + 1) * h0 - t",
-                "    hv.value = h"]
+        head = ["    t = start + n * h0", "    tv.value = t",
+                "    h = (start + (n + 1) * h0 if n + 1 < N else t_end) - t", "    hv.value = h"]
+        env["t_end"] = end_time(alg.system.experiment, alg.n_steps)
     lines = coupling[0] + body + coupling[1]
     env.update({"start": alg.start, "h": alg.h, "h0": alg.h, "N": alg.n_steps, "Y": alg.bus.Y,
                 "U": alg.bus.U, "tv": ctypes.c_double(), "hv": ctypes.c_double(alg.h),

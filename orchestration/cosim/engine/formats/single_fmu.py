@@ -37,6 +37,7 @@ from pathlib import Path
 from cosim.engine.errors import ConfigurationError
 from cosim.engine.fmi.slave import VariableInfo
 from cosim.engine.structure.system import Component, Connection, VarRef
+from cosim.engine.structure.timegrid import integer_multiple
 
 __all__ = ["is_fmu", "load_fmu", "read_input_csv", "InputTable", "InputSlave", "fmpy_interpolate"]
 
@@ -83,6 +84,53 @@ def recordable_outputs(md, file_name: str) -> list[str]:
     return kept
 
 
+def fmpy_experiment(md, ov, file_name: str) -> tuple[float, float, float, float | None]:
+    """Start, stop and step (s) of a single-FMU run as fmpy's ``simulate_fmu`` chooses them
+    (module docstring), and the grid stop when the stop is off the grid (else None).
+
+    Start ``DefaultExperiment.startTime`` or 0, stop ``stopTime`` or start + 1 s
+    (``ov``'s begin, stop, duration first); step ``ov.step``, else the FMU's
+    ``fixedInternalStepSize`` or ``stepSize`` doubled until the run has at most
+    1000 steps, else ``fmpy.util.auto_interval`` of the duration. The grid stop
+    is the first grid point ``start + N h`` at or after the stop when the stop is
+    off the grid and the FMU can vary its step (the run's last step is then cut
+    at the stop), the last one before it when it cannot (the run then ends there,
+    as in fmpy, with a warning: the stop returned is that point).
+    """
+    ex = md.defaultExperiment
+    start = float(ex.startTime) if ex is not None and ex.startTime is not None else 0.0
+    t_stop = float(ex.stopTime) if ex is not None and ex.stopTime is not None else start + 1.0
+    if ov.begin is not None:
+        start = float(ov.begin)
+    if ov.stop is not None:
+        t_stop = float(ov.stop)
+    elif ov.duration is not None:
+        t_stop = start + float(ov.duration)
+    fixed = getattr(md.coSimulation, "fixedInternalStepSize", None)
+    own = fixed if fixed is not None else ex.stepSize if ex is not None else None
+    if ov.step is not None:
+        h = float(ov.step)
+    elif own is not None:
+        h = float(own)
+        while h > 0 and (t_stop - start) / h > 1000:
+            h *= 2
+    else:
+        from fmpy.util import auto_interval
+        h = float(auto_interval(t_stop - start))
+    span = t_stop - start
+    if not (h > 0 and span > 0 and math.isfinite(span / h)) or integer_multiple(span, h):
+        return start, t_stop, h, None
+    if md.coSimulation.canHandleVariableCommunicationStepSize:
+        return start, t_stop, h, start + math.ceil(span / h) * h
+    n = math.floor(span / h)
+    if n < 1:
+        return start, t_stop, h, None
+    warnings.warn(f"{file_name}: the stop {t_stop:.9g} s is off the grid of {h:.9g} s steps and "
+                  f"the FMU cannot shorten a step (canHandleVariableCommunicationStepSize is "
+                  f"false): the run ends at {start + n * h:.9g} s, as fmpy's", stacklevel=3)
+    return start, start + n * h, h, start + n * h
+
+
 def load_fmu(path, overrides=None):
     """The System of the FMU at ``path`` run alone (module docstring).
 
@@ -113,31 +161,21 @@ def load_fmu(path, overrides=None):
     name = re.sub(r"\W", "_", str(md.modelName or path.stem)) or "fmu"
     if name == "input":
         name = "fmu"
-    ex = md.defaultExperiment
-    start = float(ex.startTime) if ex is not None and ex.startTime is not None else 0.0
-    t_stop = float(ex.stopTime) if ex is not None and ex.stopTime is not None else start + 1.0
-    if ov.begin is not None:
-        start = float(ov.begin)
-    if ov.stop is not None:
-        t_stop = float(ov.stop)
-    elif ov.duration is not None:
-        t_stop = start + float(ov.duration)
-    fixed = getattr(md.coSimulation, "fixedInternalStepSize", None)
-    if fixed is not None:
-        h = float(fixed)
-    elif ex is not None and ex.stepSize is not None:
-        h = float(ex.stepSize)
-    else:
-        from fmpy.util import auto_interval
-        h = float(auto_interval(t_stop - start))
+    start, t_stop, h, grid_stop = fmpy_experiment(md, ov, path.name)
     outputs = recordable_outputs(md, path.name)
     doc = {"name": name,
-           "experiment": {"start": start, "stop": t_stop, "step": h,
+           "experiment": {"start": start, "stop": t_stop if grid_stop is None else grid_stop,
+                          "step": h,
                           "algorithm": "jacobi" if inputs is not None else "gauss-seidel"},
            "components": {name: {"fmu": str(path)}},
            "outputs": {"variables": [f"{name}.{v}" for v in outputs]}}
-    system = load_document(doc, path, base_dir=path.parent, overrides=replace(ov, inputs=None))
-    system = replace(system, experiment=replace(system.experiment, step_to_grid=True))
+    given = replace(ov, inputs=None)
+    if grid_stop is not None:   # validated on the grid, then cut at the stop (time_grid)
+        given = replace(given, stop=None, duration=None, step=None)
+    system = load_document(doc, path, base_dir=path.parent, overrides=given)
+    system = replace(system, experiment=replace(system.experiment, step_to_grid=True,
+                                                stop=system.experiment.stop if grid_stop is None
+                                                else t_stop))
     if inputs is None:
         return system
     try:

@@ -18,7 +18,7 @@ import math
 
 from cosim.engine.errors import ConfigurationError
 
-__all__ = ["REL_TOL", "integer_multiple", "multiple", "time_grid", "step_multiples"]
+__all__ = ["REL_TOL", "integer_multiple", "multiple", "time_grid", "end_time", "step_multiples"]
 
 #: Relative tolerance of :func:`integer_multiple`: ``|value/base - m| <= REL_TOL * max(1, m)``.
 REL_TOL = 1e-9
@@ -63,6 +63,10 @@ def multiple(value: float, base: float, what: str) -> int:
 def time_grid(experiment) -> int:
     """Number of base steps ``N`` with ``start + N*step == stop``.
 
+    With ``experiment.step_to_grid`` (a single FMU run as fmpy runs it) a span
+    that is no multiple of the step is allowed: ``N = ceil(span / step)``, the
+    last step cut at ``stop`` (:func:`end_time`).
+
     Raises
     ------
     ConfigurationError
@@ -75,7 +79,20 @@ def time_grid(experiment) -> int:
     if not span > 0:
         raise ConfigurationError(f"experiment.stop ({experiment.stop!r} s) must be after "
                                  f"experiment.start ({experiment.start!r} s)")
+    if getattr(experiment, "step_to_grid", False) and math.isfinite(span / h) \
+            and integer_multiple(span, h) is None:
+        return max(1, math.ceil(span / h))
     return multiple(span, h, "experiment.stop - experiment.start")
+
+
+def end_time(experiment, n_steps: int) -> float:
+    """The time (s) the last of ``n_steps`` base steps ends at: ``start + n_steps * step``,
+    or ``stop`` when :func:`time_grid` cut the last step there."""
+    t = experiment.start + n_steps * experiment.step
+    if getattr(experiment, "step_to_grid", False) and integer_multiple(
+            experiment.stop - experiment.start, experiment.step) is None:
+        return float(experiment.stop)
+    return t
 
 
 def step_multiples(system) -> dict[str, int]:
