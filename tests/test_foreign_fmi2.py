@@ -377,3 +377,17 @@ def test_a_stop_off_the_grid_of_a_fixed_step_fmu_ends_before_it_as_fmpy(foreign,
     assert rows[-1][0] == "0.9"
     assert_columns_equal(header, rows, simulate_fmu(str(fixed), stop_time=1, output_interval=0.3),
                          "Counter")
+
+
+@pytest.mark.parametrize("experiment, where", [
+    (b'stopTime="10.0" stepSize="-0.2"', "Bad.fmu: DefaultExperiment stepSize: -0.2 must be > 0"),
+    (b'startTime="20" stopTime="10.0" stepSize="0.2"', "Bad.fmu: DefaultExperiment stopTime: "),
+])
+def test_a_bad_default_experiment_names_the_fmus_attribute(foreign, tmp_path, capsys, experiment,
+                                                           where):
+    bad = edited(foreign["Counter"], tmp_path / "Bad.fmu", rb'startTime="0" stopTime="10.0" '
+                 rb'stepSize="0.2"', b'startTime="0" ' + experiment if b"startTime" not in experiment
+                 else experiment)
+    code, _, err = run(capsys, "run", bad, "-o", tmp_path / "o", "--no-progress")
+    assert code == 2 and where in err, err
+    assert "$." not in err and "Traceback" not in err

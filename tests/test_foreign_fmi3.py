@@ -132,3 +132,59 @@ def test_fmi3_array_whole_or_binary_named_in_a_topology_is_refused(types3, tmp_p
     assert code == 2 and "Traceback" not in err
     assert "a.vec is a Float64 array variable" in err and "give its elements, a.vec[1], ..." in err
     assert "a.bin is a Binary variable" in err and "docs/foreign-fmus.md#value-types" in err
+
+
+def _fmi3_table() -> list[dict]:
+    """The FMI 3.0 table of docs/foreign-fmus.md: one dict per row, keyed by its header."""
+    text = (HERE.parent / "docs" / "foreign-fmus.md").read_text(encoding="utf-8")
+    lines = text[text.index("| FMI 3.0 type |"):].splitlines()
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = []
+    for line in lines[2:]:
+        if not line.startswith("|"):
+            break
+        rows.append(dict(zip(header, (c.strip() for c in line.strip("|").split("|")))))
+    return rows
+
+
+def test_the_fmi3_table_of_the_docs_is_what_cosim_does(types3, tmp_path, capsys):
+    """Each row's "seen as", "recorded by default", "connects" and "fmpy records it" against
+    Types3 (one output per FMI 3.0 type; Clock is not in it)."""
+    import re
+    import cosim
+    from fmpy import read_model_description
+    from cosim.engine.fmi.v3 import ENGINE_TYPES
+    from cosim.engine.structure.topology import TopologyError
+    code, _, err = run(capsys, "run", types3, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, _ = read_rows(tmp_path / "o" / "results.csv")
+    fmpy_names, _ = fmpy_run(types3)
+    fmpy_names = fmpy_names.dtype.names
+    outputs = [v for v in read_model_description(str(types3)).modelVariables
+               if v.causality == "output"]
+    checked = set()
+    for row in _fmi3_table():
+        kinds = re.findall(r"`(\w+)`", row["FMI 3.0 type"])
+        is_array = row["FMI 3.0 type"].startswith("an array")
+        for v in outputs:
+            if bool(v.dimensions) != is_array or (not is_array and v.type not in kinds):
+                continue
+            checked.add(v.name)
+            if not is_array:
+                assert row["seen as"] == ENGINE_TYPES.get(v.type, "none"), v.type
+            names = [f"Types3.{v.name}[{k}]" for k in (1, 2, 3)] if is_array else [f"Types3.{v.name}"]
+            assert all(n in header for n in names) == row["recorded by default"].startswith("yes")
+            assert (v.name in fmpy_names) == row["fmpy records it"].startswith("yes"), v.name
+            source = f"a.{v.name}[1]" if is_array else f"a.{v.name}"
+            target = {"String": "b.s_in", "Boolean": "b.b_in", "Enumeration": "b.e_in"}.get(
+                v.type, "b.f32_in" if v.type.startswith("Float") else "b.i_in")
+            topo = {"name": "t", "experiment": {"start": 0, "stop": 0.1, "step": 0.1},
+                    "components": {"a": {"fmu": str(types3)}, "b": {"fmu": str(types3)}},
+                    "connections": [{"from": source, "to": target}]}
+            try:
+                cosim.load_system(topo)
+                connects = True
+            except TopologyError:
+                connects = False
+            assert connects == row["connects"].startswith("yes"), v.name
+    assert checked == {v.name for v in outputs}      # every output of Types3 has its row

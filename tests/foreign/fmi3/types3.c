@@ -10,7 +10,8 @@
  *   vec   (Float64[3], vr 3)    = {u2[1] + n, 2 u2[2], t}
  *   s_out (String, vr 1)        = "<s_in>", n=<n>   (a quote and a comma, for CSV quoting)
  *   bin   (Binary, vr 2)        = {n & 255, 0, 171}
- * Inputs: s_in (String, vr 20), u2 (Float64[2], vr 21), f32_in (Float32, vr 22).
+ * Inputs: s_in (String, vr 20), u2 (Float64[2], vr 21), f32_in (Float32, vr 22); i_in (Int32,
+ * vr 23), b_in (Boolean, vr 24) and e_in (Enumeration, vr 25) only take values, for connections.
  * Parameter stop_n (Int32, vr 30): the step that makes n = stop_n sets
  * terminateSimulation (with fmi3OK: the step is made).
  * Every other function of the FMI 3.0 API is in the stubs build.py generates.
@@ -35,7 +36,8 @@ typedef struct {
 static const char *TYPE[NVR] = {
     [3] = "Float64", [5] = "Float32", [6] = "Int8", [7] = "UInt8", [8] = "Int16", [9] = "UInt16",
     [10] = "Int32", [11] = "UInt32", [12] = "Int64", [13] = "UInt64", [14] = "Boolean",
-    [15] = "Int64", [21] = "Float64", [22] = "Float32", [30] = "Int32"};
+    [15] = "Int64", [21] = "Float64", [22] = "Float32", [23] = "Int32", [24] = "Boolean",
+    [25] = "Int64", [30] = "Int32"};
 
 static fmi3Status bad(M *m, fmi3ValueReference vr) {
     if (m->log) {

@@ -36,6 +36,9 @@
       <Dimension start="2"/>
     </Float64>
     <Float32 name="f32_in" valueReference="22" causality="input" variability="continuous" start="0.1"/>
+    <Int32 name="i_in" valueReference="23" causality="input" variability="discrete" start="0"/>
+    <Boolean name="b_in" valueReference="24" causality="input" variability="discrete" start="false"/>
+    <Enumeration name="e_in" declaredType="Mode" valueReference="25" causality="input" variability="discrete" start="1"/>
     <Int32 name="stop_n" valueReference="30" causality="parameter" variability="fixed" start="-1"/>
   </ModelVariables>
   <ModelStructure>

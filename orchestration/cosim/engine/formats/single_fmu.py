@@ -131,6 +131,24 @@ def fmpy_experiment(md, ov, file_name: str) -> tuple[float, float, float, float 
     return start, start + n * h, h, start + n * h
 
 
+def _of_the_fmu(problem, md):
+    """``problem`` of the document :func:`load_fmu` wrote, told in the FMU's terms: its
+    DefaultExperiment attribute, its variable, or the FMU itself, instead of a JSON path the
+    user never wrote (command-line problems stay as they are)."""
+    path = problem.path
+    if not path.startswith("$"):
+        return problem
+    own = "fixedInternalStepSize" if getattr(md.coSimulation, "fixedInternalStepSize", None) \
+        is not None else "DefaultExperiment stepSize"
+    where = {"$.experiment.start": "DefaultExperiment startTime",
+             "$.experiment.stop": "DefaultExperiment stopTime", "$.experiment.step": own}
+    text = where.get(path)
+    if text is None:
+        match = re.match(r"\$\.outputs\.variables\[(\d+)\]", path)
+        text = "an output" if match else "the FMU"
+    return type(problem)(text, problem.message, problem.file, problem.suggestion)
+
+
 def load_fmu(path, overrides=None):
     """The System of the FMU at ``path`` run alone (module docstring).
 
@@ -172,7 +190,10 @@ def load_fmu(path, overrides=None):
     given = replace(ov, inputs=None)
     if grid_stop is not None:   # validated on the grid, then cut at the stop (time_grid)
         given = replace(given, stop=None, duration=None, step=None)
-    system = load_document(doc, path, base_dir=path.parent, overrides=given)
+    try:
+        system = load_document(doc, path, base_dir=path.parent, overrides=given)
+    except TopologyError as exc:
+        raise TopologyError([_of_the_fmu(p, md) for p in exc.problems]) from None
     system = replace(system, experiment=replace(system.experiment, step_to_grid=True,
                                                 stop=system.experiment.stop if grid_stop is None
                                                 else t_stop))
