@@ -188,3 +188,13 @@ def test_the_fmi3_table_of_the_docs_is_what_cosim_does(types3, tmp_path, capsys)
                 connects = False
             assert connects == row["connects"].startswith("yes"), v.name
     assert checked == {v.name for v in outputs}      # every output of Types3 has its row
+
+
+def test_an_array_parameter_element_set_as_fmpy_sets_the_array(types3, tmp_path, capsys):
+    code, _, err = run(capsys, "run", types3, "--set", "Types3.gains[2]=3", "-o", tmp_path / "o",
+                       "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    result, _ = fmpy_run(types3, start_values={"gains": [1.0, 3.0]})
+    assert_as_fmpy(header, rows, result)
+    assert rows[0][header.index("Types3.vec[2]")] == "12.0"       # 2 u2[2] gains[2] = 2 * 2 * 3

@@ -7,12 +7,12 @@
  *                                 4000000000 + n, -2^40 - n, 2^40 + n
  *   b     (Boolean, vr 14)      = n odd
  *   e     (Enumeration, vr 15)  = n % 3 + 1   (Int64 calls)
- *   vec   (Float64[3], vr 3)    = {u2[1] + n, 2 u2[2], t}
+ *   vec   (Float64[3], vr 3)    = {u2[1] + n, 2 u2[2] gains[2], t}
  *   s_out (String, vr 1)        = "<s_in>", n=<n>   (a quote and a comma, for CSV quoting)
  *   bin   (Binary, vr 2)        = {n & 255, 0, 171}
  * Inputs: s_in (String, vr 20), u2 (Float64[2], vr 21), f32_in (Float32, vr 22); i_in (Int32,
  * vr 23), b_in (Boolean, vr 24) and e_in (Enumeration, vr 25) only take values, for connections.
- * Parameter stop_n (Int32, vr 30): the step that makes n = stop_n sets
+ * Parameters gains (Float64[2], vr 26, start {1, 1}) and stop_n (Int32, vr 30): the step that makes n = stop_n sets
  * terminateSimulation (with fmi3OK: the step is made).
  * Every other function of the FMI 3.0 API is in the stubs build.py generates.
  */
@@ -24,7 +24,7 @@
 
 #define NVR 32
 typedef struct {
-    double time, num[NVR], vec[3], u2[2];
+    double time, num[NVR], vec[3], u2[2], gains[2];
     int n;
     char s_in[128], s_out[256];
     fmi3Byte bin[3];
@@ -37,7 +37,7 @@ static const char *TYPE[NVR] = {
     [3] = "Float64", [5] = "Float32", [6] = "Int8", [7] = "UInt8", [8] = "Int16", [9] = "UInt16",
     [10] = "Int32", [11] = "UInt32", [12] = "Int64", [13] = "UInt64", [14] = "Boolean",
     [15] = "Int64", [21] = "Float64", [22] = "Float32", [23] = "Int32", [24] = "Boolean",
-    [25] = "Int64", [30] = "Int32"};
+    [25] = "Int64", [26] = "Float64", [30] = "Int32"};
 
 static fmi3Status bad(M *m, fmi3ValueReference vr) {
     if (m->log) {
@@ -54,7 +54,7 @@ static void outputs(M *m) {
     x[6] = -n; x[7] = 200 + n % 50; x[8] = -1000.0 * n; x[9] = 60000 + n;
     x[10] = -100000.0 * n; x[11] = 4000000000.0 + n; x[12] = -1099511627776.0 - n;
     x[13] = 1099511627776.0 + n; x[14] = n % 2; x[15] = n % 3 + 1;
-    m->vec[0] = m->u2[0] + n; m->vec[1] = 2 * m->u2[1]; m->vec[2] = m->time;
+    m->vec[0] = m->u2[0] + n; m->vec[1] = 2 * m->u2[1] * m->gains[1]; m->vec[2] = m->time;
     snprintf(m->s_out, sizeof m->s_out, "\"%.100s\", n=%d", m->s_in, n);
     m->bin[0] = (fmi3Byte)(n & 255); m->bin[1] = 0; m->bin[2] = 171;
 }
@@ -62,8 +62,8 @@ static void outputs(M *m) {
 /* where value reference vr of type t lives, and how many values it has */
 static double *slot(M *m, fmi3ValueReference vr, const char *t, size_t *len) {
     if (vr >= NVR || !TYPE[vr] || strcmp(TYPE[vr], t)) return NULL;
-    *len = vr == 3 ? 3 : vr == 21 ? 2 : 1;
-    return vr == 3 ? m->vec : vr == 21 ? m->u2 : &m->num[vr];
+    *len = vr == 3 ? 3 : vr == 21 || vr == 26 ? 2 : 1;
+    return vr == 3 ? m->vec : vr == 21 ? m->u2 : vr == 26 ? m->gains : &m->num[vr];
 }
 
 #define NUMERIC(T, CT) \
@@ -137,7 +137,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     M *m = calloc(1, sizeof *m);
     if (!m) return NULL;
     m->env = env; m->log = logMessage;
-    strcpy(m->s_in, "hi"); m->u2[0] = 1; m->u2[1] = 2; m->num[22] = (float)0.1; m->num[30] = -1;
+    strcpy(m->s_in, "hi"); m->u2[0] = 1; m->u2[1] = 2; m->gains[0] = m->gains[1] = 1; m->num[22] = (float)0.1; m->num[30] = -1;
     outputs(m);
     return m;
 }

@@ -39,6 +39,9 @@
     <Int32 name="i_in" valueReference="23" causality="input" variability="discrete" start="0"/>
     <Boolean name="b_in" valueReference="24" causality="input" variability="discrete" start="false"/>
     <Enumeration name="e_in" declaredType="Mode" valueReference="25" causality="input" variability="discrete" start="1"/>
+    <Float64 name="gains" valueReference="26" causality="parameter" variability="fixed" start="1 1">
+      <Dimension start="2"/>
+    </Float64>
     <Int32 name="stop_n" valueReference="30" causality="parameter" variability="fixed" start="-1"/>
   </ModelVariables>
   <ModelStructure>

@@ -256,15 +256,20 @@ class _Group:
 class _ArrayGroup(_Group):
     """Elements of one array variable: the whole array through an own buffer, ``picks``
     ``(flat index, bus slot)`` the elements exchanged. Setting reads the array first, so
-    the elements not connected keep their values."""
+    the elements not connected keep their values; ``known`` (the values set so far, for
+    a slave not yet initialised, which may not be read) stands in for that read."""
 
-    def __init__(self, fmi_type: str, vr: int, size: int, picks, ctype):
+    def __init__(self, fmi_type: str, vr: int, size: int, picks, ctype, known=None):
         super().__init__(fmi_type, [vr], [], ctype)
-        self.size, self.buf, self.picks = size, (ctype * size)(), tuple(picks)
+        self.size, self.buf, self.picks, self.known = size, (ctype * size)(), tuple(picks), known
 
     def set(self, slave, U) -> None:
         buf, kind = self.buf, self.kind
-        slave.checked(self.get_fn, self.get_name, self.vr, 1, buf, self.size)
+        if self.known is None:
+            slave.checked(self.get_fn, self.get_name, self.vr, 1, buf, self.size)
+        else:
+            for k, x in enumerate(self.known):
+                buf[k] = _to_c(kind, x)
         for k, i in self.picks:
             buf[k] = _to_c(kind, U[i])
         slave.checked(self.set_fn, self.set_name, self.vr, 1, buf, self.size)
@@ -349,6 +354,7 @@ class FMI3Slave(FMUSlave):
                          for n, v in view.items() if v.element is not None}
         self.feedthrough = _element_feedthrough(feed, self.elements)
         self._md_vars = {v.name: v for v in md.modelVariables}
+        self._array_starts: dict[str, list] = {}   # array -> its values set before initialisation
         self.can_get_set_state = bool(md.coSimulation.canGetAndSetFMUstate)
         self.takes_gil = False
         self._own_dir = unzip_dir is None
@@ -467,8 +473,12 @@ class FMI3Slave(FMUSlave):
             from cosim.engine.observer._csvformat import StringTable
             return _StrGroup3([info.vr], [0], StringTable()).bind(self.f)
         if name in self.elements:
-            _, k, size = self.elements[name]
-            return _ArrayGroup(kind, info.vr, size, [(k, 0)], _ctype(kind)).bind(self.f)
+            array, k, size = self.elements[name]
+            known = None
+            if self._state == "instantiated":   # start values, and those set since
+                known = self._array_starts.setdefault(array, [
+                    self.variables[e].start or 0 for e, _ in array_elements(self._md_vars[array])])
+            return _ArrayGroup(kind, info.vr, size, [(k, 0)], _ctype(kind), known).bind(self.f)
         return _Group(kind, [info.vr], [0], _ctype(kind)).bind(self.f)
 
     def set_value(self, name: str, value) -> None:
@@ -476,8 +486,10 @@ class FMI3Slave(FMUSlave):
         g = self._one(name)
         if isinstance(g, _StrGroup3):
             g.set(self, [g.table.number(str(value))])
-        else:
-            g.set(self, [value])
+            return
+        g.set(self, [value])
+        if isinstance(g, _ArrayGroup) and g.known is not None:
+            g.known[g.picks[0][0]] = value
 
     def get_value(self, name: str):
         """Value of one variable or array element by name (float, int, bool or str); slow path."""

@@ -2,11 +2,16 @@
 
 :func:`load_fmu` makes the :class:`~cosim.engine.structure.system.System` of
 one ``.fmu``: one component named after the model, the experiment from the
-FMU's ``DefaultExperiment`` (as fmpy's ``simulate_fmu``: start ``startTime``
-or 0, stop ``stopTime`` or start + 1 s, step the co-simulation
-``fixedInternalStepSize``, else ``stepSize``, else ``fmpy.util.auto_interval``
-of the duration, 500 to 1000 steps; ``stop``/``step`` override them), every output recorded, inputs at their start
-values. With an input file (:func:`read_input_csv`) the inputs follow it as in
+FMU's ``DefaultExperiment`` (:func:`fmpy_experiment`, as fmpy's
+``simulate_fmu``: start ``startTime`` or 0, stop ``stopTime`` or start + 1 s,
+step the co-simulation ``fixedInternalStepSize``, else ``stepSize``, doubled
+until the run has at most 1000 steps, else ``fmpy.util.auto_interval`` of the
+duration, 500 to 1000 steps; ``stop``/``step`` override them), on fmpy's time
+grid (``experiment.step_to_grid``: each step ``doStep(t_n, t_(n+1) - t_n)``, a
+stop off the grid cut into the last step), every output it can record
+recorded (:func:`recordable_outputs`), inputs at their start values. A problem
+with the experiment it names the FMU's attribute (``DefaultExperiment
+stepSize``), not the JSON path of the document it writes. With an input file (:func:`read_input_csv`) the inputs follow it as in
 fmpy (``fmpy.simulation.Input``): a CSV whose first column is ``time`` (s,
 non-decreasing; a repeated time is a jump) and whose other columns name
 inputs. Before each step from ``t_n`` the FMU gets
@@ -39,7 +44,8 @@ from cosim.engine.fmi.slave import VariableInfo
 from cosim.engine.structure.system import Component, Connection, VarRef
 from cosim.engine.structure.timegrid import integer_multiple
 
-__all__ = ["is_fmu", "load_fmu", "read_input_csv", "InputTable", "InputSlave", "fmpy_interpolate"]
+__all__ = ["is_fmu", "load_fmu", "fmpy_experiment", "recordable_outputs", "read_input_csv",
+           "InputTable", "InputSlave", "fmpy_interpolate"]
 
 def is_fmu(topology) -> bool:
     """``topology`` names an existing ``.fmu`` file."""
@@ -131,10 +137,10 @@ def fmpy_experiment(md, ov, file_name: str) -> tuple[float, float, float, float 
     return start, start + n * h, h, start + n * h
 
 
-def _of_the_fmu(problem, md):
+def _of_the_fmu(problem, md, outputs: list[str]):
     """``problem`` of the document :func:`load_fmu` wrote, told in the FMU's terms: its
-    DefaultExperiment attribute, its variable, or the FMU itself, instead of a JSON path the
-    user never wrote (command-line problems stay as they are)."""
+    DefaultExperiment attribute, its output (``outputs``, as recorded), or the FMU itself,
+    instead of a JSON path the user never wrote (command-line problems stay as they are)."""
     path = problem.path
     if not path.startswith("$"):
         return problem
@@ -142,10 +148,9 @@ def _of_the_fmu(problem, md):
         is not None else "DefaultExperiment stepSize"
     where = {"$.experiment.start": "DefaultExperiment startTime",
              "$.experiment.stop": "DefaultExperiment stopTime", "$.experiment.step": own}
-    text = where.get(path)
-    if text is None:
-        match = re.match(r"\$\.outputs\.variables\[(\d+)\]", path)
-        text = "an output" if match else "the FMU"
+    recorded = re.match(r"\$\.outputs\.variables\[(\d+)\]", path)
+    text = (where[path] if path in where else
+            f"output {outputs[int(recorded.group(1))]}" if recorded else "the FMU")
     return type(problem)(text, problem.message, problem.file, problem.suggestion)
 
 
@@ -193,7 +198,7 @@ def load_fmu(path, overrides=None):
     try:
         system = load_document(doc, path, base_dir=path.parent, overrides=given)
     except TopologyError as exc:
-        raise TopologyError([_of_the_fmu(p, md) for p in exc.problems]) from None
+        raise TopologyError([_of_the_fmu(p, md, outputs) for p in exc.problems]) from None
     system = replace(system, experiment=replace(system.experiment, step_to_grid=True,
                                                 stop=system.experiment.stop if grid_stop is None
                                                 else t_stop))
