@@ -198,3 +198,20 @@ def test_an_array_parameter_element_set_as_fmpy_sets_the_array(types3, tmp_path,
     result, _ = fmpy_run(types3, start_values={"gains": [1.0, 3.0]})
     assert_as_fmpy(header, rows, result)
     assert rows[0][header.index("Types3.vec[2]")] == "12.0"       # 2 u2[2] gains[2] = 2 * 2 * 3
+
+
+def test_fmi3_inputs_from_a_table_as_fmpy(types3, tmp_path, capsys):
+    """A continuous Float32 input interpolated, an Int32 input held, as fmpy.simulation.Input."""
+    from fmpy.util import read_csv
+    table = tmp_path / "in.csv"
+    table.write_text("time,f32_in,i_in\n0,0,1\n0.3,0.7,1\n0.3,1.5,4\n1,2,5\n")   # jump on the grid
+    code, _, err = run(capsys, "run", types3, "--input", table, "-o", tmp_path / "o",
+                       "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    result, _ = fmpy_run(types3, input=read_csv(str(table)))
+    assert_as_fmpy(header, rows, result)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,u2\n0,1\n")
+    code, _, err = run(capsys, "run", types3, "--input", bad, "-o", tmp_path / "p")
+    assert code == 2 and "column 'u2': an array input cannot be read from an input file" in err

@@ -275,6 +275,10 @@ def read_input_csv(path, inputs: dict) -> InputTable:
         if inputs[name].type == "String":
             raise _problem(path, 1, name, "a String input cannot be read from an input file; "
                                           "give it with --set")
+        if getattr(inputs[name], "dimensions", None) or inputs[name].type in ("Binary", "Clock"):
+            kind = "an array" if getattr(inputs[name], "dimensions", None) else f"a {inputs[name].type}"
+            raise _problem(path, 1, name, f"{kind} input cannot be read from an input file "
+                                          f"(fmpy's read_csv reads scalar numbers)")
     if len(set(header)) != len(header):
         raise _problem(path, 1, None, "a column name appears twice")
     if len(rows) < 2:
@@ -300,8 +304,9 @@ def read_input_csv(path, inputs: dict) -> InputTable:
         t.append(values[0])
         for name, x in zip(header[1:], values[1:]):
             cols[name].append(x)
-    types = {n: inputs[n].type for n in cols}
-    discrete = {n: inputs[n].type != "Real" or inputs[n].variability in ("discrete", "tunable")
+    from cosim.engine.fmi.v3 import ENGINE_TYPES     # FMI 3.0 Float64 ... seen as Real ...
+    types = {n: ENGINE_TYPES.get(inputs[n].type, inputs[n].type) for n in cols}
+    discrete = {n: types[n] != "Real" or inputs[n].variability in ("discrete", "tunable")
                 for n in cols}
     return InputTable(path, t, cols, types, discrete)
 
