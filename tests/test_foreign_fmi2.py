@@ -391,3 +391,20 @@ def test_a_bad_default_experiment_names_the_fmus_attribute(foreign, tmp_path, ca
     code, _, err = run(capsys, "run", bad, "-o", tmp_path / "o", "--no-progress")
     assert code == 2 and where in err, err
     assert "$." not in err and "Traceback" not in err
+
+
+def test_a_slower_component_that_stops_is_waited_for(foreign, tmp_path, capsys):
+    """Counter at 1 s steps (five base steps): its step to 9 s asks to stop, the faster
+    component steps on to 9 s, where the run ends."""
+    topo = {"name": "pair", "experiment": {"start": 0.0, "stop": 10.0, "step": 0.2},
+            "components": {"c": {"fmu": str(foreign["Counter"]), "step": 1.0},
+                           "p": {"fmu": str(foreign["Ports"])}},
+            "outputs": {"variables": ["c.counter", "p.r_out"]}}
+    path = tmp_path / "pair.json"
+    path.write_text(json.dumps(topo))
+    code, out, err = run(capsys, "run", path, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1][:2] == ["9", "10"] and len(rows) == 46
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["t_end"] == pytest.approx(9.0) == summary["ended_by"]["time"]

@@ -510,7 +510,7 @@ class _Run:
                             bar.update(tick)
                         if opt.progress_callback is not None:
                             opt.progress_callback(t, sy.experiment.stop)
-                    if stop.signum is not None or stops:
+                    if stop.signum is not None or (stops and _reached(stops, t)):
                         break
             except StopRequested as request:
                 self.ended_by = request   # the bus may hold values of the refused step
@@ -627,6 +627,13 @@ class _Run:
                     slave.free(failed_status=status)
                 except Exception:  # pragma: no cover - cleanup must not mask the result
                     pass
+
+
+def _reached(stops, t: float) -> bool:
+    """The run is at (or past) the end of the earliest completed step that asked to stop
+    (a component of ``m`` base steps asks at ``t_n + m h``: the others step on to there)."""
+    end = min(r.time for r in stops)
+    return t >= end - 1e-9 * max(1.0, abs(end))
 
 
 def _progress_bar(total: int, on: bool):
