@@ -49,9 +49,9 @@ An FMU may end the run (FMI 2.0 section 4.2.3: ``fmi2DoStep`` returns
 component, the time, the FMU's last successful time and the reason:
 
 * the FMU made the step (FMI 2.0: ``fmi2LastSuccessfulTime`` is the step's
-  end; FMI 3.0: status ``fmi3OK``): every component makes that macro step,
-  its row is written (also off ``outputs.interval``) and the run ends at its
-  end, as fmpy's ``simulate_fmu`` ends it (the slave notes the request in its
+  end; FMI 3.0: status ``fmi3OK``): every component steps on to the end of
+  that step (several base steps for a slower component's), its row is written
+  (also off ``outputs.interval``) and the run ends there, as fmpy's ``simulate_fmu`` ends it (the slave notes the request in its
   ``stop_requests``, a list the time loop looks at after every step);
 * the step was refused (FMI 2.0 ``fmi2LastSuccessfulTime`` before its end,
   FMI 3.0 ``fmi3Discard``): the run ends at the communication point the step
