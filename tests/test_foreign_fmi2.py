@@ -1,8 +1,9 @@
 """Foreign FMI 2.0 FMUs under ``cosim run``, value for value against fmpy.
 
 The FMUs are written in C here (``tests/foreign/fmi2``: ``Stopper`` asks to
-end the run at t = 0.37 s, ``Ports`` has an input and an output of every
-type), compiled with ``cc`` once per test session.
+end the run at t = 0.37 s, refusing the step from there; ``Counter`` makes the
+step to t = 9 s and then asks to stop; ``Ports`` has an input and an output of
+every type), compiled with ``cc`` once per test session.
 """
 
 from __future__ import annotations
@@ -69,9 +70,8 @@ def assert_columns_equal(header, rows, result, prefix):
         if name == "time":      # written with %.15g: the grid t0 + n h without round-off noise
             assert ours == pytest.approx(theirs, rel=0, abs=1e-12)
         elif result.dtype[name].kind == "f":
-            # fmpy steps by t_(n+1) - t_n, we by h: the step sizes differ in the last bit,
-            # so an integrating FMU's Real outputs may differ by a few ulp
-            assert ours == pytest.approx(theirs, rel=1e-14, abs=1e-300), name
+            # a single FMU steps by t_(n+1) - t_n as fmpy does: the same doubles to the last bit
+            assert ours == theirs, name
         else:                   # Integer, Enumeration, Boolean: exactly, written as integers
             assert ours == theirs and all(r[k].lstrip("-").isdigit() for r in rows), name
 
@@ -91,6 +91,43 @@ def test_stop_request_ends_the_run_normally_as_fmpy(foreign, tmp_path, capsys):
     assert {k: v for k, v in summary["ended_by"].items() if k != "message"} == {
         "component": "Stopper", "function": "fmi2DoStep", "time": summary["t_end"],
         "last_successful_time": summary["t_end"], "reason": "stop requested by FMU"}
+
+
+def test_stop_request_after_a_completed_step_keeps_its_row_as_fmpy(foreign, tmp_path, capsys):
+    """fmi2Discard + fmi2Terminated with fmi2LastSuccessfulTime the step's end (Counter, as the
+    Reference FMUs' Stair): the step's row is the last, at t = 9 s with counter = 10."""
+    from fmpy import simulate_fmu
+    code, out, err = run(capsys, "run", foreign["Counter"], "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    assert "ended at t = 9 s: stop requested by FMU ('Counter')" in out
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1] == ["9", "9.0", "10"] and len(rows) == 46
+    assert_columns_equal(header, rows, simulate_fmu(str(foreign["Counter"])), "Counter")
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["t_end"] == pytest.approx(9.0, abs=1e-12)
+    ended = summary["ended_by"]
+    assert (ended["component"], ended["function"]) == ("Counter", "fmi2DoStep")
+    assert ended["time"] == pytest.approx(9.0, abs=1e-12) == ended["last_successful_time"]
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_completed_stop_in_a_network_off_the_output_interval(foreign, tmp_path, capsys, algorithm):
+    """The other components make the same step; the row at the stop is written although
+    outputs.interval (0.4 s) skips 9 s."""
+    topo = {"name": "pair", "experiment": {"start": 0.0, "stop": 10.0, "step": 0.2,
+                                           "algorithm": algorithm},
+            "components": {"c": {"fmu": str(foreign["Counter"])}, "p": {"fmu": str(foreign["Ports"])}},
+            "connections": [{"from": "c.x", "to": "p.r_in"}],
+            "outputs": {"interval": 0.4, "variables": ["c.counter", "p.r_out"]}}
+    path = tmp_path / "pair.json"
+    path.write_text(json.dumps(topo))
+    code, out, err = run(capsys, "run", path, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert [r[0] for r in rows[-2:]] == ["8.8", "9"] and rows[-1][1] == "10"
+    lag = 0.2 if algorithm == "jacobi" else 0.0          # p.r_in = c.x at t_(n+1) or t_n
+    assert float(rows[-1][2]) == pytest.approx(2 * (9.0 - lag) + 45)   # r_out = 2 r_in + n
+    assert len((tmp_path / "o" / "energy.csv").read_text().splitlines()) == len(rows) + 1
 
 
 def test_refusal_with_an_error_logged_is_a_failure(foreign, tmp_path, capsys):
@@ -275,19 +312,99 @@ def test_python_api_gives_integers_and_texts(foreign, tmp_path, memory):
     assert table["Ports.r_out"].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
 
 
-def test_without_default_experiment_the_grid_is_fmpys(foreign, tmp_path, capsys):
+def edited(fmu: Path, out: Path, pattern: bytes, replacement: bytes) -> Path:
+    """A copy of ``fmu`` at ``out`` whose modelDescription.xml has ``pattern`` replaced."""
     import re
     import zipfile
-    from fmpy import simulate_fmu
-    bare = tmp_path / "Bare.fmu"
-    with zipfile.ZipFile(foreign["Ports"]) as src, zipfile.ZipFile(bare, "w") as dst:
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
         for item in src.infolist():
             data = src.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = re.sub(rb"\s*<DefaultExperiment[^>]*/>", b"", data)
+                data, n = re.subn(pattern, replacement, data)
+                assert n == 1
             dst.writestr(item, data)
+    return out
+
+
+def test_without_default_experiment_the_grid_is_fmpys(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    bare = edited(foreign["Ports"], tmp_path / "Bare.fmu", rb"\s*<DefaultExperiment[^>]*/>", b"")
     code, _, err = run(capsys, "run", bare, "-o", tmp_path / "o", "--no-progress")
     assert code == 0, err
     header, rows = read_rows(tmp_path / "o" / "results.csv")
     assert len(rows) == 501 and rows[-1][0] == "1"        # stop 1 s, fmpy's auto_interval 2 ms
     assert_columns_equal(header, rows, simulate_fmu(str(bare)), "Ports")
+
+
+def test_the_fmus_step_is_doubled_to_at_most_1000_steps_as_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    long = edited(foreign["Counter"], tmp_path / "Long.fmu", rb'stopTime="10.0" stepSize="0.2"',
+                  b'stopTime="100" stepSize="0.01"')
+    code, out, err = run(capsys, "run", long, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    assert "base step 0.16 s" in out                       # 0.01 doubled four times: 625 steps
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1] == ["9.12", "9.120000000000001", "10"]  # the stop request's row
+    assert_columns_equal(header, rows, simulate_fmu(str(long)), "Counter")
+    code, out, err = run(capsys, "run", long, "--step", "0.01", "-o", tmp_path / "p",
+                         "--no-progress")                  # a step given is kept, as in fmpy
+    assert code == 0 and "base step 0.01 s" in out
+
+
+def test_a_stop_off_the_grid_shortens_the_last_step_as_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    code, out, err = run(capsys, "run", foreign["Counter"], "--stop", "1", "--step", "0.3",
+                         "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert [r[0] for r in rows] == ["0", "0.3", "0.6", "0.9", "1"]
+    assert_columns_equal(header, rows, simulate_fmu(str(foreign["Counter"]), stop_time=1,
+                                                    output_interval=0.3), "Counter")
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["t_end"] == 1.0 and summary["steps"] == 4 and "ended_by" not in summary
+
+
+def test_a_stop_off_the_grid_of_a_fixed_step_fmu_ends_before_it_as_fmpy(foreign, tmp_path, capsys):
+    from fmpy import simulate_fmu
+    fixed = edited(foreign["Counter"], tmp_path / "Fixed.fmu",
+                   rb'canHandleVariableCommunicationStepSize="true"',
+                   b'canHandleVariableCommunicationStepSize="false"')
+    code, out, err = run(capsys, "run", fixed, "--stop", "1", "--step", "0.3", "-o", tmp_path / "o",
+                         "--no-progress")
+    assert code == 0, err
+    assert "the run ends at 0.9" in err and "canHandleVariableCommunicationStepSize is false" in err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1][0] == "0.9"
+    assert_columns_equal(header, rows, simulate_fmu(str(fixed), stop_time=1, output_interval=0.3),
+                         "Counter")
+
+
+@pytest.mark.parametrize("experiment, where", [
+    (b'stopTime="10.0" stepSize="-0.2"', "Bad.fmu: DefaultExperiment stepSize: -0.2 must be > 0"),
+    (b'startTime="20" stopTime="10.0" stepSize="0.2"', "Bad.fmu: DefaultExperiment stopTime: "),
+])
+def test_a_bad_default_experiment_names_the_fmus_attribute(foreign, tmp_path, capsys, experiment,
+                                                           where):
+    bad = edited(foreign["Counter"], tmp_path / "Bad.fmu", rb'startTime="0" stopTime="10.0" '
+                 rb'stepSize="0.2"', b'startTime="0" ' + experiment if b"startTime" not in experiment
+                 else experiment)
+    code, _, err = run(capsys, "run", bad, "-o", tmp_path / "o", "--no-progress")
+    assert code == 2 and where in err, err
+    assert "$." not in err and "Traceback" not in err
+
+
+def test_a_slower_component_that_stops_is_waited_for(foreign, tmp_path, capsys):
+    """Counter at 1 s steps (five base steps): its step to 9 s asks to stop, the faster
+    component steps on to 9 s, where the run ends."""
+    topo = {"name": "pair", "experiment": {"start": 0.0, "stop": 10.0, "step": 0.2},
+            "components": {"c": {"fmu": str(foreign["Counter"]), "step": 1.0},
+                           "p": {"fmu": str(foreign["Ports"])}},
+            "outputs": {"variables": ["c.counter", "p.r_out"]}}
+    path = tmp_path / "pair.json"
+    path.write_text(json.dumps(topo))
+    code, out, err = run(capsys, "run", path, "-o", tmp_path / "o", "--no-progress")
+    assert code == 0, err
+    header, rows = read_rows(tmp_path / "o" / "results.csv")
+    assert rows[-1][:2] == ["9", "10"] and len(rows) == 46
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["t_end"] == pytest.approx(9.0) == summary["ended_by"]["time"]

@@ -20,16 +20,22 @@ UInt32, Int64, UInt64                                   range-checked per step);
                                                         to 2**53 in magnitude
 Boolean                                   Boolean       nonzero is true
 Enumeration (Int64 calls)                 Enumeration   as Integer
-String                                    String        start values, get/set by name
+String                                    String        the number of its text in the
+                                                        run's StringTable
+an array's element ``y[1]``, ...          its type's    the whole array is got (and, for
+                                                        an input, set) per step
 ========================================  ============  ===============================
 
 fmpy resolves every function of the FMI 3.0 API when it loads the library, so
 an FMU whose binary lacks one is refused at load (exit 2, "cannot load").
 Connections check the engine type, so an Int32 output may feed an Int64 input
-(or an FMI 2.0 Integer input). Array variables (``<Dimension>``), Binary and
-Clock variables keep their own type (``"Float64 array"``, ``"Binary"``,
-``"Clock"``): they can be neither set, connected nor recorded, and a topology
-that names one is refused (exit 2).
+(or an FMI 2.0 Integer input). An array variable (``<Dimension>``) of known
+size is seen as its elements (:func:`array_elements`: ``y[1]``, ``y[2]``, ...,
+``y[1,2]`` for two dimensions, 1-based, row-major), each one a variable of
+the array's type; the array itself keeps the type ``"Float64 array"``, and
+Binary and Clock variables theirs (``"Binary"``, ``"Clock"``): those can be
+neither set, connected nor recorded, a topology that names one is refused
+(exit 2) and the default recording leaves them out.
 
 Stepping
 --------
@@ -43,20 +49,19 @@ Stop requests
 -------------
 An FMU may ask to end the simulation: ``fmi3DoStep`` sets
 ``terminateSimulation``. With status ``fmi3OK``/``fmi3Warning`` the step is
-complete: the slave returns normally, so the values at the new communication
-point ``t + h`` are read and recorded like any other, and its next
-:meth:`FMI3Slave.do_step` raises :class:`~cosim.engine.errors.StopRequested`
-(component, time ``t + h``) without calling the FMU. With ``fmi3Discard`` the
-step was not made, and :class:`~cosim.engine.errors.StopRequested` is raised
-at once with time ``t``. Either way the last communication point every
-component completed is the stop time, as for an FMI 2.0 FMU that returns
-``fmi2Discard`` with ``fmi2Terminated`` true. A request on the last step of
-the run needs no signal. :class:`~cosim.engine.errors.StopRequested` is a
-:class:`~cosim.engine.errors.CosimError`: the run ends the way
-:func:`cosim.engine.execution.simulate` ends a run on an error it reports
-(the files keep every row up to the stop time; ``summary.json``'s ``error``
-names the component, ``fmi3DoStep`` and the time), and every slave is then
-terminated and freed normally.
+complete: the slave returns normally and notes the request
+(:meth:`~cosim.engine.fmi.slave.FMUSlave.note_stop`), so the values at the new
+communication point ``t + h`` are read and recorded like any other, and the
+run's time loop ends after that step (a further :meth:`FMI3Slave.do_step`
+would raise :class:`~cosim.engine.errors.StopRequested` without calling the
+FMU). With ``fmi3Discard`` the step was not made, and
+:class:`~cosim.engine.errors.StopRequested` is raised at once with time
+``t``. An FMI 2.0 FMU that returns ``fmi2Discard`` with ``fmi2Terminated`` is
+treated the same way: as a made step when ``fmi2LastSuccessfulTime`` is the
+step's end, as a refused one otherwise. The run ends normally
+(:mod:`cosim.engine.execution`), ``summary.json``'s ``ended_by`` naming the
+component, ``fmi3DoStep`` and the time, and every slave is then terminated
+and freed normally.
 
 Failing calls raise :class:`FMI3Error` (an :class:`~cosim.engine.errors.FMUError`
 whose status reads ``fmi3Error`` etc.); FMU log messages go to the slave's
@@ -76,7 +81,8 @@ from cosim.engine.errors import ConfigurationError, FMUError, StopRequested
 from cosim.engine.fmi.slave import (FMUSlave, log_record, quoted_log, read_model_description,
                                     read_variables, register_log, unregister_log)
 
-__all__ = ["ENGINE_TYPES", "engine_type", "start_value", "EngineVariable", "interface_problem",
+__all__ = ["ENGINE_TYPES", "engine_type", "start_value", "array_elements", "EngineVariable",
+           "engine_view", "interface_problem",
            "FMI3Error", "FMI3Slave", "status_name3"]
 
 _OK_MAX = 1          # fmi3Warning: anything above is a failure
@@ -131,20 +137,61 @@ def start_value(kind: str, text):
     return text
 
 
+def array_elements(var) -> list[tuple[str, int]]:
+    """The elements of an FMI 3.0 array variable as ``(name, flat index)``: ``y[1]``, ``y[2]``,
+    ... (``y[1,2]`` for two dimensions), 1-based, in the FMU's row-major order; [] for a
+    scalar or an array whose size fmpy cannot tell (a dimension held by a variable without
+    a start value)."""
+    shape = getattr(var, "shape", None) or ()
+    if not getattr(var, "dimensions", None) or not shape or 0 in shape:
+        return []
+    import itertools
+    return [(f"{var.name}[{','.join(str(i + 1) for i in idx)}]", k)
+            for k, idx in enumerate(itertools.product(*(range(n) for n in shape)))]
+
+
+def _element_start(var, k: int):
+    """Element ``k`` of an array's start value (fmpy keeps it as text ``"1 2"``), or None."""
+    text = var.start
+    if text is None:
+        return None
+    parts = str(text).split()
+    return parts[k] if k < len(parts) else None
+
+
 class EngineVariable:
     """An fmpy FMI 3.0 variable seen with the engine's type (``type``);
-    ``fmi_type`` is its FMI 3.0 type, every other attribute is fmpy's."""
+    ``fmi_type`` is its FMI 3.0 type, every other attribute is fmpy's. For an array
+    element (``element`` its flat index), ``name`` is the element's (``y[1]``) and the
+    type the scalar one."""
 
-    __slots__ = ("_var", "type", "fmi_type", "start")
+    __slots__ = ("_var", "type", "fmi_type", "start", "name", "element")
 
-    def __init__(self, var):
+    def __init__(self, var, element: tuple[str, int] | None = None):
         self._var = var
-        self.type = engine_type(var)
         self.fmi_type = var.type
-        self.start = start_value(self.type, var.start)
+        if element is None:
+            self.name, self.element = var.name, None
+            self.type = engine_type(var)
+            self.start = start_value(self.type, var.start)
+        else:
+            self.name, self.element = element
+            self.type = ENGINE_TYPES.get(var.type, var.type)
+            self.start = start_value(self.type, _element_start(var, self.element))
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._var, name)
+
+
+def engine_view(md) -> dict:
+    """Name -> :class:`EngineVariable` of every variable of ``md``, each array followed by
+    its elements (:func:`array_elements`)."""
+    out = {}
+    for v in md.modelVariables:
+        out[v.name] = EngineVariable(v)
+        for element in array_elements(v):
+            out[element[0]] = EngineVariable(v, element)
+    return out
 
 
 def interface_problem(md, file_name: str) -> str | None:
@@ -174,7 +221,7 @@ def _log_callback():
 
 
 class _Group:
-    """Variables of one FMI 3.0 type exchanged through an own buffer of that C type."""
+    """Scalar variables of one FMI 3.0 type exchanged through an own buffer of that C type."""
 
     def __init__(self, fmi_type: str, vrs, index, ctype):
         self.n = len(vrs)
@@ -185,6 +232,83 @@ class _Group:
                      "float" if fmi_type.startswith("Float") else "int")
         self.set_name = f"fmi3Set{'Int64' if fmi_type == 'Enumeration' else fmi_type}"
         self.get_name = self.set_name.replace("Set", "Get", 1)
+
+    def bind(self, f) -> "_Group":
+        """Take the FMU's set and get functions from ``f`` (fmpy's function table)."""
+        self.set_fn, self.get_fn = f[self.set_name], f[self.get_name]
+        return self
+
+    def set(self, slave, U) -> None:
+        """The bus values ``U[index]`` into the FMU (converted to the C type)."""
+        buf, kind = self.buf, self.kind
+        for k, i in enumerate(self.index):
+            buf[k] = _to_c(kind, U[i])
+        slave.checked(self.set_fn, self.set_name, self.vr, self.n, buf, self.n)
+
+    def get(self, slave, Y) -> None:
+        """The FMU's values into ``Y[index]`` (as doubles)."""
+        buf = self.buf
+        slave.checked(self.get_fn, self.get_name, self.vr, self.n, buf, self.n)
+        for k, i in enumerate(self.index):
+            Y[i] = float(buf[k])
+
+
+class _ArrayGroup(_Group):
+    """Elements of one array variable: the whole array through an own buffer, ``picks``
+    ``(flat index, bus slot)`` the elements exchanged. Setting reads the array first, so
+    the elements not connected keep their values; ``known`` (the values set so far, for
+    a slave not yet initialised, which may not be read) stands in for that read."""
+
+    def __init__(self, fmi_type: str, vr: int, size: int, picks, ctype, known=None):
+        super().__init__(fmi_type, [vr], [], ctype)
+        self.size, self.buf, self.picks, self.known = size, (ctype * size)(), tuple(picks), known
+
+    def set(self, slave, U) -> None:
+        buf, kind = self.buf, self.kind
+        if self.known is None:
+            slave.checked(self.get_fn, self.get_name, self.vr, 1, buf, self.size)
+        else:
+            for k, x in enumerate(self.known):
+                buf[k] = _to_c(kind, x)
+        for k, i in self.picks:
+            buf[k] = _to_c(kind, U[i])
+        slave.checked(self.set_fn, self.set_name, self.vr, 1, buf, self.size)
+
+    def get(self, slave, Y) -> None:
+        buf = self.buf
+        slave.checked(self.get_fn, self.get_name, self.vr, 1, buf, self.size)
+        for k, i in self.picks:
+            Y[i] = float(buf[k])
+
+
+class _StrGroup3:
+    """String variables: texts through ``fmi3String`` buffers, on the bus the numbers of a
+    :class:`~cosim.engine.observer._csvformat.StringTable`."""
+
+    set_name, get_name = "fmi3SetString", "fmi3GetString"
+
+    def __init__(self, vrs, index, table):
+        self.n = len(vrs)
+        self.vr = (c_uint * self.n)(*vrs)
+        self.buf = (c_char_p * self.n)()
+        self.index = tuple(index)
+        self.table = table
+
+    def bind(self, f) -> "_StrGroup3":
+        self.set_fn, self.get_fn = f[self.set_name], f[self.get_name]
+        return self
+
+    def set(self, slave, U) -> None:
+        raw = self.table.raw
+        for k, i in enumerate(self.index):
+            self.buf[k] = raw[int(U[i])]
+        slave.checked(self.set_fn, self.set_name, self.vr, self.n, self.buf, self.n)
+
+    def get(self, slave, Y) -> None:
+        slave.checked(self.get_fn, self.get_name, self.vr, self.n, self.buf, self.n)
+        number = self.table.number
+        for k, i in enumerate(self.index):
+            Y[i] = number((self.buf[k] or b"").decode("utf-8", "replace"))
 
 
 class FMI3Slave(FMUSlave):
@@ -219,13 +343,18 @@ class FMI3Slave(FMUSlave):
         if problem:
             raise ConfigurationError(f"component {name!r}: {problem}")
         self.name, self.path, self.model_description = name, path, md
-        variables, self.feedthrough = read_variables(md)
-        by_name = {v.name: v for v in md.modelVariables}
+        variables, feed = read_variables(md)
+        view = engine_view(md)
         #: name -> FMI 3.0 type ("Float64", "Int32", ...); ``variables`` hold the engine's.
-        self.fmi_types = {n: by_name[n].type for n in variables}
-        self.variables = {n: replace(info, type=engine_type(by_name[n]),
-                                     start=start_value(engine_type(by_name[n]), info.start))
-                          for n, info in variables.items()}
+        self.fmi_types = {n: v.fmi_type for n, v in view.items()}
+        self.variables = {n: replace(variables[v._var.name], name=n, type=v.type, start=v.start)
+                          for n, v in view.items()}
+        #: array element name -> (its array's name, flat index, the array's size)
+        self.elements = {n: (v._var.name, v.element, len(array_elements(v._var)))
+                         for n, v in view.items() if v.element is not None}
+        self.feedthrough = _element_feedthrough(feed, self.elements)
+        self._md_vars = {v.name: v for v in md.modelVariables}
+        self._array_starts: dict[str, list] = {}   # array -> its values set before initialisation
         self.can_get_set_state = bool(md.coSimulation.canGetAndSetFMUstate)
         self.takes_gil = False
         self._own_dir = unzip_dir is None
@@ -245,7 +374,8 @@ class FMI3Slave(FMUSlave):
         self._start, self._stop, self._tolerance = 0.0, None, None
         self._state = "loaded"
         self._noset = True
-        self._stop_at: float | None = None
+        self._stop_at: StopRequested | None = None
+        self.stop_requests: list = []
         self._flags = (c_bool(), c_bool(), c_bool(), c_double())
         self._flag_refs = tuple(byref(x) for x in self._flags)
         self._fDoStep = self.f["fmi3DoStep"]
@@ -325,42 +455,61 @@ class FMI3Slave(FMUSlave):
         if info.type not in ENGINE_TYPES.values():
             raise ConfigurationError(
                 f"component {self.name!r}: {name!r} is a {info.type} variable; cosim exchanges "
-                f"scalar Float, Int, Boolean, Enumeration and String variables only")
+                f"scalar Float, Int, Boolean, Enumeration and String variables and array "
+                f"elements ({name}[1], ...) only")
         return info, self.fmi_types[name]
 
-    def set_value(self, name: str, value) -> None:
-        """Set one variable by name (any supported type); slow path."""
+    def checked(self, fn, function: str, *args) -> None:
+        """``fn(instance, *args)`` (the raw ctypes ``function``); :class:`FMI3Error` on
+        Discard/Error/Fatal."""
+        st = fn(self._c, *args)
+        if st > _OK_MAX:
+            raise self.fail(function, st, self.time)
+
+    def _one(self, name: str):
+        """A group exchanging variable ``name`` alone (slot 0), bound to the FMU."""
         info, kind = self._scalar(name)
-        vr = (c_uint * 1)(info.vr)
         if kind == "String":
-            self.call("fmi3SetString", vr, 1, (c_char_p * 1)(str(value).encode("utf-8")), 1)
+            from cosim.engine.observer._csvformat import StringTable
+            return _StrGroup3([info.vr], [0], StringTable()).bind(self.f)
+        if name in self.elements:
+            array, k, size = self.elements[name]
+            known = None
+            if self._state == "instantiated":   # start values, and those set since
+                known = self._array_starts.setdefault(array, [
+                    self.variables[e].start or 0 for e, _ in array_elements(self._md_vars[array])])
+            return _ArrayGroup(kind, info.vr, size, [(k, 0)], _ctype(kind), known).bind(self.f)
+        return _Group(kind, [info.vr], [0], _ctype(kind)).bind(self.f)
+
+    def set_value(self, name: str, value) -> None:
+        """Set one variable or array element by name (any supported type); slow path."""
+        g = self._one(name)
+        if isinstance(g, _StrGroup3):
+            g.set(self, [g.table.number(str(value))])
             return
-        g = _Group(kind, [info.vr], [0], _ctype(kind))
-        g.buf[0] = _to_c(g.kind, value)
-        self.call(g.set_name, vr, 1, g.buf, 1)
+        g.set(self, [value])
+        if isinstance(g, _ArrayGroup) and g.known is not None:
+            g.known[g.picks[0][0]] = value
 
     def get_value(self, name: str):
-        """Value of one variable by name (float, int, bool or str); slow path."""
-        info, kind = self._scalar(name)
-        vr = (c_uint * 1)(info.vr)
-        if kind == "String":
-            buf = (c_char_p * 1)()
-            self.call("fmi3GetString", vr, 1, buf, 1)
-            return (buf[0] or b"").decode("utf-8")
-        g = _Group(kind, [info.vr], [0], _ctype(kind))
-        self.call(g.get_name, vr, 1, g.buf, 1)
-        v = g.buf[0]
-        return bool(v) if g.kind == "bool" else float(v) if g.kind == "float" else int(v)
+        """Value of one variable or array element by name (float, int, bool or str); slow path."""
+        g, Y = self._one(name), [0.0]
+        g.get(self, Y)
+        if isinstance(g, _StrGroup3):
+            return g.table.texts[int(Y[0])]
+        return bool(Y[0]) if g.kind == "bool" else Y[0] if g.kind == "float" else int(Y[0])
 
     # ------------------------------------------------------------ hot path
     def bind(self, inputs: Sequence[str], u_index: Sequence[int], U,
-             reads: Sequence[str], y_index: Sequence[int], Y) -> None:
+             reads: Sequence[str], y_index: Sequence[int], Y, strings=None) -> None:
         """Wire the slave to the engine's buffers (as :meth:`FMUSlave.bind`).
 
         Float64 variables on contiguous slots are exchanged in place through
-        a pointer into the bus; the other types through own buffers.
+        a pointer into the bus; the other types, array elements and Strings
+        (``strings``: the run's StringTable) through own buffers.
         """
         self._U, self._Y = U, Y
+        self._strings = strings
         self._in = self._groups(inputs, u_index, U, "input")
         self._out = self._groups(reads, y_index, Y, "read")
         self.set_inputs = self._set_all if (self._in[0] or self._in[3]) else self._noop
@@ -368,13 +517,18 @@ class FMI3Slave(FMUSlave):
 
     def _groups(self, names, index, buf, role):
         by_type: dict[str, list] = {}
+        arrays: dict[str, list] = {}
         for n, i in zip(names, index):
             info = self.variable(n, role)
-            if info.type not in ("Real", "Integer", "Enumeration", "Boolean"):
+            if info.type not in ENGINE_TYPES.values():
                 raise ConfigurationError(
                     f"component {self.name!r}: {n!r} is a {info.type} variable; only scalar "
-                    f"Float, Int, Enumeration and Boolean variables can be connected or observed")
-            by_type.setdefault(self.fmi_types[n], []).append((info.vr, i))
+                    f"Float, Int, Enumeration, Boolean and String variables and array elements "
+                    f"can be connected or observed")
+            if n in self.elements:
+                arrays.setdefault(self.elements[n][0], []).append((self.elements[n][1], i))
+            else:
+                by_type.setdefault(self.fmi_types[n], []).append((info.vr, i))
         direct = by_type.pop("Float64", [])
         slots = [i for _, i in direct]
         if slots and slots != list(range(slots[0], slots[0] + len(slots))):
@@ -383,43 +537,29 @@ class FMI3Slave(FMUSlave):
         vr = (c_uint * n)(*[v for v, _ in direct]) if n else None
         ptr = (ctypes.cast(ctypes.addressof(buf) + 8 * slots[0], ctypes.POINTER(c_double))
                if n else None)   # buf is kept alive by self._U / self._Y
-        groups = tuple(_Group(t, [v for v, _ in g], [i for _, i in g], _ctype(t))
-                       for t, g in by_type.items())
-        for g in groups:
-            g.set_fn, g.get_fn = self.f[g.set_name], self.f[g.get_name]
-        return (n, vr, ptr, groups)
+        groups = [_StrGroup3([v for v, _ in g], [i for _, i in g], self._strings) if t == "String"
+                  else _Group(t, [v for v, _ in g], [i for _, i in g], _ctype(t))
+                  for t, g in by_type.items()]
+        for array, picks in arrays.items():
+            kind, size = self.fmi_types[array], len(array_elements(self._md_vars[array]))
+            groups.append(_ArrayGroup(kind, self.variables[array].vr, size, picks, _ctype(kind)))
+        return (n, vr, ptr, tuple(g.bind(self.f) for g in groups))
 
     def _set_all(self) -> None:
         n, vr, ptr, groups = self._in
-        c = self._c
         if n:
-            st = self._fSet64(c, vr, n, ptr, n)
-            if st > _OK_MAX:
-                raise self.fail("fmi3SetFloat64", st, self.time)
+            self.checked(self._fSet64, "fmi3SetFloat64", vr, n, ptr, n)
         U = self._U
         for g in groups:
-            buf, kind = g.buf, g.kind
-            for k, i in enumerate(g.index):
-                buf[k] = _to_c(kind, U[i])
-            st = g.set_fn(c, g.vr, g.n, buf, g.n)
-            if st > _OK_MAX:
-                raise self.fail(g.set_name, st, self.time)
+            g.set(self, U)
 
     def _get_all(self) -> None:
         n, vr, ptr, groups = self._out
-        c = self._c
         if n:
-            st = self._fGet64(c, vr, n, ptr, n)
-            if st > _OK_MAX:
-                raise self.fail("fmi3GetFloat64", st, self.time)
+            self.checked(self._fGet64, "fmi3GetFloat64", vr, n, ptr, n)
         Y = self._Y
         for g in groups:
-            st = g.get_fn(c, g.vr, g.n, g.buf, g.n)
-            if st > _OK_MAX:
-                raise self.fail(g.get_name, st, self.time)
-            buf = g.buf
-            for k, i in enumerate(g.index):
-                Y[i] = float(buf[k])
+            g.get(self, Y)
 
     def raw_real_calls(self):
         """None: the FMI 3.0 hot path is :meth:`set_inputs`, :meth:`do_step`, :meth:`get_outputs`."""
@@ -436,7 +576,7 @@ class FMI3Slave(FMUSlave):
             The step failed, or the FMU returned early although not allowed to.
         """
         if self._stop_at is not None:
-            raise self._stop_request(self._stop_at)
+            raise self._stop_at
         event, terminate, early, last = self._flags
         st = self._fDoStep(self._c, t, h, self._noset, *self._flag_refs)
         if st > _OK_MAX:
@@ -449,7 +589,7 @@ class FMI3Slave(FMUSlave):
                             "earlyReturnAllowed is false")
         self.time = t + h
         if terminate.value:
-            self._stop_at = t + h
+            self.note_stop(self._stop_request(t + h))
 
     def _stop_request(self, time: float) -> StopRequested:
         quoted = quoted_log(self.log, status_name3)
@@ -479,6 +619,22 @@ class FMI3Slave(FMUSlave):
         """``fmi3FreeFMUState``."""
         if state is not None and state.value:
             self.call("fmi3FreeFMUState", byref(state))
+
+
+def _element_feedthrough(feed: dict, elements: dict) -> dict:
+    """``feed`` (output -> inputs it depends on) with array inputs replaced by their elements
+    and each element of an array output depending on what the array does."""
+    of = {}
+    for name, (array, _, _) in elements.items():
+        of.setdefault(array, []).append(name)
+
+    def expand(deps):
+        return None if deps is None else frozenset(e for d in deps for e in of.get(d, [d]))
+    out = {name: expand(deps) for name, deps in feed.items()}
+    for name, (array, _, _) in elements.items():
+        if array in feed:
+            out[name] = out[array]
+    return out
 
 
 def _ctype(fmi_type: str):

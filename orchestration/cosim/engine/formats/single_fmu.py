@@ -2,11 +2,16 @@
 
 :func:`load_fmu` makes the :class:`~cosim.engine.structure.system.System` of
 one ``.fmu``: one component named after the model, the experiment from the
-FMU's ``DefaultExperiment`` (as fmpy's ``simulate_fmu``: start ``startTime``
-or 0, stop ``stopTime`` or start + 1 s, step the co-simulation
-``fixedInternalStepSize``, else ``stepSize``, else ``fmpy.util.auto_interval``
-of the duration, 500 to 1000 steps; ``stop``/``step`` override them), every output recorded, inputs at their start
-values. With an input file (:func:`read_input_csv`) the inputs follow it as in
+FMU's ``DefaultExperiment`` (:func:`fmpy_experiment`, as fmpy's
+``simulate_fmu``: start ``startTime`` or 0, stop ``stopTime`` or start + 1 s,
+step the co-simulation ``fixedInternalStepSize``, else ``stepSize``, doubled
+until the run has at most 1000 steps, else ``fmpy.util.auto_interval`` of the
+duration, 500 to 1000 steps; ``stop``/``step`` override them), on fmpy's time
+grid (``experiment.step_to_grid``: each step ``doStep(t_n, t_(n+1) - t_n)``, a
+stop off the grid cut into the last step), every output it can record
+recorded (:func:`recordable_outputs`), inputs at their start values. A problem
+with the experiment it names the FMU's attribute (``DefaultExperiment
+stepSize``), not the JSON path of the document it writes. With an input file (:func:`read_input_csv`) the inputs follow it as in
 fmpy (``fmpy.simulation.Input``): a CSV whose first column is ``time`` (s,
 non-decreasing; a repeated time is a jump) and whose other columns name
 inputs. Before each step from ``t_n`` the FMU gets
@@ -28,6 +33,7 @@ import csv
 import difflib
 import math
 import re
+import warnings
 import zipfile
 from bisect import bisect_left
 from dataclasses import replace
@@ -36,8 +42,10 @@ from pathlib import Path
 from cosim.engine.errors import ConfigurationError
 from cosim.engine.fmi.slave import VariableInfo
 from cosim.engine.structure.system import Component, Connection, VarRef
+from cosim.engine.structure.timegrid import integer_multiple
 
-__all__ = ["is_fmu", "load_fmu", "read_input_csv", "InputTable", "InputSlave", "fmpy_interpolate"]
+__all__ = ["is_fmu", "load_fmu", "fmpy_experiment", "recordable_outputs", "read_input_csv",
+           "InputTable", "InputSlave", "fmpy_interpolate"]
 
 def is_fmu(topology) -> bool:
     """``topology`` names an existing ``.fmu`` file."""
@@ -59,6 +67,91 @@ def _model(path: Path):
         return read_model_description(str(path), validate=False)
     except (zipfile.BadZipFile, OSError, KeyError, Exception) as exc:  # noqa: BLE001 - any bad archive
         raise ConfigurationError(f"{path}: cannot read the FMU: {exc}") from None
+
+
+def recordable_outputs(md, file_name: str) -> list[str]:
+    """The outputs of ``md`` a run records, in the model's order: every scalar output and
+    every element of an array output (``y[1]``, ... for FMI 3.0); the others (Binary,
+    Clock, an array of unknown size) are named in one warning (fmpy records no Binary and
+    no Clock either)."""
+    from cosim.engine.fmi.importer import SCALAR_TYPES, engine_variables
+    kept, left = [], []
+    for name, v in engine_variables(md).items():
+        if v.causality != "output":
+            continue
+        if v.type in SCALAR_TYPES:
+            kept.append(name)
+        elif not getattr(v, "dimensions", None) or not getattr(v, "shape", None):
+            left.append(f"{name} ({v.type})")
+    if left:
+        warnings.warn(f"{file_name}: not recorded: {', '.join(left)}; cosim records scalar "
+                      f"outputs and array elements (docs/foreign-fmus.md#value-types)",
+                      stacklevel=3)
+    return kept
+
+
+def fmpy_experiment(md, ov, file_name: str) -> tuple[float, float, float, float | None]:
+    """Start, stop and step (s) of a single-FMU run as fmpy's ``simulate_fmu`` chooses them
+    (module docstring), and the grid stop when the stop is off the grid (else None).
+
+    Start ``DefaultExperiment.startTime`` or 0, stop ``stopTime`` or start + 1 s
+    (``ov``'s begin, stop, duration first); step ``ov.step``, else the FMU's
+    ``fixedInternalStepSize`` or ``stepSize`` doubled until the run has at most
+    1000 steps, else ``fmpy.util.auto_interval`` of the duration. The grid stop
+    is the first grid point ``start + N h`` at or after the stop when the stop is
+    off the grid and the FMU can vary its step (the run's last step is then cut
+    at the stop), the last one before it when it cannot (the run then ends there,
+    as in fmpy, with a warning: the stop returned is that point).
+    """
+    ex = md.defaultExperiment
+    start = float(ex.startTime) if ex is not None and ex.startTime is not None else 0.0
+    t_stop = float(ex.stopTime) if ex is not None and ex.stopTime is not None else start + 1.0
+    if ov.begin is not None:
+        start = float(ov.begin)
+    if ov.stop is not None:
+        t_stop = float(ov.stop)
+    elif ov.duration is not None:
+        t_stop = start + float(ov.duration)
+    fixed = getattr(md.coSimulation, "fixedInternalStepSize", None)
+    own = fixed if fixed is not None else ex.stepSize if ex is not None else None
+    if ov.step is not None:
+        h = float(ov.step)
+    elif own is not None:
+        h = float(own)
+        while h > 0 and (t_stop - start) / h > 1000:
+            h *= 2
+    else:
+        from fmpy.util import auto_interval
+        h = float(auto_interval(t_stop - start))
+    span = t_stop - start
+    if not (h > 0 and span > 0 and math.isfinite(span / h)) or integer_multiple(span, h):
+        return start, t_stop, h, None
+    if md.coSimulation.canHandleVariableCommunicationStepSize:
+        return start, t_stop, h, start + math.ceil(span / h) * h
+    n = math.floor(span / h)
+    if n < 1:
+        return start, t_stop, h, None
+    warnings.warn(f"{file_name}: the stop {t_stop:.9g} s is off the grid of {h:.9g} s steps and "
+                  f"the FMU cannot shorten a step (canHandleVariableCommunicationStepSize is "
+                  f"false): the run ends at {start + n * h:.9g} s, as fmpy's", stacklevel=3)
+    return start, start + n * h, h, start + n * h
+
+
+def _of_the_fmu(problem, md, outputs: list[str]):
+    """``problem`` of the document :func:`load_fmu` wrote, told in the FMU's terms: its
+    DefaultExperiment attribute, its output (``outputs``, as recorded), or the FMU itself,
+    instead of a JSON path the user never wrote (command-line problems stay as they are)."""
+    path = problem.path
+    if not path.startswith("$"):
+        return problem
+    own = "fixedInternalStepSize" if getattr(md.coSimulation, "fixedInternalStepSize", None) \
+        is not None else "DefaultExperiment stepSize"
+    where = {"$.experiment.start": "DefaultExperiment startTime",
+             "$.experiment.stop": "DefaultExperiment stopTime", "$.experiment.step": own}
+    recorded = re.match(r"\$\.outputs\.variables\[(\d+)\]", path)
+    text = (where[path] if path in where else
+            f"output {outputs[int(recorded.group(1))]}" if recorded else "the FMU")
+    return type(problem)(text, problem.message, problem.file, problem.suggestion)
 
 
 def load_fmu(path, overrides=None):
@@ -91,30 +184,24 @@ def load_fmu(path, overrides=None):
     name = re.sub(r"\W", "_", str(md.modelName or path.stem)) or "fmu"
     if name == "input":
         name = "fmu"
-    ex = md.defaultExperiment
-    start = float(ex.startTime) if ex is not None and ex.startTime is not None else 0.0
-    t_stop = float(ex.stopTime) if ex is not None and ex.stopTime is not None else start + 1.0
-    if ov.begin is not None:
-        start = float(ov.begin)
-    if ov.stop is not None:
-        t_stop = float(ov.stop)
-    elif ov.duration is not None:
-        t_stop = start + float(ov.duration)
-    fixed = getattr(md.coSimulation, "fixedInternalStepSize", None)
-    if fixed is not None:
-        h = float(fixed)
-    elif ex is not None and ex.stepSize is not None:
-        h = float(ex.stepSize)
-    else:
-        from fmpy.util import auto_interval
-        h = float(auto_interval(t_stop - start))
-    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    start, t_stop, h, grid_stop = fmpy_experiment(md, ov, path.name)
+    outputs = recordable_outputs(md, path.name)
     doc = {"name": name,
-           "experiment": {"start": start, "stop": t_stop, "step": h,
+           "experiment": {"start": start, "stop": t_stop if grid_stop is None else grid_stop,
+                          "step": h,
                           "algorithm": "jacobi" if inputs is not None else "gauss-seidel"},
            "components": {name: {"fmu": str(path)}},
            "outputs": {"variables": [f"{name}.{v}" for v in outputs]}}
-    system = load_document(doc, path, base_dir=path.parent, overrides=replace(ov, inputs=None))
+    given = replace(ov, inputs=None)
+    if grid_stop is not None:   # validated on the grid, then cut at the stop (time_grid)
+        given = replace(given, stop=None, duration=None, step=None)
+    try:
+        system = load_document(doc, path, base_dir=path.parent, overrides=given)
+    except TopologyError as exc:
+        raise TopologyError([_of_the_fmu(p, md, outputs) for p in exc.problems]) from None
+    system = replace(system, experiment=replace(system.experiment, step_to_grid=True,
+                                                stop=system.experiment.stop if grid_stop is None
+                                                else t_stop))
     if inputs is None:
         return system
     try:
@@ -188,6 +275,10 @@ def read_input_csv(path, inputs: dict) -> InputTable:
         if inputs[name].type == "String":
             raise _problem(path, 1, name, "a String input cannot be read from an input file; "
                                           "give it with --set")
+        if getattr(inputs[name], "dimensions", None) or inputs[name].type in ("Binary", "Clock"):
+            kind = "an array" if getattr(inputs[name], "dimensions", None) else f"a {inputs[name].type}"
+            raise _problem(path, 1, name, f"{kind} input cannot be read from an input file "
+                                          f"(fmpy's read_csv reads scalar numbers)")
     if len(set(header)) != len(header):
         raise _problem(path, 1, None, "a column name appears twice")
     if len(rows) < 2:
@@ -213,8 +304,9 @@ def read_input_csv(path, inputs: dict) -> InputTable:
         t.append(values[0])
         for name, x in zip(header[1:], values[1:]):
             cols[name].append(x)
-    types = {n: inputs[n].type for n in cols}
-    discrete = {n: inputs[n].type != "Real" or inputs[n].variability in ("discrete", "tunable")
+    from cosim.engine.fmi.v3 import ENGINE_TYPES     # FMI 3.0 Float64 ... seen as Real ...
+    types = {n: ENGINE_TYPES.get(inputs[n].type, inputs[n].type) for n in cols}
+    discrete = {n: types[n] != "Real" or inputs[n].variability in ("discrete", "tunable")
                 for n in cols}
     return InputTable(path, t, cols, types, discrete)
 
