@@ -264,3 +264,47 @@ def test_bond_in_an_iterated_loop_is_refused(builtin_dir):
                                                      r"loop of 'operator'.*max_iterations to 0"):
             plan_corrections(system, bus, multiples, {"operator", "master"})
         assert len(plan_corrections(system, bus, multiples, set())) == len(system.bonds)
+
+
+def test_a_coupling_with_no_bond_to_act_on_is_refused(builtin_dir, tmp_path, capsys):
+    """No silent no-op: a coupling other than plain on a topology without bonds is exit 2, naming
+    the output pairs exchanged both ways that could be declared; plain runs as before."""
+    def no_bonds(d):
+        d.pop("bonds")
+        d.pop("passivity", None)
+    path = _variant(tmp_path, no_bonds)
+    for coupling in ("nepce", "passive", "nepce-foh"):
+        code, err = cosim(capsys, "run", path, "--coupling", coupling, "--algorithm", "jacobi",
+                          "--stop", "0.01", "-o", tmp_path / coupling)
+        assert code == 2 and "declares none" in err and '"bonds"' in err, err
+        assert "operator (operator.f_u)" in err and "foam (foam.f_e) <-> joint" in err, err
+        assert "Traceback" not in err and not (tmp_path / coupling / "results.csv").exists()
+    assert cosim(capsys, "run", path, "--stop", "0.01", "-o", tmp_path / "plain")[0] == 0
+
+
+def test_each_coupling_reports_its_transparency_cost(builtin_dir, tmp_path, capsys):
+    """summary.json's coupling_cost: per bond the books' correction energy D and the energy
+    through the port G = sum |e_n f_n| h, share = sum |D| / sum G, flagged above the limit; the
+    console says it. plain has none."""
+    for coupling in ("nepce", "passive"):
+        out = tmp_path / coupling
+        code = main(["run", "teleop_foam", "--algorithm", "jacobi", "--coupling", coupling,
+                     "--stop", "0.5", "-o", str(out)])
+        text = capsys.readouterr().out
+        assert code == 0
+        s = json.loads((out / "summary.json").read_text())
+        cost = s["coupling_cost"]
+        assert set(cost["bonds"]) == set(BONDS)
+        for name, b in cost["bonds"].items():
+            assert b["correction_energy"] == s["bonds"][name]["correction_energy"]
+            assert b["port_energy"] >= 0.0         # the environment's: 0 before contact
+        assert cost["bonds"]["hand"]["port_energy"] > 0.0
+        total = sum(abs(b["correction_energy"]) for b in cost["bonds"].values())
+        assert cost["share"] == pytest.approx(total / cost["port_energy"], rel=1e-12)
+        assert cost["exceeded"] == (cost["share"] > cost["limit"]) and cost["limit"] == 0.05
+        assert f"coupling {coupling!r}: the correction removed" in text
+        assert ("the coupling, not the physics, decided this run" in text) == cost["exceeded"]
+        if coupling == "passive":
+            assert all(b["correction_energy"] >= 0.0 for b in cost["bonds"].values())
+    main(["run", "teleop_foam", "--algorithm", "jacobi", "--stop", "0.1", "-o", str(tmp_path / "p")])
+    assert "coupling_cost" not in json.loads((tmp_path / "p" / "summary.json").read_text())

@@ -210,3 +210,21 @@ def test_a_step_without_residual_keeps_the_step():
     h = c.update(1e-3, 2.0)
     assert h == pytest.approx(1e-3 * 0.8 * 2.0 ** -0.35 * 2.0 ** 0.2, rel=1e-15)
     assert c.update(h, 0.0) == h
+
+
+def test_a_step_that_never_changed_says_why(builtin_dir, tmp_path, capsys):
+    """With the output interval at the first step and every error within the default tolerances,
+    the step cannot change: summary.json's ecco.note and stderr say so and name the limit; a run
+    whose step varied has no note."""
+    out = tmp_path / "same"
+    code, err = cosim(capsys, "run", variant(tmp_path, "same", ecco(), stop=0.1, interval=0.001),
+                      "-o", out)
+    e = json.loads((out / "summary.json").read_text())["ecco"]
+    assert code == 0 and e["min_step_taken"] == pytest.approx(e["max_step_taken"], rel=1e-9)
+    assert "never changed" in e["note"] and "output interval" in e["note"] and e["note"] in err
+    assert 0.0 < e["error_max"] <= 1.0
+    out = tmp_path / "varied"
+    path = variant(tmp_path, "varied", ecco(rtol=1e-7, atol=1e-7, min_step=1e-5), stop=0.1)
+    code, err = cosim(capsys, "run", path, "-o", out)
+    e = json.loads((out / "summary.json").read_text())["ecco"]
+    assert code == 0 and "note" not in e and "never changed" not in err

@@ -64,6 +64,10 @@ def summary_text(system, result) -> str:
         rows = [[name, fmt(b.get("energy"), ".4e"), fmt(b.get("residual"), ".4e")]
                 for name, b in result.bonds.items()]
         parts.append(table(["bond", "energy (J)", "residual (J)"], rows))
+    cost = getattr(result, "coupling_cost", None)
+    if cost:
+        from cosim.engine.algorithm.coupling import cost_text
+        parts.append(cost_text(ex.coupling, cost))
     return "\n\n".join(parts)
 
 
@@ -124,6 +128,9 @@ def command(args) -> int:
         return EXIT_BAD_INPUT
     result = outcome.result
     print(summary_text(system, result))
+    note = (getattr(result, "ecco", None) or {}).get("note")
+    if note:
+        err(note)
     files = [p.name for p in sorted(out_dir.glob("*")) if p.suffix in (".csv", ".json", ".png")]
     print(f"\nwrote {out_dir}/: {', '.join(files) if files else 'nothing'}")
     if result.status == "interrupted":

@@ -96,6 +96,7 @@ from typing import Callable, Mapping
 
 from cosim.engine import archive, interrupt
 from cosim.engine.algorithm.algorithms import Bus, MasterAlgorithm, make_algorithm
+from cosim.engine.algorithm.coupling import transparency_cost
 from cosim.engine.errors import (ConfigurationError, CosimError, FMUError, RecordingError,
                                  StopRequested)
 from cosim.engine.observer.finite import FiniteGuard
@@ -222,6 +223,10 @@ class RunResult:
     coupling_redos : dict or None
         ``"passive"`` coupling: ``{"steps": macro steps redone, "evaluations": redone step
         evaluations}`` (docs/coupling.md); None otherwise.
+    coupling_cost : dict or None
+        A coupling other than ``"plain"``: the energy its correction took at the bonds against
+        the energy through their ports, flagged above a share
+        (:func:`cosim.engine.algorithm.coupling.transparency_cost`); None otherwise.
     """
     status: str
     error: CosimError | None
@@ -244,6 +249,7 @@ class RunResult:
     ended_by: dict | None = None
     ecco: dict | None = None
     coupling_redos: dict | None = None
+    coupling_cost: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -259,6 +265,7 @@ class RunResult:
             "coupling": system.experiment.coupling if system else None,
             "feedthrough": system.experiment.feedthrough if system else None,
             **({"coupling_redos": self.coupling_redos} if self.coupling_redos else {}),
+            **({"coupling_cost": self.coupling_cost} if self.coupling_cost else {}),
             "step": system.experiment.step if system else None,
             "t_end": self.t_end, "steps": self.steps,
             "sim_time": self.sim_time, "wall_time": self.wall_time, "rtf": self.rtf,
@@ -779,6 +786,8 @@ def _simulate(system: System, options: RunOptions, slave_factory) -> RunResult:
         ecco=alg.summary() if alg is not None and getattr(alg, "variable_step", False) else None,
         coupling_redos=({"steps": alg.passive.redone_steps, "evaluations": alg.passive.redos}
                         if alg is not None and getattr(alg, "passive", None) else None))
+    if alg is not None and hasattr(run, "books"):
+        result.coupling_cost = transparency_cost(alg, result.bonds)
     LOG.info("%s: %d components set up in %.3f s, %d steps in %.3f s, %s", system.name,
              len(run.slaves), setup_time, run.n_done, loop_time, status)
     if options.write_summary and run.out is not None:

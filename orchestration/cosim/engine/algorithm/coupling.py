@@ -77,7 +77,7 @@ from dataclasses import dataclass
 from cosim.engine.errors import ConfigurationError, ConvergenceError
 
 __all__ = ["COUPLINGS", "BondCorrection", "plan_corrections", "coupling_lines", "PassiveControl",
-           "DamperError"]
+           "DamperError", "transparency_cost", "cost_text", "COST_LIMIT", "candidate_bonds"]
 
 #: The names ``experiment.coupling`` accepts (the first is the default).
 COUPLINGS = ("plain", "passive", "nepce", "passive-foh", "nepce-foh")
@@ -179,6 +179,8 @@ def plan_corrections(system, bus, multiples, loop_members, slaves=None) -> list[
                 f"coupling {name!r} redoes a macro step from the saved FMU states, but "
                 f"{', '.join(repr(c) for c in stateless)} cannot get and set its FMU state "
                 f"(canGetAndSetFMUstate is false); use coupling 'nepce' {fix}")
+    if not system.bonds:
+        raise ConfigurationError(_no_bond(name, bus))
     plans = []
     for k, b in enumerate(system.bonds):
         where = f"bonds[{k}] ({b.name!r})"
@@ -206,6 +208,36 @@ def plan_corrections(system, bus, multiples, loop_members, slaves=None) -> list[
         plans.append(BondCorrection(k, u, bus.y_slot[x], sign, seen, bus.y_slot[y],
                                     bus.y_slot[b.effort], bus.y_slot[b.flow]))
     return plans
+
+
+def candidate_bonds(bus) -> dict[tuple[str, str], tuple[list[str], list[str]]]:
+    """Components that exchange outputs both ways, the candidates for a power bond.
+
+    Returns ``{(a, b): (outputs of a feeding b, outputs of b feeding a)}`` (variable names, in
+    connection order): a bond's effort is one of them, its flow one of the others."""
+    feeds: dict[tuple[str, str], list[str]] = {}
+    for target, sources in bus.sources.items():
+        for src in sources:
+            if src.component != target.component:
+                out = feeds.setdefault((src.component, target.component), [])
+                if str(src) not in out:
+                    out.append(str(src))
+    return {(a, b): (outs, feeds[(b, a)]) for (a, b), outs in feeds.items()
+            if (b, a) in feeds and a < b}
+
+
+def _no_bond(name: str, bus) -> str:
+    """The refusal of a coupling with no bond to act on, naming what to declare."""
+    pairs = candidate_bonds(bus)
+    hint = ("; these components exchange outputs both ways, each pair a bond to declare with one "
+            "output as effort and one of the other's as flow: "
+            + "; ".join(f"{a} ({', '.join(x)}) <-> {b} ({', '.join(y)})"
+                        for (a, b), (x, y) in pairs.items())
+            if pairs else "; no two components here exchange outputs both ways")
+    return (f"coupling {name!r} acts at the declared power bonds, but the topology declares none "
+            f"(\"bonds\" is empty or absent), so it would run as 'plain'{hint}; declare them under "
+            f"\"bonds\" with the sides' energy outputs (docs/topology.md, bonds), or use coupling "
+            f"'plain'")
 
 
 #: ``"passive"``: most redos of one macro step before the run fails (:class:`PassiveControl`).
@@ -241,7 +273,8 @@ def _prediction(k: int, c: BondCorrection, residual: str, foh: bool) -> list[str
     """``"nepce"``'s source lines at ``t_n``: the correction ``CS[3k]`` of bond ``k`` from the
     residual now (module docstring); ``foh``: plus the source's linear extrapolation."""
     i = 3 * k
-    return [f"y = Y[{c.y}]", f"xp = y - CS[{i + 2}]" if foh else "xp = 0.0", f"CS[{i + 2}] = y",
+    return [f"GP[{k}] += abs(Y[{c.e}] * Y[{c.f}]) * h",
+            f"y = Y[{c.y}]", f"xp = y - CS[{i + 2}]" if foh else "xp = 0.0", f"CS[{i + 2}] = y",
             f"r = {residual}", f"x = Y[{c.x}]", f"CS[{i + 1}] = x",
             "if x != 0.0:", f"    c = {c.sign!r} * GAIN * r / (x * h)", "    b = abs(y)",
             "    if c > b:", "        c = b", "    elif c < -b:", "        c = -b",
@@ -329,6 +362,7 @@ class PassiveControl:
         self.WN = array("d", self.W)
         self.D0 = array("d", bytes(8 * 3 * len(plans)))    # D, D_min, D_max at t_n, per plan
         self.P = [0.0] * len(plans)
+        self.gross = env["GP"]                  # sum |e_n f_n| h per plan (J, transparency_cost)
         self.h = alg.h
         self.redone_steps = 0
         self.redos = 0
@@ -376,6 +410,7 @@ class PassiveControl:
             D0[3 * j + 1] = W[books.i_corr_min + c.k]
             D0[3 * j + 2] = W[books.i_corr_max + c.k]
             self.P[j] = Y[c.e] * Y[c.f]
+            self.gross[j] += abs(self.P[j]) * self.h
 
     def residuals(self) -> tuple:
         """Every bond's residual (J) at ``t_{n+1}`` as the books will record it: the bond
@@ -531,6 +566,7 @@ def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]] | tuple[list[s
     if books is None or books.seen != tuple(c.seen for c in plans):
         raise ConfigurationError(f"coupling {alg.system.experiment.coupling!r} needs energy books "
                                  f"that record the correction energy")
+    alg.port_gross = env["GP"] = array("d", bytes(8 * len(plans)))
     env.update({"CS": array("d", bytes(8 * 3 * len(plans))), "W": books.W, "_i_corr": books.i_corr,
                 "_i_corr_min": books.i_corr_min, "_i_corr_max": books.i_corr_max})
     terms: dict[int, str] = {}
@@ -551,6 +587,53 @@ def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]] | tuple[list[s
         pre += _prediction(j, c, books.residual_source(c.k), foh)
         post += _booking(j, c, env)
     return pre, post
+
+
+#: The share of the port energy a correction may take before the run is flagged
+#: (:func:`transparency_cost`; docs/coupling.md, transparency cost).
+COST_LIMIT = 0.05
+
+
+def transparency_cost(alg, bonds: dict) -> dict | None:
+    """``summary.json``'s ``coupling_cost``: what the correction took from (or paid back to) the
+    corrected bonds, against the energy that passed through them (None with ``"plain"``).
+
+    ``bonds`` is the books' summary (:meth:`cosim.engine.observer.books.EnergyBooks.bonds_summary`).
+    Per bond: ``correction_energy`` ``D`` (J, > 0 removed, < 0 injected or paid back, the books'
+    value), ``port_energy`` ``G = sum_n |e_n f_n| h`` (J, the energy through the port either way, by
+    the books' energy rule) and ``share = |D| / G``. In total: ``correction_energy`` ``sum D``,
+    ``correction_energy_abs`` ``sum |D|``, ``port_energy`` ``sum G``, ``share = sum |D| / sum G``,
+    ``limit`` (:data:`COST_LIMIT`) and ``exceeded``: ``share > limit``, a run whose result the
+    coupling, not the physics, decided.
+    """
+    plans = alg.corrections
+    gross = getattr(alg, "port_gross", None)
+    if not plans or gross is None:
+        return None
+    per = {}
+    for j, c in enumerate(plans):
+        name = alg.system.bonds[c.k].name
+        d = bonds.get(name, {}).get("correction_energy")
+        d = float("nan") if d is None else float(d)
+        per[name] = {"correction_energy": d, "port_energy": gross[j],
+                     "share": abs(d) / gross[j] if gross[j] > 0.0 else (0.0 if d == 0.0 else None)}
+    total_g = sum(gross)
+    total_abs = sum(abs(b["correction_energy"]) for b in per.values())
+    share = total_abs / total_g if total_g > 0.0 else (0.0 if total_abs == 0.0 else float("inf"))
+    return {"correction_energy": sum(b["correction_energy"] for b in per.values()),
+            "correction_energy_abs": total_abs, "port_energy": total_g, "share": share,
+            "limit": COST_LIMIT, "exceeded": not share <= COST_LIMIT, "bonds": per}
+
+
+def cost_text(name: str, cost: dict) -> str:
+    """The console line of :func:`transparency_cost`'s ``cost`` for coupling ``name``."""
+    text = (f"coupling {name!r}: the correction removed {cost['correction_energy']:.4g} J in all "
+            f"(sum of |D| {cost['correction_energy_abs']:.4g} J) at the bonds, "
+            f"{100 * cost['share']:.3g} % of the {cost['port_energy']:.4g} J through their ports")
+    if cost["exceeded"]:
+        text += (f": more than {100 * cost['limit']:g} %, the coupling, not the physics, decided "
+                 f"this run (docs/coupling.md, transparency cost)")
+    return text
 
 
 def _slots(unit) -> set[int]:

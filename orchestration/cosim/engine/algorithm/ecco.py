@@ -128,6 +128,7 @@ class StepController:
         self.s = settings
         self.h = min(max(float(h0), settings.min_step), settings.max_step)
         self.prev = 0.0
+        self.eps_max = 0.0          # the largest eps of any step (1)
 
     def update(self, h: float, eps: float) -> float:
         """The next proposal (s) after a step of ``h`` s with error ``eps`` (1).
@@ -136,6 +137,8 @@ class StepController:
         tolerance (``eps <= 1``) does not lower the proposal.
         """
         s, proposal = self.s, self.h
+        if eps > self.eps_max or eps != eps:
+            self.eps_max = eps
         if self.prev == 0.0 or eps == 0.0 or not math.isfinite(eps):
             self.prev = eps if math.isfinite(eps) else self.prev
             new = h
@@ -190,6 +193,7 @@ class Ecco(MasterAlgorithm):
         super().__init__(system, slaves, bus)
         self.controller = StepController(self.settings, self.h)
         self.n_macro, self.h_min, self.h_max = 0, math.inf, 0.0
+        self.n_cut = 0              # steps the output times cut below the controller's proposal
         self._reset = self._error = None
 
     def _generate(self):
@@ -230,6 +234,7 @@ class Ecco(MasterAlgorithm):
         if abs(rem - h) <= 1e-9 * h:
             return h, True          # on target to round-off: the step itself (t_n from the grid)
         if h >= rem:
+            self.n_cut += rem < h * (1 - 1e-9)
             return rem, True
         if rem - h < s.min_step:
             # stretched onto target, unless that exceeds max_step (beyond round-off): then
@@ -242,11 +247,40 @@ class Ecco(MasterAlgorithm):
     def summary(self) -> dict:
         """``summary.json``'s ``ecco`` entry: macro steps made, smallest and largest (s), settings."""
         st = self.settings
-        return {"macro_steps": self.n_macro,
-                "min_step_taken": self.h_min if self.n_macro else None,
-                "max_step_taken": self.h_max if self.n_macro else None,
-                "rtol": st.rtol, "atol": st.atol, "safety": st.safety,
-                "min_step": st.min_step, "max_step": st.max_step, "exchange": st.exchange}
+        out = {"macro_steps": self.n_macro,
+               "min_step_taken": self.h_min if self.n_macro else None,
+               "max_step_taken": self.h_max if self.n_macro else None,
+               "rtol": st.rtol, "atol": st.atol, "safety": st.safety,
+               "min_step": st.min_step, "max_step": st.max_step, "exchange": st.exchange,
+               "error_max": self.controller.eps_max}
+        note = self.unchanged_note()
+        if note:
+            out["note"] = note
+        return out
+
+    def unchanged_note(self) -> str | None:
+        """Why the macro step never changed (None when it did, or no step was made): the
+        limits, the output interval or the tolerances (``summary.json``'s ``ecco.note``)."""
+        if not self.n_macro or self.h_max > self.h_min * (1 + 1e-9):
+            return None
+        st, eps, h = self.settings, self.controller.eps_max, self.h_min
+        head = f"ecco: the macro step never changed ({h:.6g} s in all {self.n_macro} steps): "
+        if st.min_step >= st.max_step * (1 - 1e-9):
+            return head + (f"experiment.ecco.min_step = max_step = {st.max_step:g} s leaves it no "
+                           f"room; widen them")
+        if eps == 0.0:
+            return head + ("no bond made any residual energy (error 0 at every step), and a step "
+                           "with error 0 is kept; this run is the fixed-step one")
+        if eps <= 1.0 and (self.n_cut or h >= st.max_step * (1 - 1e-9)):
+            limit = ("experiment.ecco.max_step" if h >= st.max_step * (1 - 1e-9)
+                     else "the output interval (outputs.interval; a step never crosses an output time)")
+            return head + (f"every step's error was within the tolerances (largest "
+                           f"{eps:.3g} of 1 with rtol = {st.rtol:g}, atol = {st.atol:g} J), so the "
+                           f"step wanted to grow, and {limit} held it at {h:g} s; this run is the "
+                           f"fixed-step one. Tighten rtol/atol, lengthen the output interval or "
+                           f"start from a smaller experiment.step to let it adapt")
+        return head + (f"the largest error was {eps:.3g} of 1 (rtol = {st.rtol:g}, atol = "
+                       f"{st.atol:g} J)")
 
 
 def _error_function(books, bus, ks, settings: EccoSettings):
