@@ -308,3 +308,35 @@ def test_each_coupling_reports_its_transparency_cost(builtin_dir, tmp_path, caps
             assert all(b["correction_energy"] >= 0.0 for b in cost["bonds"].values())
     main(["run", "teleop_foam", "--algorithm", "jacobi", "--stop", "0.1", "-o", str(tmp_path / "p")])
     assert "coupling_cost" not in json.loads((tmp_path / "p" / "summary.json").read_text())
+
+
+@pytest.mark.slow
+def test_heldout_teleoperators_resolved_couplings_track_the_reference(builtin_dir, tmp_path, capsys):
+    """Two held-out teleoperators (benchmarks/heldout: the stiff hand with B = 0, the soft hand on a
+    Kelvin-Voigt wall) under Jacobi at 1 ms with resolved feed-through: nepce and passive stay
+    within 15 % of Gauss-Seidel at 0.1 ms in in-contact transparency and the slave reaches the
+    environment; passive's verdict is never active (the stiff hand's is inconclusive: its damper
+    acts at a break-away, docs/coupling.md; measured over 3 s: nepce +6.3 % and +6.0 %, passive
+    +0.2 % and +0.3 %)."""
+    from cosim.teleop.metrics import scenario_metrics
+    heldout = Path(__file__).parents[1] / "benchmarks" / "heldout"
+
+    def measure(out):
+        s = json.loads((out / "summary.json").read_text())
+        with open(out / "results.csv", newline="") as f:
+            reach = max(float(r["joint.q2"]) for r in csv.DictReader(f)) - 0.01
+        return scenario_metrics(out, s)["force_error_mean"], reach, s
+
+    for case in ("stiff_hand", "wall"):
+        ref = tmp_path / f"{case}_ref"
+        assert main(["run", str(heldout / f"{case}.json"), "--step", "1e-4", "-o", str(ref)]) == 0
+        f_ref = measure(ref)[0]
+        for c in ("nepce", "passive"):
+            out = tmp_path / f"{case}_{c}"
+            assert main(["run", str(heldout / f"{case}.json"), "--algorithm", "jacobi",
+                         "--feedthrough", "resolved", "--coupling", c, "-o", str(out)]) == 0
+            f, reach, s = measure(out)
+            assert abs(f / f_ref - 1.0) <= 0.15 and reach > 1e-3, (case, c, f, f_ref, reach)
+            if c == "passive":
+                assert [p["verdict"] for p in s["passivity"].values()] != ["active"], s["passivity"]
+    capsys.readouterr()

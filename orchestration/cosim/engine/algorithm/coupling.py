@@ -42,10 +42,11 @@ of it otherwise.
 ``"nepce"``
     Nearly energy-preserving coupling element (Benedikt, Watzenig & Hofer,
     2013): the energy error made so far is paid back over the next steps, of
-    either sign, without redoing a step: ``C = sign * g * R_n / (x_n h)``
-    (``g`` = :data:`NEPCE_GAIN`, the share paid back per step: 1 on the zero-order hold; ``x_n = 0``
-    gives none that step), bounded by ``|C| <= |y_n|`` (``y`` the corrected
-    input's source): it never more than cancels or doubles the coupled value.
+    either sign, without redoing a step: ``C = sign * g * R_n x_n / ((x_n^2 + eps_n^2) h)``
+    (``g`` = :data:`NEPCE_GAIN`, the share paid back per step: 1 on the zero-order hold;
+    ``eps_n^2`` the recent mean square of ``x``, :data:`NEPCE_FLOW_SCALE`: the step pays back
+    ``g x^2 / (x^2 + eps^2)`` of ``R_n``, none at ``x_n = 0``), bounded by ``|C| <= |y_n|``
+    (``y`` the corrected input's source): it never more than cancels or doubles the coupled value.
 ``"passive-foh"``, ``"nepce-foh"``
     The same on an extrapolated hold: the corrected input is its source extrapolated to
     ``t_{n+1}``, plus the correction: ``"nepce-foh"`` linearly, ``y_n + (y_n - y_{n-1})``
@@ -250,6 +251,15 @@ MAX_REDOS = 100
 NEPCE_GAIN = {False: 1.0, True: 0.25}
 
 
+#: ``"nepce"``: the payback's flow scale, ``eps^2 = NEPCE_FLOW_SCALE * <x^2>``, and the memory of
+#: the mean square ``<x^2>`` (steps, an exponential average). The payback of a step is
+#: ``g R x^2 / (x^2 + eps^2)`` of the residual ``R``: full while the flow is large against its
+#: recent level, none as it goes to 0, where ``R / x`` would be unbounded (docs/coupling.md,
+#: why nepce made the force worse).
+NEPCE_FLOW_SCALE = 1.0
+NEPCE_MEMORY = 100
+
+
 def hold_increment(d: float, d_prev: float) -> float:
     """The limited quadratic extrapolation's increment over ``y_n`` (same unit as ``y``).
 
@@ -271,12 +281,17 @@ def hold_increment(d: float, d_prev: float) -> float:
 
 def _prediction(k: int, c: BondCorrection, residual: str, foh: bool) -> list[str]:
     """``"nepce"``'s source lines at ``t_n``: the correction ``CS[3k]`` of bond ``k`` from the
-    residual now (module docstring); ``foh``: plus the source's linear extrapolation."""
+    residual now (module docstring); ``foh``: plus the source's linear extrapolation.
+
+    ``C = sign g R x / ((x^2 + eps^2) h)``, ``eps^2`` = :data:`NEPCE_FLOW_SCALE` times the
+    exponential mean of ``x^2`` (``XS[k]``, memory :data:`NEPCE_MEMORY` steps); ``GP[k]`` sums
+    the port energy ``|e_n f_n| h`` for :func:`transparency_cost`."""
     i = 3 * k
     return [f"GP[{k}] += abs(Y[{c.e}] * Y[{c.f}]) * h",
             f"y = Y[{c.y}]", f"xp = y - CS[{i + 2}]" if foh else "xp = 0.0", f"CS[{i + 2}] = y",
             f"r = {residual}", f"x = Y[{c.x}]", f"CS[{i + 1}] = x",
-            "if x != 0.0:", f"    c = {c.sign!r} * GAIN * r / (x * h)", "    b = abs(y)",
+            f"XS[{k}] += LAM * (x * x - XS[{k}])", f"q = x * x + EPS2 * XS[{k}]",
+            "if q > 0.0:", f"    c = {c.sign!r} * GAIN * r * x / (q * h)", "    b = abs(y)",
             "    if c > b:", "        c = b", "    elif c < -b:", "        c = -b",
             f"    CS[{i}] = xp + c", "else:", f"    CS[{i}] = xp"]
 
@@ -582,6 +597,8 @@ def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]] | tuple[list[s
         return ["save()"], [line for j, c in enumerate(plans) for line in _booking(j, c, env)] \
             + ["check(n)"], True
     env["GAIN"] = NEPCE_GAIN[foh]
+    env.update({"EPS2": NEPCE_FLOW_SCALE, "LAM": 1.0 / NEPCE_MEMORY,
+                "XS": array("d", bytes(8 * len(plans)))})
     for j, c in enumerate(plans):
         env["CS"][3 * j + 2] = alg.bus.Y[c.y]       # the source's value at t_0
         pre += _prediction(j, c, books.residual_source(c.k), foh)
