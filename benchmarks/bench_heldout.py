@@ -83,13 +83,13 @@ def describe(r: dict, x_wall: float) -> dict:
             "wall": r["wall"]}
 
 
-HEADER = (f"{'run':28s} {'exit':>4s} {'t_end':>6s} {'mean N':>8s} {'/ref-1':>8s} {'reach mm':>8s} "
+HEADER = (f"{'run':32s} {'exit':>4s} {'t_end':>6s} {'mean N':>8s} {'/ref-1':>8s} {'reach mm':>8s} "
           f"{'max x mm':>8s} {'verdict':>12s} {'corr J':>10s} {'share':>7s} {'redone':>6s} {'wall s':>7s}")
 
 
 def line(label: str, d: dict, ref_mean: float) -> str:
     rel = d["mean"] / ref_mean - 1.0
-    return (f"{label:28s} {d['rc']:4d} {d['t_end']:6.3f} {d['mean']:8.4f} {rel:+8.3f} "
+    return (f"{label:32s} {d['rc']:4d} {d['t_end']:6.3f} {d['mean']:8.4f} {rel:+8.3f} "
             f"{1e3 * d['reach']:8.2f} {1e3 * d['xmax']:8.2f} {d['verdict']:>12s} {d['removed']:10.3g} "
             f"{d['share']:7.3f}{d['flag']:1s}{d['redone']:6d} {d['wall']:7.2f}")
 
