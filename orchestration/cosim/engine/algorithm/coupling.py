@@ -61,7 +61,11 @@ templates as the rest of the macro step (:mod:`cosim.engine.algorithm.codegen`:
 the correction is one more term of an input's connection value); ``"plain"``
 adds nothing, so its step's source is the same as without this module.
 
-Refused (``ConfigurationError``): a bond with no side energy output (its
+Every coupling but ``"plain"`` reports its transparency cost, the energy its correction took
+against the energy through the corrected ports (:func:`transparency_cost`).
+
+Refused (``ConfigurationError``): a topology with no bond at all (the coupling would act on
+nothing; the message names the outputs exchanged both ways, :func:`candidate_bonds`), a bond with no side energy output (its
 residual is undefined), a bond whose corrected side has no input fed from the
 other side's output, a bond side that is not stepped at the base step or is a
 member of an iterated algebraic loop; ``"passive"`` under an algorithm other
