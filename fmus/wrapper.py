@@ -18,8 +18,16 @@ Life cycle (FMI 2.0 co-simulation, as pythonfmu 0.7 drives it):
   output has a start value (``initial="exact"``) before initialisation;
 * parameters are final at ``fmi2ExitInitializationMode``: the model is then
   rebuilt, and invalid parameters (``ValueError`` from the model's parameter
-  dataclass, naming the parameter) are logged with status fmi2Error and
-  re-raised, which pythonfmu reports as a failed (fmi2Fatal) call;
+  dataclass, naming the parameter) are logged with status fmi2Error (the
+  FMU's loader then returns fmi2Error) and every later ``fmi2DoStep`` is
+  refused (fmi2Discard), for hosts that read no status;
+* no exception ever leaves a hook pythonfmu calls (:func:`_fails_safe`): an
+  exception that escapes makes pythonfmu 0.7 release the instance's Python
+  objects while keeping their pointers, and the next call crashes the host.
+  A failing hook logs the exception with status fmi2Error and returns a
+  neutral value (NaN for a Real read, which the status marks unusable); the
+  loader (``loader/fmu_loader.c``) turns the message into fmi2Error and
+  follows FMI 2.0's state machine from there (docs/fmus.md, "Failures");
 * ``fmi2SetReal`` on an input forwards it to the model at once (so a
   feed-through output read afterwards sees it); a non-finite value is held
   back and the next ``fmi2DoStep`` refuses with fmi2Discard and a log message
@@ -49,6 +57,7 @@ site-packages; ``docs/fmus.md``).
 from __future__ import annotations
 
 import ctypes
+import functools
 import importlib
 import math
 import os
@@ -64,7 +73,7 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Real, String
 
 __all__ = ["ParamSpec", "params_from_dataclass", "BlockSlave", "RealWithUnit", "SI_UNITS",
-           "bootstrap"]
+           "bootstrap", "declared_starts"]
 
 #: SI base-unit exponents (kg, m, s) of the units the models use.
 SI_UNITS: dict[str, dict[str, int]] = {
@@ -116,6 +125,41 @@ def bootstrap(script_globals: dict[str, Any], module: str):
     if loaded is not None and os.path.isdir(bundled) and bundled not in list(loaded.__path__):
         loaded.__path__.append(bundled)
     return importlib.import_module(module)
+
+
+def declared_starts(resources: str | None) -> dict[str, str]:
+    """The parameters' start values in the FMU's own ``modelDescription.xml`` (name -> text).
+
+    An exported FMU copy (``cosim export``) carries a component's parameter
+    values as the start values of its ``modelDescription.xml``, so that a host
+    that sets no parameter (FMI 2.0 lets it rely on the start values) runs the
+    component as the topology says. The FMU reads them at instantiation; for
+    an FMU as built they equal the defaults.
+
+    Parameters
+    ----------
+    resources : str or None
+        The FMU's resources folder (pythonfmu's ``resources`` argument); the
+        description is its sibling ``../modelDescription.xml``.
+
+    Returns
+    -------
+    dict
+        ``{}`` when there is no description (while the FMU is being built).
+    """
+    if not resources:
+        return {}
+    path = os.path.join(os.path.dirname(os.path.abspath(resources)), "modelDescription.xml")
+    if not os.path.isfile(path):
+        return {}
+    from xml.etree.ElementTree import parse
+    starts = {}
+    for sv in parse(path).getroot().iter("ScalarVariable"):
+        if sv.get("causality") == "parameter":
+            for typed in sv:
+                if typed.get("start") is not None:
+                    starts[sv.get("name")] = typed.get("start")
+    return starts
 
 
 @dataclass(frozen=True)
@@ -261,6 +305,36 @@ def _declare_dependencies(root: Element, feedthrough: Mapping[str, tuple[str, ..
             unknown.set("dependenciesKind", " ".join("dependent" for _ in inputs))
 
 
+def _fails_safe(fallback: Callable[[tuple], Any] = lambda args: None):
+    """Decorate a pythonfmu hook so that no exception leaves it.
+
+    An exception is logged with status fmi2Error (naming the instance, the
+    hook and the exception) and ``fallback(args)`` is returned instead.
+
+    Parameters
+    ----------
+    fallback : callable
+        ``args -> value`` the hook returns after an exception (``args``: the
+        hook's positional arguments; the value references come first).
+    """
+    def wrap(method: Callable) -> Callable:
+        @functools.wraps(method)
+        def hook(self, *args):
+            try:
+                return method(self, *args)
+            except Exception as exc:  # noqa: BLE001 - the host must get a status, never a crash
+                self.log(f"{self.modelName} instance {self.instance_name!r}: {method.__name__} "
+                         f"failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
+                return fallback(args)
+        return hook
+    return wrap
+
+
+def _filled(value: Any) -> Callable[[tuple], list]:
+    """A :func:`_fails_safe` fallback: ``value`` once per value reference."""
+    return lambda args: [value] * len(args[0])
+
+
 class BlockSlave(Fmi2Slave):
     """pythonfmu slave wrapping one :class:`teleop_models.block.Block`.
 
@@ -281,8 +355,14 @@ class BlockSlave(Fmi2Slave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._values: dict[str, Any] = {p.name: p.start for p in self.parameters}
+        declared = declared_starts(kwargs.get("resources"))
+        for spec in self.parameters:
+            if spec.name in declared:
+                text = declared[spec.name]
+                self._values[spec.name] = text if spec.is_string else float(text)
         self._start_time = 0.0
         self._bad_inputs: dict[str, float] = {}    # non-finite inputs held back from the model
+        self._invalid: str | None = None           # why the parameters were refused
         self._readers: dict[tuple[int, ...], tuple] = {}
         self._writers: dict[tuple[int, ...], tuple] = {}
         self._input_setters: dict[str, Callable[[float], None]] = {}
@@ -358,7 +438,7 @@ class BlockSlave(Fmi2Slave):
             try:
                 self._model.set_input(name, value)     # refuses a non-finite value
                 bad.pop(name, None)
-            except ValueError:
+            except (ValueError, ArithmeticError):
                 bad[name] = value
             self._out_cache = None
         self._input_setters[name] = setter
@@ -438,6 +518,7 @@ class BlockSlave(Fmi2Slave):
                 setter(value)
         return write, None
 
+    @_fails_safe(_filled(math.nan))
     def get_real(self, vrs):
         """Values of the Real variables ``vrs`` (pythonfmu's ``fmi2GetReal`` hook)."""
         key = tuple(vrs)
@@ -446,6 +527,7 @@ class BlockSlave(Fmi2Slave):
             return reader()
         return list(pick(self._out_cache or self._refresh_outputs()))
 
+    @_fails_safe()
     def set_real(self, vrs, values) -> None:
         """Set the Real variables ``vrs`` (pythonfmu's ``fmi2SetReal`` hook).
 
@@ -460,7 +542,7 @@ class BlockSlave(Fmi2Slave):
             return
         try:
             write(values)
-        except ValueError:          # a non-finite value (or an overflowing sum): one by one
+        except (ValueError, ArithmeticError):   # a non-finite value or an overflow: one by one
             setters = self._input_setters
             for name, value in zip(names, values):
                 setters[name](value)
@@ -487,24 +569,36 @@ class BlockSlave(Fmi2Slave):
         _allowed_values(root, self.parameters)
         return root
 
+    get_integer = _fails_safe(_filled(0))(Fmi2Slave.get_integer)
+    get_boolean = _fails_safe(_filled(False))(Fmi2Slave.get_boolean)
+    get_string = _fails_safe(_filled(""))(Fmi2Slave.get_string)
+    set_integer = _fails_safe()(Fmi2Slave.set_integer)
+    set_boolean = _fails_safe()(Fmi2Slave.set_boolean)
+    set_string = _fails_safe()(Fmi2Slave.set_string)
+    terminate = _fails_safe()(Fmi2Slave.terminate)
+
     # -- FMI life cycle ------------------------------------------------------
+    @_fails_safe()
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
         self._start_time = float(start_time)
 
+    @_fails_safe()
     def enter_initialization_mode(self) -> None:
         try:  # outputs read during initialisation reflect the parameters set so far
             self._rebuild()
         except (TypeError, ValueError):
             pass  # reported, with the parameter named, at exit_initialization_mode
 
+    @_fails_safe()
     def exit_initialization_mode(self) -> None:
         try:
             self._rebuild()
+            self._invalid = None
         except (TypeError, ValueError) as exc:
-            self.log(f"{self.modelName} instance {self.instance_name!r}: invalid parameters: {exc}. "
+            self._invalid = f"invalid parameters: {exc}"
+            self.log(f"{self.modelName} instance {self.instance_name!r}: {self._invalid}. "
                      f"Set a valid value before fmi2ExitInitializationMode.", Fmi2Status.error)
-            raise
 
     def _rebuild(self) -> None:
         model, old = self.build_model(dict(self._values)), self._model
@@ -513,7 +607,12 @@ class BlockSlave(Fmi2Slave):
                 model.set_input(name, old.input(name))
         self._bind(model)
 
+    @_fails_safe(lambda args: False)
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._invalid:
+            self.log(f"{self.modelName} instance {self.instance_name!r}: step at t = {current_time} s "
+                     f"refused: {self._invalid}", Fmi2Status.error)
+            return False
         if self._bad_inputs:
             name, value = next(iter(self._bad_inputs.items()))
             self.log(f"{self.modelName} instance {self.instance_name!r}: input {name} = {value} is not "
@@ -541,10 +640,12 @@ class BlockSlave(Fmi2Slave):
         return True
 
     # -- FMU state (fmi2GetFMUstate / fmi2SetFMUstate) ------------------------
+    @_fails_safe()
     def _get_fmu_state(self) -> dict[str, Any]:
         return {"values": dict(self._values), "bad_inputs": dict(self._bad_inputs),
                 "model": self._model.get_state()}
 
+    @_fails_safe()
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         if state["values"] != self._values:
             self._values.clear()

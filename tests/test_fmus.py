@@ -426,13 +426,16 @@ def test_state_save_restore_is_bit_identical(builtin_fmus):
 
 
 def test_invalid_parameter_fails_initialisation_naming_it(builtin_fmus):
-    # pythonfmu 0.7 turns the Python exception into fmi2Fatal (not fmi2Error); after a
-    # fatal status the FMI standard allows no further call, so the instance is not freed.
+    # fmi2Error (the FMU logs the reason; no exception reaches pythonfmu), and every later step
+    # is refused; the instance is freed as after any error.
     inst = Instance(builtin_fmus["FrictionCompensator"], "badk", {"k_c1": -5.0}, init=False)
-    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with status 3"):
         inst.fmu.exitInitializationMode()
     errors = [m for s, m in inst.log if s >= 3]
     assert any("k_c1 = -5.0 must be >= 0" in m for m in errors), inst.log
+    with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
+        inst.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+    inst.fmu.freeInstance()           # FMI 2.0 after an error: fmi2FreeInstance (or fmi2Reset)
     env = Instance(builtin_fmus["Environment"], "badmodel", {"model": "hunt-crossley"}, init=False)
     with pytest.raises(FMICallException):
         env.fmu.exitInitializationMode()
@@ -444,12 +447,19 @@ def test_nan_input_fails_the_step_with_a_message_and_no_nan_output(builtin_fmus)
     inst = Instance(builtin_fmus["TeleopController"], "nan")
     inst.set("x_m", 1e-3)
     before = inst.get("f_m", "f_s")
+    good = inst.fmu.getFMUstate()
     inst.set("x_s", float("nan"))
     assert inst.get("f_m", "f_s") == before                 # the NaN never reaches an output
     with pytest.raises(FMICallException, match="discard"):
         inst.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
     assert any("input x_s = nan is not finite" in m for s, m in inst.log if s >= 3), inst.log
-    inst.set("x_s", 0.0)                                     # a finite value heals it
+    # FMI 2.0 after a failed step: no fmi2SetReal (refused, fmi2Error) until a state is restored
+    with pytest.raises(FMICallException, match="fmi2SetReal failed with status 3"):
+        inst.set("x_s", 0.0)
+    assert any("fmi2SetReal refused" in m for s, m in inst.log if s >= 3), inst.log
+    inst.fmu.setFMUstate(good)
+    inst.fmu.freeFMUstate(good)
+    inst.set("x_s", 0.0)
     inst.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
     assert all(math.isfinite(v) for v in inst.get("f_m", "f_s", "E_m", "E_s"))
     inst.free()

@@ -168,7 +168,7 @@ def test_theorem1_grid_on_a_two_worker_dask_cluster_equals_single_runs(builtin_d
 
 
 def test_failed_point_is_recorded_and_retried_on_rerun(builtin_dir, tmp_path, capsys):
-    """joint.m1 = -1 kg: the TendonJoint FMU refuses it (fmi2Fatal at fmi2ExitInitializationMode);
+    """joint.m1 = -1 kg: the TendonJoint FMU refuses it (fmi2Error at fmi2ExitInitializationMode);
     joint.m1 = heavy: not a number, the loader rejects it (bad_input, never simulated)."""
     out = tmp_path / "sw"
     argv = ["sweep", "teleop_foam", "--stop", "0.3", "--grid", "joint.m1=-1,0.1,heavy",
@@ -180,14 +180,14 @@ def test_failed_point_is_recorded_and_retried_on_rerun(builtin_dir, tmp_path, ca
     bad = rows[-1]
     assert bad["status"] == "failed"
     assert (bad["error_component"], bad["error_function"]) == ("joint", "fmi2ExitInitializationMode")
-    assert "component 'joint'" in bad["error"] and "fmi2Fatal" in bad["error"]
+    assert "component 'joint'" in bad["error"] and "fmi2Error" in bad["error"]
     assert f"point {bad['id']} failed" in err
     text = rows["heavy"]
     assert text["status"] == "bad_input" and text["t_end"] is None
     assert "parameter joint.m1 must be a finite number (Real), got 'heavy'" in text["error"]
     good = rows[0.1]
     assert good["status"] == "ok" and good["t_end"] == 0.3
-    # the point after the fatal one ran in the same process: still equal to a fresh run
+    # the point after the failed one ran in the same process: still equal to a fresh run
     ref = _direct("teleop_foam", {"joint.m1": 0.1}, tmp_path, stop=0.3)
     assert abs(good["passivity.figure5.min_margin"] - ref.passivity["figure5"]["min_margin"]) <= 1e-12
     # the failed rows lack the metric columns the ok row brought: the header is the union

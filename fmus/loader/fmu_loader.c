@@ -93,53 +93,66 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
-/* Every forwarded function returning fmi2Status: (name, parameters, arguments). */
+/* What a function may do to an instance, for the FMI 2.0 state machine (section 4.2.4). */
+typedef enum {
+    K_GET,        /* fmi2Get{Real,Integer,Boolean,String}: allowed after an error (values for debugging) */
+    K_STATUS,     /* fmi2Get*Status: no Python code runs; always forwarded */
+    K_STATE_READ, /* fmi2GetFMUstate, fmi2FreeFMUstate, (de)serialisation: allowed after a failed step */
+    K_SET_STATE,  /* fmi2SetFMUstate: allowed after an error; restores a good state */
+    K_TERMINATE,  /* fmi2Terminate: allowed after a failed step */
+    K_STEP,       /* fmi2DoStep: fmi2Discard means the step failed */
+    K_OTHER       /* set-up, initialisation, fmi2Set*, ...: only in a good state */
+} Kind;
+
+/* Every forwarded function returning fmi2Status, except fmi2SetDebugLogging and fmi2Reset:
+ * (name, parameters, arguments, kind). */
 #define FMI2_STATUS_FUNCTIONS(X)                                                                    \
-    X(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]),     \
-      (c, on, n, cat))                                                                              \
     X(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,      \
-                            fmi2Boolean stopDef, fmi2Real stop), (c, tolDef, tol, start, stopDef, stop)) \
-    X(fmi2EnterInitializationMode, (fmi2Component c), (c))                                          \
-    X(fmi2ExitInitializationMode, (fmi2Component c), (c))                                           \
-    X(fmi2Terminate, (fmi2Component c), (c))                                                        \
-    X(fmi2Reset, (fmi2Component c), (c))                                                            \
-    X(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v)) \
-    X(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v)) \
-    X(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v)) \
-    X(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v)) \
-    X(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v)) \
-    X(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v)) \
-    X(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v)) \
-    X(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v)) \
-    X(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))                                  \
-    X(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))                                   \
-    X(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))                                 \
-    X(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size))    \
-    X(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size), (c, s, b, size)) \
-    X(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s), (c, b, size, s)) \
+                            fmi2Boolean stopDef, fmi2Real stop), (c, tolDef, tol, start, stopDef, stop), K_OTHER) \
+    X(fmi2EnterInitializationMode, (fmi2Component c), (c), K_OTHER)                                 \
+    X(fmi2ExitInitializationMode, (fmi2Component c), (c), K_OTHER)                                  \
+    X(fmi2Terminate, (fmi2Component c), (c), K_TERMINATE)                                           \
+    X(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v), K_GET) \
+    X(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v), K_GET) \
+    X(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v), K_GET) \
+    X(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v), K_GET) \
+    X(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v), K_OTHER) \
+    X(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v), K_OTHER) \
+    X(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v), K_OTHER) \
+    X(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v), K_OTHER) \
+    X(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s), K_STATE_READ)                    \
+    X(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s), K_SET_STATE)                      \
+    X(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s), K_STATE_READ)                   \
+    X(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size), K_STATE_READ) \
+    X(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size), (c, s, b, size), K_STATE_READ) \
+    X(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s), (c, b, size, s), K_STATE_READ) \
     X(fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu,      \
                                      const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], \
-                                     fmi2Real dz[]), (c, u, nu, z, nz, dv, dz))                    \
+                                     fmi2Real dz[]), (c, u, nu, z, nz, dv, dz), K_OTHER)           \
     X(fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n,       \
-                                    const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v)) \
+                                    const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v), K_OTHER) \
     X(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n,      \
-                                     const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v)) \
-    X(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet), (c, t, h, noSet))   \
-    X(fmi2CancelStep, (fmi2Component c), (c))                                                       \
-    X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v))           \
-    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v))         \
-    X(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v))   \
-    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v))   \
-    X(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
+                                     const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v), K_GET) \
+    X(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet), (c, t, h, noSet), K_STEP) \
+    X(fmi2CancelStep, (fmi2Component c), (c), K_OTHER)                                              \
+    X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v), K_STATUS) \
+    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v), K_STATUS) \
+    X(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v), K_STATUS) \
+    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v), K_STATUS) \
+    X(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v), K_STATUS)
 
+typedef fmi2Status (*set_debug_logging_t)(fmi2Component, fmi2Boolean, size_t, const fmi2String[]);
+typedef fmi2Status (*reset_t)(fmi2Component);
 typedef fmi2Component (*instantiate_t)(fmi2String, fmi2Type, fmi2String, fmi2String,
                                        const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
 typedef void (*free_instance_t)(fmi2Component);
 typedef void (*finalize_t)(void);
 
 /* ------------------------------------------------------------------ state */
-#define DECLARE_POINTER(name, params, args) static fmi2Status (*p_##name) params;
+#define DECLARE_POINTER(name, params, args, kind) static fmi2Status (*p_##name) params;
 FMI2_STATUS_FUNCTIONS(DECLARE_POINTER)
+static set_debug_logging_t p_fmi2SetDebugLogging;
+static reset_t p_fmi2Reset;
 static instantiate_t p_fmi2Instantiate;
 static free_instance_t p_fmi2FreeInstance;
 static finalize_t p_finalize;
@@ -672,8 +685,10 @@ none:
 
 /* ------------------------------------------------------------------ pythonfmu's library */
 static void clear_pointers(void) {
-#define CLEAR_POINTER(name, params, args) p_##name = NULL;
+#define CLEAR_POINTER(name, params, args, kind) p_##name = NULL;
     FMI2_STATUS_FUNCTIONS(CLEAR_POINTER)
+    p_fmi2SetDebugLogging = NULL;
+    p_fmi2Reset = NULL;
     p_fmi2Instantiate = NULL;
     p_fmi2FreeInstance = NULL;
     p_finalize = NULL;
@@ -699,11 +714,13 @@ static int ensure_inner(Ctx *ctx, const char *path) {
         say(ctx, fmi2Error, "cannot load pythonfmu's library %s: %s", path, dlerror());
         return 0;
     }
-#define RESOLVE(name, params, args) \
+#define RESOLVE(name, params, args, kind) \
     if (!(*(void **)&p_##name = dlsym(h, #name)) && !missing) missing = #name;
     FMI2_STATUS_FUNCTIONS(RESOLVE)
-    RESOLVE(fmi2Instantiate, , )
-    RESOLVE(fmi2FreeInstance, , )
+    RESOLVE(fmi2SetDebugLogging, , , )
+    RESOLVE(fmi2Reset, , , )
+    RESOLVE(fmi2Instantiate, , , )
+    RESOLVE(fmi2FreeInstance, , , )
     *(void **)&p_finalize = dlsym(h, "finalizePythonInterpreter");
     if (missing) {
         say(ctx, fmi2Error, "broken FMU: %s does not export %s", path, missing);
@@ -720,44 +737,153 @@ static int ensure_inner(Ctx *ctx, const char *path) {
     return 1;
 }
 
-/* ------------------------------------------------------------------ instantiation errors */
-/* pythonfmu 0.7 passes its messages (even the reason fmi2Instantiate failed) to the host's
- * logger only when debug logging is on. When it fails with logging off, the loader instantiates
- * once more with logging on through this relay, which passes on the warnings and errors, and
- * frees that instance if it was made after all: the call still fails, with its reason logged. */
+/* ------------------------------------------------------------------ instances */
+/* The component the host gets is the loader's own Instance, wrapping pythonfmu's. It keeps the
+ * instance's place in FMI 2.0's state machine, so that calls after a failure return the
+ * documented status without reaching pythonfmu (and Python) at all:
+ *
+ *   - pythonfmu's fmi2Fatal means a Python exception escaped into pythonfmu 0.7, which then
+ *     released the instance's Python objects (its handle_py_exception) while keeping the
+ *     pointers: any further call into that instance, fmi2FreeInstance included, uses freed
+ *     memory. The instance becomes BROKEN: never called again (fmi2FreeInstance frees only the
+ *     loader's part; fmi2Reset makes a new pythonfmu instance); the host gets fmi2Error, since
+ *     the other instances are unharmed (fmi2Fatal is for "all instances corrupted");
+ *   - fmi2Error, or a message of status fmi2Error or worse logged by the FMU's Python code during
+ *     a call that pythonfmu answered fmi2OK (the FMU's way to fail a call without raising): the
+ *     instance is in ERROR; only fmi2Get*, fmi2Get*Status, the FMU-state functions, fmi2Reset,
+ *     fmi2SetDebugLogging and fmi2FreeInstance are forwarded, the rest return fmi2Error;
+ *   - fmi2Discard from fmi2DoStep: STEP_FAILED; fmi2Terminate is allowed as well; fmi2DoStep or
+ *     fmi2Set* return fmi2Error (and the instance is in ERROR);
+ *   - fmi2SetFMUstate or fmi2Reset returning fmi2OK bring it back to a good state.
+ *
+ * pythonfmu is always instantiated with logging on (else it drops even its errors); the relay
+ * logger passes its messages to the host's logger, all of them when the host asked for logging
+ * (fmi2Instantiate's loggingOn, fmi2SetDebugLogging), else those of status fmi2Warning or worse. */
+#define INSTANCE_MAGIC 0x636f736du   /* "cosm" */
+#define MAX_REPEATED 10              /* error messages relayed after a failure (a host may go on
+                                      * reading outputs every step) */
+typedef enum { P_GOOD, P_STEP_FAILED, P_ERROR, P_BROKEN } Phase;
+
 typedef struct {
-    const fmi2CallbackFunctions *host;
-    int relayed;
-} Relay;
+    unsigned magic;
+    fmi2Component inner;          /* pythonfmu's component */
+    Phase phase;
+    fmi2CallbackFunctions host;   /* the host's callbacks */
+    fmi2CallbackFunctions relay;  /* the ones pythonfmu gets: relay_logger, this instance */
+    int host_logging;             /* the host wants every message */
+    fmi2Status logged;            /* worst status logged during the current call */
+    unsigned refused;             /* calls refused since the failure (the first is logged) */
+    unsigned repeated;            /* error messages relayed since the failure */
+    char failure[160];            /* which call failed, for messages */
+    char *name, *guid, *uri;      /* for fmi2Reset of a BROKEN instance */
+    fmi2Boolean visible;
+} Instance;
 
 static void relay_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                          fmi2String category, fmi2String message, ...) {
-    Relay *r = (Relay *)env;
+    Instance *I = (Instance *)env;
     char text[8192];
     va_list ap;
-    if (status < fmi2Warning || !message) return;
+    if (!message) return;
+    if (status > I->logged && status <= fmi2Fatal) I->logged = status;
+    if (!I->host_logging && status < fmi2Warning) return;
+    if (I->phase != P_GOOD && status >= fmi2Error && ++I->repeated > MAX_REPEATED) {
+        if (I->repeated == MAX_REPEATED + 1)
+            I->host.logger(I->host.componentEnvironment, instance ? instance : "", status,
+                           "logStatusError", "further errors of this instance are not logged "
+                           "until fmi2Reset or fmi2SetFMUstate");
+        return;
+    }
     va_start(ap, message);
     vsnprintf(text, sizeof text, message, ap);
     va_end(ap);
-    r->relayed++;
-    r->host->logger(r->host->componentEnvironment, instance ? instance : "", status,
-                    category && *category ? category : "logStatusError", "%s", text);
+    I->host.logger(I->host.componentEnvironment, instance ? instance : "", status,
+                   category && *category ? category : "logAll", "%s", text);
 }
 
-static void explain_failed_instantiate(Ctx *ctx, fmi2String name, fmi2Type type, fmi2String guid,
-                                       fmi2String uri, fmi2Boolean visible) {
-    Relay r = {ctx->cb, 0};
-    fmi2CallbackFunctions relay = *ctx->cb;
-    fmi2Component again;
-    if (!ctx->logging_on) {
-        relay.logger = relay_logger;
-        relay.componentEnvironment = &r;
-        again = p_fmi2Instantiate(name, type, guid, uri, &relay, visible, 1);
-        if (again) p_fmi2FreeInstance(again);
+static void tell(Instance *I, fmi2Status status, const char *fmt, ...) {
+    char text[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    I->host.logger(I->host.componentEnvironment, I->name ? I->name : "", status, "logStatusError",
+                   "%s", text);
+}
+
+static Instance *as_instance(fmi2Component c) {
+    Instance *I = (Instance *)c;
+    return I && I->magic == INSTANCE_MAGIC ? I : NULL;
+}
+
+static const char *phase_text(Phase p) {
+    return p == P_BROKEN ? "its Python code raised an exception (fmi2Fatal from pythonfmu)"
+         : p == P_STEP_FAILED ? "the step failed (fmi2Discard)" : "it returned fmi2Error";
+}
+
+/* May `name` (of `kind`) be forwarded in the instance's phase? Else log (once) and refuse. */
+static int allowed(Instance *I, Kind kind, const char *name) {
+    int ok;
+    switch (I->phase) {
+    case P_GOOD: return 1;
+    case P_STEP_FAILED:
+        ok = kind == K_GET || kind == K_STATUS || kind == K_STATE_READ || kind == K_SET_STATE ||
+             kind == K_TERMINATE;
+        break;
+    case P_ERROR:
+        ok = kind == K_GET || kind == K_STATUS || kind == K_STATE_READ || kind == K_SET_STATE;
+        break;
+    default: ok = kind == K_STATUS; break;
     }
-    say(ctx, fmi2Error, "pythonfmu could not create the instance from %s%s", uri,
-        ctx->logging_on || r.relayed ? " (its reason is in the message before this one)"
-                                     : " (it gave no reason)");
+    if (ok) return 1;
+    if (I->refused++ == 0)
+        tell(I, fmi2Error, "%s refused (fmi2Error): after %s, %s; FMI 2.0 allows only fmi2Get*, "
+             "fmi2SetFMUstate, fmi2Reset and fmi2FreeInstance now (further refused calls are not "
+             "logged)", name, I->failure, phase_text(I->phase));
+    if (I->phase == P_STEP_FAILED) I->phase = P_ERROR;
+    return 0;
+}
+
+static void fail(Instance *I, Phase phase, const char *name) {
+    I->phase = phase;
+    I->refused = 0;
+    I->repeated = 0;
+    snprintf(I->failure, sizeof I->failure, "%s", name);
+}
+
+/* The status the host gets for pythonfmu's `s`, and the instance's next phase. */
+static fmi2Status settle(Instance *I, Kind kind, const char *name, fmi2Status s) {
+    if (s == fmi2Fatal) {
+        fail(I, P_BROKEN, name);
+        tell(I, fmi2Error, "%s failed: the FMU's Python code raised an exception (the message "
+             "before this one); this instance is not called again (fmi2Reset makes a new one)", name);
+        return fmi2Error;
+    }
+    if (s == fmi2Error || (s <= fmi2Warning && I->logged >= fmi2Error && kind != K_STATUS)) {
+        if (I->phase == P_GOOD || I->phase == P_STEP_FAILED) fail(I, P_ERROR, name);
+        return fmi2Error;
+    }
+    if (kind == K_STEP && s == fmi2Discard) {
+        fail(I, P_STEP_FAILED, name);
+        return s;
+    }
+    if (kind == K_SET_STATE && s <= fmi2Warning) I->phase = P_GOOD;
+    return s;
+}
+
+static char *copy_text(const char *s) { return strdup(s ? s : ""); }
+
+static fmi2Component make_inner(Instance *I) {
+    I->logged = fmi2OK;
+    return p_fmi2Instantiate(I->name, fmi2CoSimulation, I->guid, I->uri, &I->relay, I->visible, 1);
+}
+
+static void free_instance(Instance *I) {
+    I->magic = 0;
+    free(I->name);
+    free(I->guid);
+    free(I->uri);
+    free(I);
 }
 
 /* ------------------------------------------------------------------ exported FMI functions */
@@ -774,7 +900,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     const char *base;
     char *dot;
     int ok;
-    fmi2Component c;
+    Instance *I;
     Ctx early;
     memset(&early, 0, sizeof early);
     early.cb = functions;
@@ -827,19 +953,85 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     ok = ensure_python(&ctx, resources) && ensure_inner(&ctx, inner);
     pthread_mutex_unlock(&g_lock);
     if (!ok) return NULL;
+    if (fmuType != fmi2CoSimulation) {
+        say(&early, fmi2Error, "this FMU is for co-simulation only (fmi2Instantiate asked for "
+            "model exchange)");
+        return NULL;
+    }
     snprintf(uri, sizeof uri, "file://%s", resources);
-    c = p_fmi2Instantiate(instanceName, fmuType, guid, uri, functions, visible, loggingOn);
-    if (!c) explain_failed_instantiate(&early, instanceName, fmuType, guid, uri, visible);
-    return c;
+    I = calloc(1, sizeof *I);
+    if (!I || !(I->name = copy_text(instanceName)) || !(I->guid = copy_text(guid)) ||
+        !(I->uri = copy_text(uri))) {
+        if (I) free_instance(I);
+        say(&early, fmi2Error, "out of memory in fmi2Instantiate");
+        return NULL;
+    }
+    I->magic = INSTANCE_MAGIC;
+    I->host = *functions;
+    I->relay = *functions;
+    I->relay.logger = relay_logger;
+    I->relay.componentEnvironment = I;
+    I->relay.stepFinished = NULL;
+    I->host_logging = loggingOn;
+    I->visible = visible;
+    I->inner = make_inner(I);
+    if (!I->inner) {
+        say(&early, fmi2Error, "pythonfmu could not create the instance from %s%s", uri,
+            I->logged >= fmi2Warning ? " (its reason is in the message before this one)"
+                                     : " (it gave no reason)");
+        free_instance(I);
+        return NULL;
+    }
+    return I;
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) {
+    Instance *I = as_instance(c);
     free_instance_t f = p_fmi2FreeInstance;
-    if (f && c) f(c);
+    if (!I) return;
+    if (f && I->phase != P_BROKEN) f(I->inner);   /* a BROKEN one is left alone (see above) */
+    free_instance(I);
 }
 
-#define DEFINE_FORWARD(name, params, args) \
-    EXPORT fmi2Status name params { return p_##name ? p_##name args : fmi2Error; }
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
+    Instance *I = as_instance(c);
+    (void)n;
+    (void)cat;
+    if (!I) return fmi2Error;
+    I->host_logging = on;       /* pythonfmu keeps logging everything; the relay filters */
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    Instance *I = as_instance(c);
+    fmi2Status s;
+    if (!I || !p_fmi2Reset) return fmi2Error;
+    if (I->phase == P_BROKEN) {  /* the old pythonfmu instance is abandoned, not freed */
+        fmi2Component fresh = make_inner(I);
+        if (!fresh) {
+            tell(I, fmi2Error, "fmi2Reset: pythonfmu could not create a new instance");
+            return fmi2Error;
+        }
+        I->inner = fresh;
+        I->phase = P_GOOD;
+        return fmi2OK;
+    }
+    I->logged = fmi2OK;
+    s = p_fmi2Reset(I->inner);
+    if (s == fmi2Fatal) return settle(I, K_OTHER, "fmi2Reset", s);
+    if (s <= fmi2Warning) I->phase = P_GOOD;
+    return s;
+}
+
+#define DEFINE_FORWARD(name, params, args, kind)                       \
+    EXPORT fmi2Status name params {                                     \
+        Instance *I = as_instance(c);                                   \
+        if (!I || !p_##name) return fmi2Error;                          \
+        if (!allowed(I, kind, #name)) return fmi2Error;                 \
+        c = I->inner;                                                   \
+        I->logged = fmi2OK;                                             \
+        return settle(I, kind, #name, p_##name args);                   \
+    }
 FMI2_STATUS_FUNCTIONS(DEFINE_FORWARD)
 
 /* pythonfmu's extra export: drop its static PyState reference (cosim's engine calls it). */
