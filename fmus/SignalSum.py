@@ -33,7 +33,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial
 from pythonfmu.variables import Real
 
-from teleop_fmus.wrapper import bootstrap
+from teleop_fmus.wrapper import bootstrap, declared_starts
 
 bootstrap(globals(), "teleop_fmus.wrapper")   # pythonfmu 0.7 reference-count workaround
 
@@ -74,6 +74,9 @@ class SignalSum(Fmi2Slave):
         self.register_variable(Real(
             "offset", description="added to the weighted sum", causality=Fmi2Causality.parameter,
             variability=Fmi2Variability.fixed))
+        declared = declared_starts(kwargs.get("resources"))   # an exported copy's start values
+        self._k[:] = [float(declared.get(f"k{i + 1}", k)) for i, k in enumerate(self._k)]
+        self.offset = float(declared.get("offset", self.offset))
 
     @staticmethod
     def _item(values: list, i: int):

@@ -10,8 +10,13 @@ Mapping (topology.json -> SSP 1.0)
   source="resources/X.fmu">`` with one ``<ssd:Connector>`` per connected or
   parameterised variable (kind from the FMU's causality, type
   ``ssc:Real``/``Integer``/``Boolean``/``String``);
-* parameters -> inline ``<ssd:ParameterBindings>`` /
-  ``<ssd:ParameterValues>`` / ``<ssv:ParameterSet>`` (typed values);
+* parameters -> the start values of a copy of the component's FMU
+  (``resources/<FMU>_<component>.fmu``, :mod:`.export_starts`; one copy per
+  distinct FMU and values), so that a host that applies no parameter set
+  runs them, and inline ``<ssd:ParameterBindings>`` /
+  ``<ssd:ParameterValues>`` / ``<ssv:ParameterSet name="parameters">``
+  (typed values; every component's set has that one name, which a host such
+  as ecos applies with ``--parameterSet parameters``);
 * ``{"from": "a.y", "to": "b.u", "gain", "offset"}`` -> ``<ssd:Connection>``
   with ``<ssc:LinearTransformation factor offset>`` when not (1, 0);
 * component step sizes and the base step -> the OSP annotations libcosim reads
@@ -39,16 +44,19 @@ from __future__ import annotations
 
 import json
 import re
+import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import replace
 from pathlib import Path
 
 from cosim.engine.errors import ConfigurationError
+from cosim.engine.formats.export_starts import PARAMETER_SET, copy_name, with_start_values
 from cosim.engine.structure.system import Component, Connection, System, VarRef
 
 __all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_SSP_NS", "SUM_FMU", "SUM_INPUTS",
-           "SspExportError", "ssd_document", "expand_sums", "energy_document", "export_ssp"]
+           "SspExportError", "ssd_document", "expand_sums", "energy_document", "component_fmus",
+           "export_ssp"]
 
 #: The built-in summing FMU that stands in for summed connections, and its input count.
 SUM_FMU = "SignalSum"
@@ -224,7 +232,7 @@ def _component(elements: ET.Element, name: str, system: System, used: list[str],
     if comp.parameters:
         pvs = ET.SubElement(ET.SubElement(ET.SubElement(el, "ssd:ParameterBindings"),
                                           "ssd:ParameterBinding"), "ssd:ParameterValues")
-        pset = ET.SubElement(pvs, "ssv:ParameterSet", version="1.0", name=f"{name}_parameters")
+        pset = ET.SubElement(pvs, "ssv:ParameterSet", version="1.0", name=PARAMETER_SET)
         params = ET.SubElement(pset, "ssv:Parameters")
         for v, value in comp.parameters.items():
             p = ET.SubElement(params, "ssv:Parameter", name=v)
@@ -273,6 +281,43 @@ def ssd_document(system: System, resources: dict[str, str]) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
+def component_fmus(system: System, tmp: Path, prefix: str, error: type) -> tuple[dict, dict]:
+    """The FMU file of each component in an export: ``(component -> archive name, file ->
+    archive name)``.
+
+    A component with parameters gets a copy of its FMU with them as start values
+    (:func:`~.export_starts.with_start_values`, written into ``tmp``), shared with the
+    components of the same FMU and values; the others share the FMU itself. Archive names
+    are ``prefix + file name``, made unique.
+    """
+    resources: dict[str, str] = {}
+    files: dict[Path, str] = {}
+    copies: dict[tuple, Path] = {}
+    for name, comp in system.components.items():
+        fmu = Path(comp.fmu)
+        if not fmu.is_file():
+            raise error(f"components.{name}.fmu: file {str(fmu)!r} does not exist; "
+                        f"build the built-in FMUs with 'cosim build'")
+        src, arc = fmu.resolve(), f"{prefix}{fmu.name}"
+        if comp.parameters:
+            key = (src, json.dumps(comp.parameters, sort_keys=True, default=str))
+            if key not in copies:
+                try:
+                    copies[key] = with_start_values(fmu, comp.parameters,
+                                                    tmp / f"{len(copies)}_{copy_name(fmu, name)}",
+                                                    f"components.{name}")
+                except ValueError as exc:
+                    raise error(str(exc)) from None
+            src, arc = copies[key], f"{prefix}{copy_name(fmu, name)}"
+        if src not in files:
+            base, k = arc, 2
+            while arc in files.values():
+                arc, k = f"{base[:-4]}_{k}.fmu", k + 1
+            files[src] = arc
+        resources[name] = files[src]
+    return resources, files
+
+
 def export_ssp(system: System, path: str | Path, *, energy_file: bool = True) -> Path:
     """Write the SSP 1.0 archive ``path`` (``SystemStructure.ssd`` + ``resources/*.fmu``).
 
@@ -301,25 +346,14 @@ def export_ssp(system: System, path: str | Path, *, energy_file: bool = True) ->
     if out.suffix.lower() != ".ssp":
         raise SspExportError(f"output {str(out)!r}: an SSP archive must end in '.ssp'")
     system = expand_sums(system)
-    resources, files = {}, {}
-    for name, comp in system.components.items():
-        fmu = Path(comp.fmu)
-        if not fmu.is_file():
-            raise SspExportError(f"components.{name}.fmu: file {str(fmu)!r} does not exist; "
-                                 f"build the built-in FMUs with 'cosim build'")
-        key = fmu.resolve()
-        if key not in files:
-            arc = f"resources/{fmu.name}"
-            while arc in files.values():
-                arc = f"resources/{fmu.stem}_{len(files)}.fmu"
-            files[key] = arc
-        resources[name] = files[key]
-    text = ssd_document(system, resources)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("SystemStructure.ssd", text)
-        for src, arc in files.items():
-            zf.write(src, arc)
+    with tempfile.TemporaryDirectory(prefix="cosim_ssp_") as tmp:
+        resources, files = component_fmus(system, Path(tmp), "resources/", SspExportError)
+        text = ssd_document(system, resources)
+        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("SystemStructure.ssd", text)
+            for src, arc in files.items():
+                zf.write(src, arc)
     energy = energy_document(system)
     if energy_file and energy:
         side = out.with_name(out.stem + ".energy.json")

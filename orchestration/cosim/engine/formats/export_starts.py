@@ -1,0 +1,103 @@
+"""FMU copies whose start values are a component's parameters, for exported systems.
+
+A host may run an exported SSP or OSP system without applying its parameter bindings (ecos
+applies an SSP parameter set only when named on its command line; FMI 2.0 lets any host rely
+on the start values). So that every host runs each component with the topology's parameters,
+the export writes, per component with parameters, a copy of its FMU whose
+``modelDescription.xml`` has those values as the parameters' ``start`` (and a GUID of its own,
+derived from the original's and the values): one copy per distinct (FMU, parameter values),
+shared by the components that have the same. FMUs that read their own start values at
+instantiation (ours do, ``teleop_fmus.wrapper.declared_starts``) then need no binding at all;
+the export's parameter bindings stay, with the same values, for hosts that apply them.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = ["PARAMETER_SET", "start_value_text", "with_start_values", "copy_name"]
+
+#: The name of every parameter set an export writes (``ecos simulate --parameterSet parameters``).
+PARAMETER_SET = "parameters"
+
+
+def start_value_text(value: Any, tag: str = "Real") -> str:
+    """A parameter value as the ``start`` of an FMI 2.0 ``tag`` variable (a Real: ``repr``,
+    exact)."""
+    if tag == "Boolean":
+        return "true" if value in (True, 1, "1", "true") else "false"
+    if tag == "Real" and not isinstance(value, str):
+        return repr(float(value))
+    if tag in ("Integer", "Enumeration") and not isinstance(value, str):
+        return str(int(value))
+    return str(value)
+
+
+def copy_name(fmu: Path, component: str) -> str:
+    """The archive name of a component's copy: ``<FMU stem>_<component>.fmu``."""
+    return f"{fmu.stem}_{re.sub(r'[^A-Za-z0-9_.-]', '_', component)}.fmu"
+
+
+def _description(text: bytes, values: Mapping[str, Any], label: str) -> bytes:
+    root = ET.fromstring(text)
+    found = set()
+    for sv in root.iter("ScalarVariable"):
+        name = sv.get("name")
+        if name in values and sv.get("causality") == "parameter":
+            typed = next(iter(sv), None)
+            if typed is not None:
+                typed.set("start", start_value_text(values[name], typed.tag))
+                found.add(name)
+    missing = sorted(set(values) - found)
+    if missing:
+        raise ValueError(f"{label}: no parameter {', '.join(map(repr, missing))} in its "
+                         f"modelDescription.xml; check the spelling with 'cosim inspect'")
+    old = root.get("guid", "")
+    try:
+        space = uuid.UUID(old.strip("{}"))
+    except ValueError:
+        space = uuid.NAMESPACE_URL
+    digest = json.dumps({k: str(v) for k, v in sorted(values.items())})
+    root.set("guid", "{" + str(uuid.uuid5(space, digest)) + "}")
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8",
+                                                                     xml_declaration=False)
+
+
+def with_start_values(fmu: Path, values: Mapping[str, Any], out: Path, label: str = "") -> Path:
+    """Write ``out``: ``fmu`` with ``values`` as its parameters' start values.
+
+    Parameters
+    ----------
+    fmu : Path
+        The FMU archive to copy.
+    values : mapping
+        Parameter name -> value (numbers or strings); only ``causality="parameter"``
+        variables are changed.
+    out : Path
+        The copy to write.
+    label : str
+        Names the component in error messages (e.g. ``components.wall``).
+
+    Returns
+    -------
+    Path
+        ``out``.
+
+    Raises
+    ------
+    ValueError
+        A name in ``values`` that is no parameter of the FMU.
+    """
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                data = _description(data, values, label or str(fmu))
+            dst.writestr(info, data)
+    return out
