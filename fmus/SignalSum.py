@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from xml.etree.ElementTree import Element
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial
 from pythonfmu.variables import Real
 
@@ -51,6 +51,8 @@ class SignalSum(Fmi2Slave):
     author = "teleop-cosim"
     license = "MIT"
     version = "0.1.0"
+    #: algebraic (exact at any step); the step is the export's (cosim export writes it)
+    default_experiment = DefaultExperiment(start_time=0.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -68,7 +68,7 @@ from operator import itemgetter
 from typing import Any, Callable, ClassVar, Mapping
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Real, String
 
@@ -346,6 +346,12 @@ class BlockSlave(Fmi2Slave):
 
     model_class: ClassVar[type]
     params_class: ClassVar[type]
+    #: modelDescription.xml's DefaultExperiment: a communication step (s) at which the FMU
+    #: alone, fed smooth inputs, is within 1 % (root mean square, of each output's range) of
+    #: itself at an eighth of it (measured: tests/test_fmu_hosts.py). Not the step of a network:
+    #: ``cosim export`` measures that one for the exported system.
+    default_experiment: ClassVar[DefaultExperiment] = DefaultExperiment(start_time=0.0,
+                                                                        step_size=1e-3)
     parameters: ClassVar[tuple[ParamSpec, ...]] = ()
     description: ClassVar[str] = ""
     author = "teleop-cosim"

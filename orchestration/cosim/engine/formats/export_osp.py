@@ -285,7 +285,8 @@ def _skipped_bonds(root: ET.Element, system: System) -> list[str]:
 
 
 def osp_document(system: System, sources: Mapping[str, str],
-                 ecco: EccoConfiguration | None = None) -> tuple[str, list[str]]:
+                 ecco: EccoConfiguration | None = None,
+                 step_note: str | None = None) -> tuple[str, list[str]]:
     """The OspSystemStructure.xml text and the list of bonds left out (messages).
 
     Parameters
@@ -295,12 +296,16 @@ def osp_document(system: System, sources: Mapping[str, str],
         The ``source`` attribute (file name relative to the XML, or URI) per component.
     ecco : EccoConfiguration, optional
         Use libcosim's ECCO algorithm instead of ``fixedStep``.
+    step_note : str, optional
+        How the base step was found (:mod:`.export_step`), written as a comment after it.
     """
     ex = system.experiment
     root = ET.Element("OspSystemStructure", xmlns=OSP_NAMESPACE, version="0.1")
     ET.SubElement(root, "StartTime").text = _g(ex.start)
     ET.SubElement(root, "EndTime").text = _g(ex.stop)
     ET.SubElement(root, "BaseStepSize").text = _g(ex.step)
+    if step_note:
+        root.append(ET.Comment(" " + step_note.replace("--", "- -") + " "))
     ET.SubElement(root, "Algorithm").text = "fixedStep" if ecco is None else "ecco"
     _simulators(root, system, sources)
     _connections(root, system)
@@ -316,7 +321,7 @@ def osp_document(system: System, sources: Mapping[str, str],
 
 
 def export_osp(system: System, out_dir: str | Path, *, copy_fmus: bool = True,
-               ecco: EccoConfiguration | None = None) -> Path:
+               ecco: EccoConfiguration | None = None, step_note: str | None = None) -> Path:
     """Write ``out_dir/OspSystemStructure.xml`` (and the FMUs beside it).
 
     Parameters
@@ -332,6 +337,8 @@ def export_osp(system: System, out_dir: str | Path, *, copy_fmus: bool = True,
     ecco : EccoConfiguration, optional
         Write ``<Algorithm>ecco</Algorithm>`` and this step control instead
         of libcosim's ``fixedStep`` master.
+    step_note : str, optional
+        How the base step was found, written as a comment after ``BaseStepSize``.
 
     Returns
     -------
@@ -354,7 +361,7 @@ def export_osp(system: System, out_dir: str | Path, *, copy_fmus: bool = True,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sources = _fmu_sources(system, out, copy_fmus)
-    text, skipped = osp_document(system, sources, ecco)
+    text, skipped = osp_document(system, sources, ecco, step_note)
     for msg in skipped:
         warnings.warn(OspExportWarning(msg), stacklevel=2)
     path = out / CONFIG_NAME

@@ -253,8 +253,10 @@ def _connection(parent: ET.Element, c: Connection) -> None:
         ET.SubElement(el, "ssc:LinearTransformation", factor=_g(c.gain), offset=_g(c.offset))
 
 
-def ssd_document(system: System, resources: dict[str, str]) -> str:
-    """The ``SystemStructure.ssd`` text; ``resources`` maps component -> ``source``."""
+def ssd_document(system: System, resources: dict[str, str], step_note: str | None = None) -> str:
+    """The ``SystemStructure.ssd`` text; ``resources`` maps component -> ``source``;
+    ``step_note`` (how the base step was found, :mod:`.export_step`) goes into the
+    ``cosim:CommunicationStep`` annotation of the DefaultExperiment."""
     _check_connections(system)
     root = ET.Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": SSD_NS, "xmlns:ssc": SSC_NS, "xmlns:ssv": SSV_NS, "xmlns:osp": OSP_SSP_NS,
@@ -277,6 +279,8 @@ def ssd_document(system: System, resources: dict[str, str]) -> str:
                   baseStepSize=_g(ex.step))
     ours = ET.SubElement(de.find("ssd:Annotations"), "ssc:Annotation", type=COSIM_ANNOTATION)
     ET.SubElement(ours, "cosim:MasterAlgorithm", name=str(ex.algorithm))
+    if step_note:
+        ET.SubElement(ours, "cosim:CommunicationStep", value=_g(ex.step)).text = step_note
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -318,7 +322,8 @@ def component_fmus(system: System, tmp: Path, prefix: str, error: type) -> tuple
     return resources, files
 
 
-def export_ssp(system: System, path: str | Path, *, energy_file: bool = True) -> Path:
+def export_ssp(system: System, path: str | Path, *, energy_file: bool = True,
+               step_note: str | None = None) -> Path:
     """Write the SSP 1.0 archive ``path`` (``SystemStructure.ssd`` + ``resources/*.fmu``).
 
     Parameters
@@ -331,6 +336,8 @@ def export_ssp(system: System, path: str | Path, *, energy_file: bool = True) ->
     energy_file : bool
         Also write the bonds, passivity checks and outputs beside it as
         ``<stem>.energy.json`` (when the system has any).
+    step_note : str, optional
+        How the base step was found (:func:`ssd_document`).
 
     Returns
     -------
@@ -349,7 +356,7 @@ def export_ssp(system: System, path: str | Path, *, energy_file: bool = True) ->
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="cosim_ssp_") as tmp:
         resources, files = component_fmus(system, Path(tmp), "resources/", SspExportError)
-        text = ssd_document(system, resources)
+        text = ssd_document(system, resources, step_note)
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("SystemStructure.ssd", text)
             for src, arc in files.items():
