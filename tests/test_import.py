@@ -269,7 +269,7 @@ def test_exported_ssp_runs_here_exactly_like_its_topology(tmp_path):
     brings the bonds and the passivity check back: results.csv is byte-identical, margins equal."""
     topo_out, ssp_out = tmp_path / "topology", tmp_path / "ssp"
     assert main(["run", "teleop_foam", "--stop", "0.3", "-o", str(topo_out), "--no-progress"]) == 0
-    assert main(["export", "teleop_foam", "--format", "ssp", "--stop", "0.3",
+    assert main(["export", "teleop_foam", "--format", "ssp", "--stop", "0.3", "--no-step-search",
                  "-o", str(tmp_path / "tf.ssp")]) == 0
     with zipfile.ZipFile(tmp_path / "tf.ssp") as zf:
         assert 'cosim:MasterAlgorithm name="gauss-seidel"' in zf.read("SystemStructure.ssd").decode()
@@ -285,7 +285,8 @@ def test_exported_osp_folder_runs_here_with_its_passivity_check(tmp_path):
     back: the same passivity entry and bonds, run with Jacobi (libcosim's fixedStep), which equals
     `cosim run teleop_foam --algorithm jacobi` byte for byte."""
     osp, jac = tmp_path / "osp", tmp_path / "jacobi"
-    assert main(["export", "teleop_foam", "--format", "osp", "--stop", "0.3", "-o", str(osp)]) == 0
+    assert main(["export", "teleop_foam", "--format", "osp", "--stop", "0.3", "--no-step-search",
+                 "-o", str(osp)]) == 0
     assert (osp / "OspSystemStructure.energy.json").is_file()
     assert main(["run", str(osp), "-o", str(tmp_path / "run"), "--no-progress"]) == 0
     assert main(["run", "teleop_foam", "--stop", "0.3", "--algorithm", "jacobi", "-o", str(jac),

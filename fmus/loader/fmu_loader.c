@@ -24,17 +24,19 @@
  *      (two copies of this loader) starting at once from two threads are serialised by an
  *      advisory lock on the library file;
  *   3. loads pythonfmu's library (RTLD_LOCAL; it resolves Python from the global scope) and
- *      forwards every fmi2* call and finalizePythonInterpreter to it, component pointers unchanged.
- *      The loader never takes or releases the GIL around forwarded calls (pythonfmu does).
- *      fmi2GetVersion and fmi2GetTypesPlatform are answered here ("2.0", "default"); the
- *      resource location is passed on as a plain file:// path (any file: URI form accepted,
- *      <root>/resources next to this binary when it names no folder).
+ *      forwards every fmi2* call to it through the loader's own component (see "instances"
+ *      below: the FMI 2.0 state machine after a failure), and finalizePythonInterpreter.
+ *      The loader never takes or releases the GIL around forwarded calls (pythonfmu does), so
+ *      calls may come from any thread. fmi2GetVersion and fmi2GetTypesPlatform are answered
+ *      here ("2.0", "default"); the resource location is passed on as a plain file:// path
+ *      (any file: URI form accepted, <root>/resources next to this binary when it names no
+ *      folder).
  *
  * Failures (no Python, too old, broken bundle) make fmi2Instantiate return NULL after a message
  * to the host's logger naming what is missing and COSIM_FMU_PYTHON; never an abort. pythonfmu
- * 0.7 logs only with debug logging on, even its reason for failing: when its fmi2Instantiate
- * fails with logging off, the loader asks once more with logging on and passes on its warnings
- * and errors. Set COSIM_FMU_DEBUG=1 to also print every candidate tried to stderr.
+ * 0.7 logs only with debug logging on, even its reason for failing, so it is always
+ * instantiated with logging on and the loader filters what reaches the host. Set
+ * COSIM_FMU_DEBUG=1 to also print every candidate tried to stderr.
  *
  * Exit: pythonfmu 0.7 releases its static std::shared_ptr<PyState> twice at process exit (the
  * C++ static destructor, then its destructor function calls finalizePythonInterpreter on the

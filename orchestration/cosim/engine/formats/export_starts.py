@@ -7,7 +7,7 @@ the export writes, per component with parameters, a copy of its FMU whose
 ``modelDescription.xml`` has those values as the parameters' ``start`` (and a GUID of its own,
 derived from the original's and the values): one copy per distinct (FMU, parameter values),
 shared by the components that have the same. FMUs that read their own start values at
-instantiation (ours do, ``teleop_fmus.wrapper.declared_starts``) then need no binding at all;
+instantiation (the built-in FMUs do) then need no binding at all;
 the export's parameter bindings stay, with the same values, for hosts that apply them.
 """
 
