@@ -222,3 +222,22 @@ def test_each_fmu_is_accurate_alone_at_its_default_experiment_step(builtin_fmus)
             if span > 0:
                 rms = float(np.sqrt(np.mean((coarse[out] - fine[out]) ** 2))) / span
                 assert rms <= 0.01, (name, out, rms)
+
+
+@pytest.mark.slow
+def test_export_declares_the_measured_step_in_the_osp_config_and_refuses_a_bad_tolerance(
+        builtin_dir, tmp_path, capsys):
+    import xml.etree.ElementTree as ET
+    out = tmp_path / "osp"
+    assert main(["export", "teleop_foam", "--format", "osp", "-o", str(out), "--stop", "0.5"]) == 0
+    err = capsys.readouterr().err
+    assert "1 ms: error 1.61%; 0.5 ms: error 0.84%" in err and "fmu error" not in err
+    text = (out / "OspSystemStructure.xml").read_text()
+    ns = {"osp": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
+    root = ET.fromstring(text)
+    step = float(root.find("osp:BaseStepSize", ns).text)
+    assert step == 5e-4 and f"communication step {step:g} s" in text    # the comment
+    assert {float(s.get("stepSize")) for s in root.iter(f"{{{ns['osp']}}}Simulator")} == {step}
+    assert main(["export", "teleop_foam", "--format", "osp", "-o", str(tmp_path / "b"),
+                 "--step-tolerance", "0"]) == 2
+    assert "--step-tolerance 0.0: must be > 0" in capsys.readouterr().err

@@ -73,8 +73,9 @@ class StepFinding:
                     f"exchange within {tolerance:.3g} of each output's range of {self.reference} "
                     f"({tried})")
         return (f"communication step {self.step:g} s: the exported system under Jacobi exchange "
-                f"(once per step, summing components included) is within {self.error:.2%} of "
-                f"each output's range of {self.reference} (tolerance {tolerance:.0%}; {tried})")
+                f"(every component once per step, then the values passed on) is within "
+                f"{self.error:.2%} of each output's range of {self.reference} (tolerance "
+                f"{tolerance:.0%}; {tried})")
 
 
 def with_step(system: System, step: float, algorithm: str | None = None) -> System:
@@ -88,8 +89,15 @@ def with_step(system: System, step: float, algorithm: str | None = None) -> Syst
 
 
 def _run(system: System):
+    """Run in memory; the FMUs' messages are not echoed (a diverging trial logs its failure,
+    which :class:`StepFinding` reports as ``diverged at t``)."""
     from cosim.engine.execution import RunOptions, simulate
-    result = simulate(system, RunOptions(out_dir=None, record=True, memory=True))
+    from cosim.engine.fmi.slave import FMU_LOGGER
+    was, FMU_LOGGER.disabled = FMU_LOGGER.disabled, True
+    try:
+        result = simulate(system, RunOptions(out_dir=None, record=True, memory=True))
+    finally:
+        FMU_LOGGER.disabled = was
     rows = result.recording.results() if result.recording is not None else None
     return result, rows
 
