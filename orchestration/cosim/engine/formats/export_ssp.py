@@ -290,8 +290,8 @@ def component_fmus(system: System, tmp: Path, prefix: str, error: type) -> tuple
     archive name)``.
 
     A component with parameters gets a copy of its FMU with them as start values
-    (:func:`~.export_starts.with_start_values`, written into ``tmp``), shared with the
-    components of the same FMU and values; the others share the FMU itself. Archive names
+    (:func:`~.export_starts.with_start_values`, written into ``tmp``; FMI 2.0 only), shared
+    with the components of the same FMU and values; the others share the FMU itself. Archive names
     are ``prefix + file name``, made unique.
     """
     resources: dict[str, str] = {}
@@ -306,13 +306,10 @@ def component_fmus(system: System, tmp: Path, prefix: str, error: type) -> tuple
         if comp.parameters:
             key = (src, json.dumps(comp.parameters, sort_keys=True, default=str))
             if key not in copies:
-                try:
-                    copies[key] = with_start_values(fmu, comp.parameters,
-                                                    tmp / f"{len(copies)}_{copy_name(fmu, name)}",
-                                                    f"components.{name}")
-                except ValueError as exc:
-                    raise error(str(exc)) from None
-            src, arc = copies[key], f"{prefix}{copy_name(fmu, name)}"
+                copies[key] = with_start_values(fmu, comp.parameters,
+                                                tmp / f"{len(copies)}_{copy_name(fmu, name)}")
+            if copies[key] is not None:
+                src, arc = copies[key], f"{prefix}{copy_name(fmu, name)}"
         if src not in files:
             base, k = arc, 2
             while arc in files.values():

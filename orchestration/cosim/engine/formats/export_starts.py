@@ -3,7 +3,7 @@
 A host may run an exported SSP or OSP system without applying its parameter bindings (ecos
 applies an SSP parameter set only when named on its command line; FMI 2.0 lets any host rely
 on the start values). So that every host runs each component with the topology's parameters,
-the export writes, per component with parameters, a copy of its FMU whose
+the export writes, per component with parameters (of an FMI 2.0 FMU), a copy of its FMU whose
 ``modelDescription.xml`` has those values as the parameters' ``start`` (and a GUID of its own,
 derived from the original's and the values): one copy per distinct (FMU, parameter values),
 shared by the components that have the same. FMUs that read their own start values at
@@ -44,20 +44,22 @@ def copy_name(fmu: Path, component: str) -> str:
     return f"{fmu.stem}_{re.sub(r'[^A-Za-z0-9_.-]', '_', component)}.fmu"
 
 
-def _description(text: bytes, values: Mapping[str, Any], label: str) -> bytes:
+def _description(text: bytes, values: Mapping[str, Any]) -> bytes | None:
+    """The description with ``values`` as start values; None when it is not FMI 2.0 or none of
+    ``values`` is one of its parameters (the copy would be the FMU itself)."""
     root = ET.fromstring(text)
-    found = set()
+    if root.get("fmiVersion") != "2.0":
+        return None
+    found = 0
     for sv in root.iter("ScalarVariable"):
         name = sv.get("name")
         if name in values and sv.get("causality") == "parameter":
             typed = next(iter(sv), None)
             if typed is not None:
                 typed.set("start", start_value_text(values[name], typed.tag))
-                found.add(name)
-    missing = sorted(set(values) - found)
-    if missing:
-        raise ValueError(f"{label}: no parameter {', '.join(map(repr, missing))} in its "
-                         f"modelDescription.xml; check the spelling with 'cosim inspect'")
+                found += 1
+    if not found:
+        return None
     old = root.get("guid", "")
     try:
         space = uuid.UUID(old.strip("{}"))
@@ -69,7 +71,7 @@ def _description(text: bytes, values: Mapping[str, Any], label: str) -> bytes:
                                                                      xml_declaration=False)
 
 
-def with_start_values(fmu: Path, values: Mapping[str, Any], out: Path, label: str = "") -> Path:
+def with_start_values(fmu: Path, values: Mapping[str, Any], out: Path) -> Path | None:
     """Write ``out``: ``fmu`` with ``values`` as its parameters' start values.
 
     Parameters
@@ -77,27 +79,24 @@ def with_start_values(fmu: Path, values: Mapping[str, Any], out: Path, label: st
     fmu : Path
         The FMU archive to copy.
     values : mapping
-        Parameter name -> value (numbers or strings); only ``causality="parameter"``
-        variables are changed.
+        Variable name -> value (numbers or strings); only FMI 2.0 ``causality="parameter"``
+        variables are changed (the others stay with the export's parameter bindings).
+
     out : Path
         The copy to write.
-    label : str
-        Names the component in error messages (e.g. ``components.wall``).
 
     Returns
     -------
-    Path
-        ``out``.
-
-    Raises
-    ------
-    ValueError
-        A name in ``values`` that is no parameter of the FMU.
+    Path or None
+        ``out``; None (nothing written) for an FMU that is not FMI 2.0 or has none of
+        ``values`` as a parameter.
     """
-    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
-        for info in src.infolist():
-            data = src.read(info)
-            if info.filename == "modelDescription.xml":
-                data = _description(data, values, label or str(fmu))
-            dst.writestr(info, data)
+    with zipfile.ZipFile(fmu) as src:
+        description = _description(src.read("modelDescription.xml"), values)
+        if description is None:
+            return None
+        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+            for info in src.infolist():
+                data = description if info.filename == "modelDescription.xml" else src.read(info)
+                dst.writestr(info, data)
     return out
