@@ -173,17 +173,42 @@ def test_exported_system_runs_in_ecos_at_the_declared_step_like_cosim_run(
     assert largest <= 5 * GS_TOLERANCE                                 # measured: 2.1 %
 
 
+@pytest.fixture(scope="module")
+def unsearched(builtin_fmus, tmp_path_factory) -> dict[str, Path]:
+    """teleop_foam and the stiff wall exported at their own step (1 ms, --no-step-search), and
+    teleop_foam as exported by default (step hints 0.5 ms), for 1 s."""
+    folder = tmp_path_factory.mktemp("unsearched")
+    old = os.environ.get("COSIM_FMU_DIR")
+    os.environ["COSIM_FMU_DIR"] = str(next(iter(builtin_fmus.values())).parent)
+    try:
+        out = {}
+        for name, topology, extra in (("foam", "teleop_foam", ["--no-step-search"]),
+                                      ("wall", str(wall_topology(folder)), ["--no-step-search"]),
+                                      ("searched", "teleop_foam", [])):
+            out[name] = folder / name / f"{name}.ssp"
+            out[name].parent.mkdir()
+            assert main(["export", topology, "--format", "ssp", "-o", str(out[name]),
+                         "--stop", "1", *extra]) == 0
+    finally:
+        if old is None:
+            os.environ.pop("COSIM_FMU_DIR")
+        else:
+            os.environ["COSIM_FMU_DIR"] = old
+    return out
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("which", ["foam", "wall", "searched"])
 @pytest.mark.parametrize("step", [1e-3, 5e-4])
 @pytest.mark.parametrize("mode", [(), ("--noParallel",)])
-def test_ecos_never_crashes_whatever_the_network_does(step, mode, ecos, builtin_dir, tmp_path):
-    """At the topology's own step (1 ms) the exported teleop_foam diverges under ecos's
-    exchange at about 0.35 s: the FMUs refuse the step and later calls, ecos finishes."""
-    ssp = tmp_path / "tf.ssp"
-    assert main(["export", "teleop_foam", "--format", "ssp", "-o", str(ssp), "--stop", "1",
-                 "--no-step-search"]) == 0
-    times, _ = read_ecos(run_ecos(ecos, ssp, step, 1.0, *mode))
+def test_ecos_never_crashes_whatever_the_network_does(which, step, mode, ecos, unsearched):
+    """At 1 ms the exported teleop_foam diverges under ecos's exchange at about 0.35 s: the FMUs
+    refuse the step and later calls, ecos finishes, exit 0 (also at 0.5 ms, for the stiff wall,
+    and for the file exported with its measured step, run at another step)."""
+    times, columns = read_ecos(run_ecos(ecos, unsearched[which], step, 1.0, *mode))
     assert times[-1] >= 1.0 - 1.5 * step
+    if which == "foam" and step == 1e-3:            # it did diverge: failed FMUs read NaN
+        assert any("nan" in x for x in columns["joint.E_num"]), columns["joint.E_num"][-3:]
 
 
 def _signal(j: int, t: np.ndarray, unit: str) -> np.ndarray:
