@@ -20,6 +20,7 @@ import random
 
 import pytest
 
+from teleop_models.block import Block
 from teleop_models.compensator import (CompensatorElement, FrictionCompensator,
                                        FrictionCompensatorParams, LinearCompensatorParams,
                                        TableSpring)
@@ -152,12 +153,27 @@ def test_compensator_memo_equals_a_fresh_evaluation():
         comp.step(1e-3)
 
 
+class _SixInputs(Block):
+    """A block with more inputs than any model, for writers of every length."""
+
+    input_names = ("a", "b", "c", "d", "e", "f")
+    output_names = ("y",)
+    y = property(lambda self: sum(self._u.values()))
+
+    def _advance(self, dt: float) -> None:
+        pass
+
+
 def test_bulk_input_writer_checks_all_values_and_names():
     """``Block.input_writer``: one call sets every input; a non-finite value stores nothing
     and names the input; finite values whose sum overflows are stored; a wrong number of
-    values is refused; an unknown input fails when the writer is made."""
+    values is refused; after ``set_state`` the writer still sets the inputs; an unknown
+    input fails when the writer is made. Every count of names from one to six."""
     joint, ctrl, comp = TendonJoint(), TeleopController(), FrictionCompensator()
-    cases = [(joint, ("f_e", "f_a")), (ctrl, ("v_s", "x_m", "x_s", "v_m")), (comp, ("q",))]
+    six = _SixInputs()
+    cases = [(joint, ("f_e", "f_a")), (ctrl, ("v_s", "x_m", "x_s", "v_m")), (comp, ("q",)),
+             (ctrl, ("x_s", "v_m", "x_m"))]
+    cases += [(six, six.input_names[:n]) for n in range(1, 7)] + [(six, six.input_names[::-1])]
     for block, names in cases:
         write = block.input_writer(names)
         good = [0.25 * (i + 1) * (-1) ** i for i in range(len(names))]
@@ -173,6 +189,13 @@ def test_bulk_input_writer_checks_all_values_and_names():
         big = [1e308] * len(names)
         write(big)
         assert [block.input(n) for n in names] == big
+        for wrong in (len(names) - 1, len(names) + 1):
+            with pytest.raises(ValueError, match=f"{wrong} values for the {len(names)} inputs"):
+                write([0.5] * wrong)
+            assert [block.input(n) for n in names] == big
+        block.set_state(block.get_state())      # a new input dict: the writer follows it
+        write(good)
+        assert [block.input(n) for n in names] == good
     with pytest.raises(ValueError, match="3 values for the 4 inputs"):
         ctrl.input_writer(("x_m", "v_m", "x_s", "v_s"))([0.0, 0.0, 0.0])
     with pytest.raises(KeyError, match="f_a, f_e"):

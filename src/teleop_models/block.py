@@ -112,9 +112,11 @@ class Block:
         naming the non-finite inputs and stores nothing; so does a wrong number of
         values. Unknown names raise ``KeyError`` here, not per call.
 
-        The writer is generated for ``names`` (unpacking, one sum, one store
-        per input, no loop): about 0.1 us a call for two inputs, against 0.4 us
-        for ``dict.update(zip(names, values))``.
+        The writer is a closure over ``names``: for one, two or four names
+        (every model's whole input list) it unpacks the values, checks their
+        sum and stores each by name, with no loop (about 0.1 us a call for two
+        inputs, against 0.4 us for ``dict.update(zip(names, values))``); for
+        any other count it loops over the names.
         """
         names = tuple(names)
         for name in names:
@@ -131,20 +133,7 @@ class Block:
             if bad:
                 raise ValueError(f"{type(self).__name__}: input {', '.join(bad)} is not finite")
 
-        xs = [f"x{i}" for i in range(len(names))]
-        lines = ["def write(values):",
-                 "    try:",
-                 f"        {', '.join(xs)}, = values",
-                 "    except ValueError:",
-                 "        refuse(values)",
-                 f"    total = {' + '.join(xs)}",
-                 "    if total - total != 0.0:   # nan, +-inf, or an overflowing sum",
-                 "        refuse(values)",
-                 "    u = block._u"]
-        lines += [f"    u[{name!r}] = {x}" for name, x in zip(names, xs)]
-        env = {"block": self, "refuse": refuse}
-        exec("\n".join(lines), env)  # noqa: S102 - names are this block's own input names
-        return env["write"]
+        return _writer(self, names, refuse)
 
     def output_reader(self, names: Sequence[str]) -> Callable[[], tuple]:
         """A callable returning the current values of the outputs ``names`` as a tuple.
@@ -210,3 +199,70 @@ class Block:
         """Restore a state returned by :meth:`get_state`."""
         for k, v in state.items():
             setattr(self, k, copy.deepcopy(v))
+
+
+def _writer(block: Block, names: tuple[str, ...],
+            refuse: Callable[[Sequence[float]], None]) -> Callable[[Sequence[float]], None]:
+    """The bulk writer of :meth:`Block.input_writer` for ``names`` (at least one).
+
+    A sum that is not finite (``total - total != 0.0``: nan, +-inf, or an
+    overflowing sum of finite values) and a wrong number of values call
+    ``refuse``, which raises unless every value is finite. The store reads
+    ``block._u`` at each call (:meth:`Block.set_state` replaces it).
+    """
+    if len(names) == 1:
+        (a,) = names
+
+        def write(values: Sequence[float]) -> None:
+            try:
+                (x,) = values
+            except ValueError:
+                refuse(values)
+            if x - x != 0.0:
+                refuse(values)
+            block._u[a] = x
+        return write
+    if len(names) == 2:
+        a, b = names
+
+        def write(values: Sequence[float]) -> None:
+            try:
+                x, y = values
+            except ValueError:
+                refuse(values)
+            total = x + y
+            if total - total != 0.0:
+                refuse(values)
+            u = block._u
+            u[a] = x
+            u[b] = y
+        return write
+    if len(names) == 4:
+        a, b, c, d = names
+
+        def write(values: Sequence[float]) -> None:
+            try:
+                x, y, z, w = values
+            except ValueError:
+                refuse(values)
+            total = x + y + z + w
+            if total - total != 0.0:
+                refuse(values)
+            u = block._u
+            u[a] = x
+            u[b] = y
+            u[c] = z
+            u[d] = w
+        return write
+    count = len(names)
+
+    def write(values: Sequence[float]) -> None:
+        if len(values) != count:
+            refuse(values)
+        total = sum(values)
+        if total - total != 0.0:
+            refuse(values)
+        u = block._u
+        for name, x in zip(names, values):
+            u[name] = x
+    return write
