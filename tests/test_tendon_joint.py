@@ -7,6 +7,7 @@ import random
 
 import pytest
 
+from teleop_models.compensator import LinearSpring, TableSpring
 from teleop_models.friction import CoulombViscous, LuGre
 from teleop_models.tendon_joint import (CallableTendon, LinearTendon, TableTendon, TendonJoint,
                                         TendonJointParams)
@@ -270,3 +271,30 @@ def test_state_roundtrip_is_bit_identical():
     for f_a, f_e in inputs[200:]:
         joint.step(DT, f_a=f_a, f_e=f_e)
     assert joint.outputs() == first
+
+
+def test_tables_and_hooke_laws_of_tendons_and_springs_agree():
+    """A tendon and a compensator spring through the same table (stretch >= 0) give the same
+    force and energy to the bit, the energy being the exact integral of the interpolant (the
+    trapezoids of the nodes plus the partial segment); so do a linear tendon and spring. Bad
+    tables name the parameter and the offending entry for both."""
+    nodes, forces = (0.0, 1e-3, 2.5e-3, 4e-3), (0.0, 5.0, 9.5, 30.0)
+    tendon, spring = TableTendon(nodes, forces), TableSpring(nodes, forces)
+    for s in (0.0, 3e-4, 1e-3, 1.7e-3, 2.5e-3, 3.9e-3, 4e-3, 5e-3):
+        assert tendon.force(s).hex() == spring.force(s).hex()
+        assert tendon.energy(s).hex() == spring.energy(s).hex()
+        assert (-spring.force(-s)).hex() == spring.force(s).hex()          # odd spring
+    exact = 0.5 * 5.0 * 1e-3 + 0.5 * (5.0 + 9.5) * 1.5e-3 + 9.5 * 1e-3 + 0.5 * (20.5 / 1.5e-3) * 1e-6
+    assert tendon.energy(3.5e-3) == pytest.approx(exact, rel=1e-15)
+    assert tendon.k_ref == pytest.approx(20.5 / 1.5e-3, rel=1e-15)
+    linear_t, linear_s = LinearTendon(2500.0), LinearSpring(2500.0)
+    for s in (-2e-3, -0.0, 7e-4):
+        assert linear_t.force(s).hex() == linear_s.force(s).hex()
+        assert linear_t.energy(s).hex() == linear_s.energy(s).hex()
+    with pytest.raises(ValueError, match=r"TableTendon: parameter stretch must be strictly increasing, "
+                                         r"but stretch\[2\] = 0.001 <= stretch\[1\] = 0.001"):
+        TableTendon((0.0, 1e-3, 1e-3), (0.0, 1.0, 2.0))
+    with pytest.raises(ValueError, match=r"TableSpring: parameter f must be nondecreasing .*f\[2\]"):
+        TableSpring((0.0, 1e-3, 2e-3), (0.0, 2.0, 1.0))
+    with pytest.raises(ValueError, match=r"TableSpring: parameters x and f need the same length"):
+        TableSpring((0.0, 1e-3), (0.0,))

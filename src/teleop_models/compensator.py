@@ -39,12 +39,12 @@ spring (``f_comp(0) = 0``), for which Theorem I's ``e0`` must be raised by
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
 
 from .block import Block
+from .elastic import PiecewiseLinear, check_table, hooke_energy, hooke_force
 from .params import require_finite, require_nonnegative, require_positive
 
 __all__ = [
@@ -78,6 +78,9 @@ class Spring(Protocol):
 class LinearSpring:
     """Linear spring ``k_c(x) = k x``, ``U(x) = k x^2 / 2``.
 
+    Hooke's law of :mod:`teleop_models.elastic`, as the joint's
+    :class:`~teleop_models.tendon_joint.LinearTendon`.
+
     Parameters
     ----------
     k : float
@@ -91,11 +94,11 @@ class LinearSpring:
 
     def force(self, x: float) -> float:
         """Force ``k x`` (N)."""
-        return self.k * x
+        return hooke_force(self.k, x)
 
     def energy(self, x: float) -> float:
         """Energy ``k x^2 / 2`` (J), exact."""
-        return 0.5 * self.k * x * x
+        return hooke_energy(self.k, x)
 
     @property
     def x_max(self) -> float:
@@ -111,7 +114,9 @@ class TableSpring:
     integral of that interpolant (a quadratic on each segment). Beyond the
     last node the last segment's slope is extrapolated (a compensator element
     never stretches its spring beyond ``Delta/2``, which the element checks
-    lies inside the table).
+    lies inside the table). The interpolant and its exact integral are
+    :class:`teleop_models.elastic.PiecewiseLinear`, as the joint's
+    :class:`~teleop_models.tendon_joint.TableTendon`.
 
     Parameters
     ----------
@@ -123,49 +128,26 @@ class TableSpring:
 
     x: tuple[float, ...] = field(metadata={"unit": "m", "description": "table extensions"})
     f: tuple[float, ...] = field(metadata={"unit": "N", "description": "table forces"})
-    _u: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    _table: PiecewiseLinear = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         x = tuple(float(v) for v in self.x)
         f = tuple(float(v) for v in self.f)
-        if len(x) < 2 or len(x) != len(f):
-            raise ValueError(f"TableSpring: parameters x and f need the same length >= 2, "
-                             f"got {len(x)} and {len(f)}")
-        for i, (xi, fi) in enumerate(zip(x, f)):
-            require_finite("TableSpring", f"x[{i}]", xi)
-            require_finite("TableSpring", f"f[{i}]", fi)
+        check_table("TableSpring", "x", "f", x, f, "a spring k_c(.) of eq. 10 is increasing")
         if x[0] != 0.0 or f[0] != 0.0:
             raise ValueError("TableSpring: parameters x[0] and f[0] must be 0 (the spring is odd: "
                              "k_c(0) = 0); give the table for x >= 0 only")
-        if any(b <= a for a, b in zip(x, x[1:])):
-            raise ValueError("TableSpring: parameter x must be strictly increasing")
-        if any(b < a for a, b in zip(f, f[1:])):
-            raise ValueError("TableSpring: parameter f must be non-decreasing (a spring "
-                             "k_c(.) of eq. 10 is increasing)")
-        u = [0.0]
-        for i in range(len(x) - 1):
-            u.append(u[-1] + 0.5 * (f[i] + f[i + 1]) * (x[i + 1] - x[i]))
         object.__setattr__(self, "x", x)
         object.__setattr__(self, "f", f)
-        object.__setattr__(self, "_u", tuple(u))
-
-    def _segment(self, a: float) -> int:
-        return min(max(bisect.bisect_right(self.x, a) - 1, 0), len(self.x) - 2)
+        object.__setattr__(self, "_table", PiecewiseLinear(x, f))
 
     def force(self, x: float) -> float:
         """Interpolated force (N), odd in ``x``."""
-        a = abs(x)
-        j = self._segment(a)
-        slope = (self.f[j + 1] - self.f[j]) / (self.x[j + 1] - self.x[j])
-        return math.copysign(self.f[j] + slope * (a - self.x[j]), x)
+        return math.copysign(self._table.value(abs(x)), x)
 
     def energy(self, x: float) -> float:
         """Exact integral of the interpolant from 0 to ``|x|`` (J)."""
-        a = abs(x)
-        j = self._segment(a)
-        slope = (self.f[j + 1] - self.f[j]) / (self.x[j + 1] - self.x[j])
-        h = a - self.x[j]
-        return self._u[j] + self.f[j] * h + 0.5 * slope * h * h
+        return self._table.integral(abs(x))
 
     @property
     def x_max(self) -> float:

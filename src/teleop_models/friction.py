@@ -23,6 +23,15 @@ over the step is ``h v+ (f0 + c v+) + h r |v+|``; ``new_state`` gives the
 state after the step and ``stored_energy`` the energy the surface holds (J),
 so dissipation = work - stored-energy change.
 
+The pieces of a sub-step both integrators (the tendon joint's two masses,
+the manipulator's one) share, each written once here: the number of
+sub-steps (:func:`substep_count`), a mass's coefficients from its surface's
+step law (:func:`substep_coefficients`), the new velocity
+(:func:`implicit_velocity`), the friction work (:func:`friction_work`), the
+surface's new state and stored-energy change (:func:`surface_update`) and
+backward Euler's algorithmic dissipation ``m dv**2 / 2``
+(:func:`kinetic_loss`).
+
 Laws
 ----
 * :class:`CoulombViscous`: Coulomb level ``f_c`` (eq. 8), viscous ``c``,
@@ -61,6 +70,10 @@ __all__ = [
     "implicit_velocity",
     "stribeck_level",
     "substep_count",
+    "substep_coefficients",
+    "friction_work",
+    "surface_update",
+    "kinetic_loss",
 ]
 
 
@@ -116,6 +129,50 @@ def implicit_velocity(a: float, y: float, hr: float) -> float:
     if y < -hr:
         return (y + hr) / a
     return 0.0
+
+
+def substep_coefficients(m: float, c: float, h: float,
+                         law: tuple[float, float, float]) -> tuple[float, float, float, float, float]:
+    """Coefficients of one mass and its friction surface over a sub-step of ``h`` s.
+
+    From the step law ``law = (f0, c_f, r)`` (N, N s/m, N) of the surface
+    and the mass ``m`` (kg) with its damping ``c`` (N s/m): ``(f0, c_f, a,
+    h r, h / a)`` with the effective mass ``a = m + h (c + c_f)`` (kg) of the
+    backward Euler line ``a v+ + h r Sign(v+) ∋ m v + h (f - f0)``, the
+    friction impulse bound ``h r`` (N s) and ``h / a`` (s/kg).
+    """
+    f0, cf, r = law
+    a = m + h * (c + cf)
+    return f0, cf, a, h * r, h / a
+
+
+def friction_work(hv: float, v_new: float, f0: float, cf: float, hr: float) -> float:
+    """Work done on a surface over a sub-step (J): ``h v+ (f0 + c_f v+) + h r |v+|``.
+
+    ``hv = h v+`` is the sub-step's displacement (m), ``f0``, ``cf`` and
+    ``hr`` the surface's coefficients (:func:`substep_coefficients`). The
+    friction dissipation of the sub-step is this work minus the change of
+    the energy the surface stores (:func:`surface_update`).
+    """
+    return hv * (f0 + cf * v_new) + hr * abs(v_new)
+
+
+def surface_update(law: FrictionLaw, z: float, v: float, v_new: float,
+                   h: float) -> tuple[float, float]:
+    """``(z+, dS)``: a surface's state after a sub-step of ``h`` s from the velocity
+    ``v`` to ``v_new`` (m/s), and the change of its stored energy (J)."""
+    z_new = law.new_state(z, v, v_new, h)
+    return z_new, law.stored_energy(z_new) - law.stored_energy(z)
+
+
+def kinetic_loss(half_m: float, dv: float) -> float:
+    """Backward Euler's algorithmic dissipation of one mass over a sub-step (J), >= 0.
+
+    ``m dv**2 / 2`` for the velocity change ``dv`` (m/s), with ``half_m =
+    m / 2`` (kg): the kinetic energy an implicit step removes beyond the
+    physics (eq. 6's masses; the manipulator's).
+    """
+    return half_m * dv * dv
 
 
 def substep_count(dt: float, omega: float, omega_h: float, max_substep: float) -> int:

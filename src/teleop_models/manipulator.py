@@ -13,7 +13,12 @@ Energy books (J), closing to rounding: ``E = E_stored + E_diss`` with
 ``E = int f v dt`` (each sub-step adds ``f (x+ - x)``), ``E_stored`` =
 kinetic + friction-surface (LuGre bristle) energy and ``E_diss`` =
 ``E_damp`` (``c h v+**2``) + ``E_fric`` (friction work minus bristle energy
-change) + ``E_num`` (backward Euler's ``m (v+ - v)**2 / 2 >= 0``).
+change) + ``E_num`` (backward Euler's ``m (v+ - v)**2 / 2 >= 0``). The
+sub-step's coefficients, friction work, surface update and ``E_num`` are the
+tendon joint's: :func:`~teleop_models.friction.substep_coefficients`,
+:func:`~teleop_models.friction.friction_work`,
+:func:`~teleop_models.friction.surface_update`,
+:func:`~teleop_models.friction.kinetic_loss`.
 
 One implementation of the step (:meth:`Manipulator._advance`) serves every
 law: a law whose step law is constant (a
@@ -30,8 +35,9 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from .block import Block
-from .friction import (CoulombViscous, FrictionLaw, implicit_velocity, is_plain_coulomb,
-                       substep_count)
+from .friction import (CoulombViscous, FrictionLaw, friction_work, implicit_velocity,
+                       is_plain_coulomb, kinetic_loss, substep_coefficients, substep_count,
+                       surface_update)
 from .params import require_finite, require_nonnegative, require_positive
 
 __all__ = ["ManipulatorParams", "Manipulator"]
@@ -154,11 +160,12 @@ class Manipulator(Block):
     def _constants(self, dt: float) -> tuple:
         """What a step of ``dt`` s keeps fixed (cached per ``dt``): sub-step count ``n``,
         length ``h`` (s), ``c h`` (kg), ``m/2`` (kg) and, for a constant step law, its
-        coefficients (:func:`_coefficients`), else None."""
+        coefficients (:func:`~teleop_models.friction.substep_coefficients`), else None."""
         n = self.substeps(dt)
         h = dt / n
         m, c = self.params.m, self.params.c
-        law = _coefficients(m, c, h, self._friction.step_law(0.0, 0.0, h)) if self._plain else None
+        law = (substep_coefficients(m, c, h, self._friction.step_law(0.0, 0.0, h))
+               if self._plain else None)
         per_dt = (n, h, c * h, 0.5 * m, law)
         if len(self._per_dt) < 16:
             self._per_dt[dt] = per_dt
@@ -180,33 +187,24 @@ class Manipulator(Block):
         x, v, z = self._x, self._v, self._z
         E, E_damp, E_fric, E_num = self._E, self._E_damp, self._E_fric, self._E_num
         if plain:
-            f0, cf, a, hr = surface
+            f0, cf, a, hr, _ = surface
             hf = h * (f - f0)
         dS = 0.0                                  # stored-energy change (0: constant law)
         while n:                                  # the n sub-steps (cheaper than a range)
             n -= 1
             if not plain:                         # Stribeck level, LuGre: this sub-step's law
-                f0, cf, a, hr = _coefficients(m, c, h, law.step_law(z, v, h))
+                f0, cf, a, hr, _ = substep_coefficients(m, c, h, law.step_law(z, v, h))
                 hf = h * (f - f0)
             v_new = implicit_velocity(a, m * v + hf, hr)
             hv = h * v_new
             x_new = x + hv
             if not plain:
-                z_new = law.new_state(z, v, v_new, h)
-                dS = law.stored_energy(z_new) - law.stored_energy(z)
-                z = z_new
+                z, dS = surface_update(law, z, v, v_new, h)
             E += f * (x_new - x)
             E_damp += ch * v_new * v_new
-            E_fric += hv * (f0 + cf * v_new) + hr * abs(v_new) - dS
-            E_num += half_m * (v_new - v) ** 2
+            E_fric += friction_work(hv, v_new, f0, cf, hr) - dS
+            E_num += kinetic_loss(half_m, v_new - v)
             x, v = x_new, v_new
         self._x, self._v, self._z = x, v, z
         self._E, self._E_damp, self._E_fric, self._E_num = E, E_damp, E_fric, E_num
 
-
-def _coefficients(m: float, c: float, h: float, law: tuple[float, float, float]) -> tuple:
-    """``(f0, c_f, a, h r)`` of a sub-step of ``h`` s from the step law ``law = (f0, c_f,
-    r)`` (N, N s/m, N): effective mass ``a = m + h (c + c_f)`` (kg), friction impulse
-    bound ``h r`` (N s)."""
-    f0, cf, r = law
-    return f0, cf, m + h * (c + cf), h * r

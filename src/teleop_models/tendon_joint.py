@@ -57,22 +57,28 @@ bristle energy. ``E_diss = E_damp + E_fric + E_num`` with ``E_damp += h (c1
 v1+^2 + c2 v2+^2)``, ``E_fric`` the friction work minus the bristle energy
 change, and ``E_num`` backward Euler's own dissipation ``sum m_i (v_i+ -
 v_i)^2 / 2 + F dxi - (U(xi+) - U(xi))`` (``= k_t dxi^2 / 2`` for a linear
-tendon; >= 0 for any convex tendon energy ``U``). Then
+tendon; >= 0 for any convex tendon energy ``U``). Each surface's sub-step
+coefficients, friction work and state update, and each mass's ``m dv^2 / 2``,
+are the manipulator's (:func:`~teleop_models.friction.substep_coefficients`,
+:func:`~teleop_models.friction.friction_work`,
+:func:`~teleop_models.friction.surface_update`,
+:func:`~teleop_models.friction.kinetic_loss`). Then
 ``E_a - E_e = E_stored + E_diss`` holds to rounding (about 1e-12 J) and, for
 Coulomb/viscous friction, ``E_diss`` never decreases.
 """
 
 from __future__ import annotations
 
-import bisect
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar, Protocol, runtime_checkable
 
 from .block import Block
-from .friction import (CoulombViscous, FrictionLaw, implicit_velocity, is_plain_coulomb,
-                       substep_count)
+from .elastic import PiecewiseLinear, check_table, hooke_energy, hooke_force
+from .friction import (CoulombViscous, FrictionLaw, friction_work, implicit_velocity,
+                       is_plain_coulomb, kinetic_loss, substep_coefficients, substep_count,
+                       surface_update)
 from .params import require_finite, require_nonnegative, require_positive
 
 __all__ = [
@@ -116,6 +122,9 @@ class Tendon(Protocol):
 class LinearTendon:
     """Linear tendon ``f_t = k_t s``; with ``slack``, ``f_t = k_t max(s, 0)``.
 
+    Hooke's law of :mod:`teleop_models.elastic`, as the compensator's
+    :class:`~teleop_models.compensator.LinearSpring`.
+
     Parameters
     ----------
     k_t : float
@@ -143,7 +152,7 @@ class LinearTendon:
     def force(self, s: float) -> float:
         if self.slack and s < 0.0:
             return 0.0
-        return self.k_t * s
+        return hooke_force(self.k_t, s)
 
     def stiffness(self, s: float) -> float:
         if self.slack and s < 0.0:
@@ -153,7 +162,7 @@ class LinearTendon:
     def energy(self, s: float) -> float:
         if self.slack and s < 0.0:
             return 0.0
-        return 0.5 * self.k_t * s * s
+        return hooke_energy(self.k_t, s)
 
 
 @dataclass(frozen=True)
@@ -162,6 +171,9 @@ class TableTendon:
 
     Linear extrapolation with the end slopes beyond the table (a zero first
     slope models slack). The table must give zero force at zero stretch.
+    The interpolant and its exact integral are
+    :class:`teleop_models.elastic.PiecewiseLinear`, as the compensator's
+    :class:`~teleop_models.compensator.TableSpring`.
 
     Parameters
     ----------
@@ -177,67 +189,36 @@ class TableTendon:
     def __post_init__(self) -> None:
         s = tuple(float(x) for x in self.stretch)
         f = tuple(float(x) for x in self.force_table)
-        _check_table(s, f)
-        slopes = tuple((f[i + 1] - f[i]) / (s[i + 1] - s[i]) for i in range(len(s) - 1))
-        cum = [0.0]                       # int_{s[0]}^{s[i]} force, trapezoids (exact)
-        for i in range(len(s) - 1):
-            cum.append(cum[-1] + 0.5 * (f[i] + f[i + 1]) * (s[i + 1] - s[i]))
-        for name, value in (("stretch", s), ("force_table", f), ("_slopes", slopes),
-                            ("_cum", tuple(cum)), ("_e0", 0.0)):
+        check_table("TableTendon", "stretch", "force_table", s, f,
+                    "a tendon cannot soften into negative stiffness")
+        if max(f) - min(f) <= 0.0:
+            raise ValueError("TableTendon: force_table is constant; a tendon needs stiffness")
+        table = PiecewiseLinear(s, f)
+        for name, value in (("stretch", s), ("force_table", f), ("_table", table),
+                            ("_e0", table.integral(0.0))):
             object.__setattr__(self, name, value)
-        object.__setattr__(self, "_e0", self._from_first(0.0))
         f0 = self.force(0.0)
         if abs(f0) > 1e-12 * max(abs(x) for x in f):
             raise ValueError(f"TableTendon: force at zero stretch is {f0!r} N, must be 0; "
                              f"add the point (0.0, 0.0) to the table")
 
-    def _segment(self, s: float) -> int:
-        i = bisect.bisect_right(self.stretch, s) - 1
-        return min(max(i, 0), len(self.stretch) - 2)
-
-    def _from_first(self, s: float) -> float:
-        """``int_{stretch[0]}^s force`` (J), exact on the linear pieces."""
-        i = self._segment(s)
-        d = s - self.stretch[i]
-        return self._cum[i] + self.force_table[i] * d + 0.5 * self._slopes[i] * d * d
-
     @property
     def k_ref(self) -> float:
         """Largest segment stiffness (N/m)."""
-        return max(self._slopes)
+        return max(self._table.slopes)
 
     @property
     def linear(self) -> bool:
         return False
 
     def force(self, s: float) -> float:
-        i = self._segment(s)
-        return self.force_table[i] + self._slopes[i] * (s - self.stretch[i])
+        return self._table.value(s)
 
     def stiffness(self, s: float) -> float:
-        return self._slopes[self._segment(s)]
+        return self._table.slope(s)
 
     def energy(self, s: float) -> float:
-        return self._from_first(s) - self._e0
-
-
-def _check_table(s: Sequence[float], f: Sequence[float]) -> None:
-    if len(s) < 2 or len(s) != len(f):
-        raise ValueError(f"TableTendon: stretch and force_table need the same length >= 2, "
-                         f"got {len(s)} and {len(f)}")
-    for i, (x, y) in enumerate(zip(s, f)):
-        require_finite("TableTendon", f"stretch[{i}]", x)
-        require_finite("TableTendon", f"force_table[{i}]", y)
-    for i in range(len(s) - 1):
-        if not s[i + 1] > s[i]:
-            raise ValueError(f"TableTendon: stretch must be strictly increasing, but "
-                             f"stretch[{i + 1}] = {s[i + 1]!r} <= stretch[{i}] = {s[i]!r}")
-        if f[i + 1] < f[i]:
-            raise ValueError(f"TableTendon: force_table must be nondecreasing (a tendon "
-                             f"cannot soften into negative stiffness), but force_table[{i + 1}]"
-                             f" = {f[i + 1]!r} < force_table[{i}] = {f[i]!r}")
-    if max(f) - min(f) <= 0.0:
-        raise ValueError("TableTendon: force_table is constant; a tendon needs stiffness")
+        return self._table.integral(s) - self._e0
 
 
 @dataclass(frozen=True)
@@ -564,14 +545,15 @@ class TendonJoint(Block):
     def _constants(self, dt: float) -> tuple:
         """What a step of ``dt`` s keeps fixed (cached per ``dt``): sub-step count ``n``
         and length ``h`` (s), ``k h`` (N s/m) and, when both step laws are constant,
-        their coefficients (:func:`_surface`, surface 1 then 2), else None."""
+        their coefficients (:func:`~teleop_models.friction.substep_coefficients`, surface 1
+        then 2), else None."""
         n = self.substeps(dt)
         h = dt / n
         m1, m2, c1, c2, k, _ = self._consts
         surfaces = None
         if self._plain:            # is_plain_coulomb: the step law ignores z and v_prev
-            surfaces = (_surface(m1, c1, h, self._fr1.step_law(0.0, 0.0, h))
-                        + _surface(m2, c2, h, self._fr2.step_law(0.0, 0.0, h)))
+            surfaces = (substep_coefficients(m1, c1, h, self._fr1.step_law(0.0, 0.0, h))
+                        + substep_coefficients(m2, c2, h, self._fr2.step_law(0.0, 0.0, h)))
         per_dt = (n, h, k * h, surfaces)
         if len(self._per_dt) < 16:
             self._per_dt[dt] = per_dt
@@ -592,6 +574,7 @@ class TendonJoint(Block):
         """
         n, h, kh, surfaces = self._per_dt.get(dt) or self._constants(dt)
         m1, m2, c1, c2, k, half_k = self._consts
+        hm1, hm2 = 0.5 * m1, 0.5 * m2
         fr1, fr2, energy, plain = self._fr1, self._fr2, self._energy, self._plain
         f_a, f_e = self._u["f_a"], self._u["f_e"]
         q1, q2, v1, v2, z1, z2, F = self._q1, self._q2, self._v1, self._v2, self._z1, self._z2, self._F
@@ -608,8 +591,8 @@ class TendonJoint(Block):
         stale, missed_at = True, -1
         for i in range(n):
             if not plain:                # Stribeck level, LuGre: the step laws of this sub-step
-                f01, cf1, a1, hr1, ga1 = _surface(m1, c1, h, fr1.step_law(z1, v1, h))
-                f02, cf2, a2, hr2, ga2 = _surface(m2, c2, h, fr2.step_law(z2, v2, h))
+                f01, cf1, a1, hr1, ga1 = substep_coefficients(m1, c1, h, fr1.step_law(z1, v1, h))
+                f02, cf2, a2, hr2, ga2 = substep_coefficients(m2, c2, h, fr2.step_law(z2, v2, h))
                 hfa = h * (f_a - f01)
                 hfe = h * (f_e + f02)
                 stale = True
@@ -650,36 +633,26 @@ class TendonJoint(Block):
             xin = q1 - q2
             dv1 = v1n - v1
             dv2 = v2n - v2
-            wf1 = hv1 * (f01 + cf1 * v1n) + hr1 * abs(v1n)   # friction work over the sub-step
-            wf2 = hv2 * (f02 + cf2 * v2n) + hr2 * abs(v2n)
+            wf1 = friction_work(hv1, v1n, f01, cf1, hr1)
+            wf2 = friction_work(hv2, v2n, f02, cf2, hr2)
             if not plain:                # minus the change of the energy a surface stores
-                z1n, z2n = fr1.new_state(z1, v1, v1n, h), fr2.new_state(z2, v2, v2n, h)
-                wf1 = wf1 - (fr1.stored_energy(z1n) - fr1.stored_energy(z1))
-                wf2 = wf2 - (fr2.stored_energy(z2n) - fr2.stored_energy(z2))
-                z1, z2 = z1n, z2n
+                z1, dS1 = surface_update(fr1, z1, v1, v1n, h)
+                z2, dS2 = surface_update(fr2, z2, v2, v2n, h)
+                wf1 = wf1 - dS1
+                wf2 = wf2 - dS2
             v1 = v1n
             v2 = v2n
             Un = half_k * xin * xin if linear_U else energy(xin)
             E_damp += h * (c1 * v1 * v1 + c2 * v2 * v2)
             E_fric1 += wf1
             E_fric2 += wf2
-            E_num += 0.5 * (m1 * dv1 * dv1 + m2 * dv2 * dv2) + F * (xin - xi) - (Un - U)
+            E_num += kinetic_loss(hm1, dv1) + kinetic_loss(hm2, dv2) + F * (xin - xi) - (Un - U)
             xi = xin
             U = Un
         self._q1, self._q2, self._v1, self._v2, self._z1, self._z2 = q1, q2, v1, v2, z1, z2
         self._F, self._reg = F, (s1, s2)
         self._E_a, self._E_e, self._E_damp = E_a, E_e, E_damp
         self._E_fric1, self._E_fric2, self._E_num = E_fric1, E_fric2, E_num
-
-
-def _surface(m: float, c: float, h: float, law: tuple[float, float, float]) -> tuple:
-    """Coefficients of one surface over a sub-step of ``h`` s, from its step law
-    ``law = (f0, c_f, r)`` (N, N s/m, N): ``(f0, c_f, a, h r, h/a)`` with the
-    effective mass ``a = m + h (c + c_f)`` (kg) and the friction impulse bound ``h r`` (N s)."""
-    f0, cf, r = law
-    a = m + h * (c + cf)
-    hr = h * r
-    return f0, cf, a, hr, h / a
 
 
 def _check_friction(name: str, law: FrictionLaw | None, f_c: float) -> FrictionLaw:
