@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/bench_models.py [--repeat 7] [--stop 4] [--json]
+    python benchmarks/bench_models.py [--repeat 7] [--stop 4] [--clock wall|cpu] [--json]
     python benchmarks/bench_models.py --against /other/venv/bin/python [--repeat 7]
 
 Each model is driven exactly as its FMU wrapper drives it (``fmus/wrapper.py``):
@@ -18,6 +18,10 @@ Two kinds of sample per run: the loop's wall time without timers
 (``loop``), and, in a second pass, each model's write + step + read time
 (``perf_counter`` around each; the timers' own cost, about 0.1 us per model
 and step, is included and the same for every version).
+
+``--clock cpu`` times with this thread's CPU time instead of the wall clock
+(on a machine shared with other processes, preemption then no longer enters
+the numbers).
 
 ``--against PYTHON`` runs this script under this interpreter and under
 ``PYTHON`` alternately, one run each per repeat (so drift of a shared
@@ -49,8 +53,8 @@ def _network():
     return models, ports
 
 
-def _run(stop: float, timed: bool) -> dict[str, float]:
-    """One run of ``stop`` s at 1 ms; wall time of the loop or per model (s)."""
+def _run(stop: float, timed: bool, clock=time.perf_counter) -> dict[str, float]:
+    """One run of ``stop`` s at 1 ms; time of the loop or per model (s) by ``clock``."""
     models, ports = _network()
     names = {n: {k: i for i, k in enumerate(m.output_names)} for n, m in models.items()}
     y = {n: ports[n][2]() for n in models}
@@ -68,7 +72,6 @@ def _run(stop: float, timed: bool) -> dict[str, float]:
     }
     order = [(n, wiring[n], *ports[n]) for n in models]
     dt, n_steps = 1e-3, int(round(stop / 1e-3))
-    clock = time.perf_counter
     if not timed:
         t0 = clock()
         for _ in range(n_steps):
@@ -89,11 +92,11 @@ def _run(stop: float, timed: bool) -> dict[str, float]:
     return spent
 
 
-def _samples(stop: float, repeat: int) -> dict[str, list[float]]:
+def _samples(stop: float, repeat: int, clock=time.perf_counter) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {}
     _run(0.2, False)                                  # warm-up
     for _ in range(repeat):
-        for key, value in {**_run(stop, False), **_run(stop, True)}.items():
+        for key, value in {**_run(stop, False, clock), **_run(stop, True, clock)}.items():
             out.setdefault(key, []).append(value)
     return out
 
@@ -110,9 +113,12 @@ def main(argv=None) -> int:
     p.add_argument("--stop", type=float, default=4.0, help="simulated time per run (s)")
     p.add_argument("--json", action="store_true", help="print the raw samples as JSON")
     p.add_argument("--against", metavar="PYTHON", help="another interpreter to compare with")
+    p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                   help="time by the wall clock (default) or by this thread's CPU time")
     args = p.parse_args(argv)
     if not args.against:
-        samples = _samples(args.stop, args.repeat)
+        clock = time.thread_time if args.clock == "cpu" else time.perf_counter
+        samples = _samples(args.stop, args.repeat, clock)
         if args.json:
             print(json.dumps(samples))
         else:
@@ -122,12 +128,13 @@ def main(argv=None) -> int:
     runs: dict[str, dict[str, list[float]]] = {"this": {}, "against": {}}
     for _ in range(args.repeat):
         for who, python in (("this", sys.executable), ("against", args.against)):
-            text = subprocess.run([python, __file__, "--repeat", "1", "--stop", str(args.stop), "--json"],
+            text = subprocess.run([python, __file__, "--repeat", "1", "--stop", str(args.stop),
+                                   "--clock", args.clock, "--json"],
                                   check=True, capture_output=True, text=True).stdout
             for key, values in json.loads(text).items():
                 runs[who].setdefault(key, []).extend(values)
     this, other = (_us_per_step(runs[w], args.stop) for w in ("this", "against"))
-    print(f"us per 1 ms step, medians of {args.repeat} alternating runs\n"
+    print(f"us per 1 ms step, medians of {args.repeat} alternating runs, {args.clock} clock\n"
           f"{'':<12} {'this':>9} {'against':>9} {'this/against':>13}")
     for key in this:
         print(f"{key:<12} {this[key]:9.3f} {other[key]:9.3f} {this[key] / other[key]:13.3f}")
