@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_models.py [--repeat 7] [--stop 4] [--clock wall|cpu] [--json]
     python benchmarks/bench_models.py --against /other/venv/bin/python [--repeat 7]
+    python benchmarks/bench_models.py --against-models /other/src/teleop_models [--repeat 7]
 
 Each model is driven exactly as its FMU wrapper drives it (``fmus/wrapper.py``):
 per communication step one call of its bulk input writer
@@ -24,38 +25,48 @@ and step, is included and the same for every version).
 the numbers).
 
 ``--against PYTHON`` runs this script under this interpreter and under
-``PYTHON`` alternately, one run each per repeat (so drift of a shared
-machine hits both), and prints the medians side by side with their ratio.
+``PYTHON`` alternately, one run each per repeat, each first in turn (so
+drift of a shared machine, and whatever the first of a pair pays, hits
+both), and prints the medians side by side with their ratio.
+
+``--against-models FOLDER`` compares with another copy of the package (its
+folder, e.g. an older checkout's ``src/teleop_models``) in this same
+process: imported under another name, the two networks run in turn, each
+first in turn, one run each per repeat. No second interpreter, so nothing
+that differs between two processes (memory layout, start-up state) enters
+the ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
 import json
 import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 
-def _network():
-    from teleop_models.compensator import FrictionCompensator
-    from teleop_models.controller import ControllerParams, TeleopController
-    from teleop_models.environment import Environment
-    from teleop_models.manipulator import Manipulator
-    from teleop_models.operator import Operator
-    from teleop_models.tendon_joint import TendonJoint
-    models = {"operator": Operator(), "master": Manipulator(),
-              "controller": TeleopController(ControllerParams(K=10000.0, B=10.0)),
-              "compensator": FrictionCompensator(), "joint": TendonJoint(), "foam": Environment()}
+def _network(package: str = "teleop_models"):
+    def load(module):
+        return importlib.import_module(f"{package}.{module}")
+    controller = load("controller")
+    models = {"operator": load("operator").Operator(), "master": load("manipulator").Manipulator(),
+              "controller": controller.TeleopController(controller.ControllerParams(K=10000.0, B=10.0)),
+              "compensator": load("compensator").FrictionCompensator(),
+              "joint": load("tendon_joint").TendonJoint(), "foam": load("environment").Environment()}
     ports = {name: (m.input_writer(m.input_names), m.stepper(), m.output_reader(m.output_names))
              for name, m in models.items()}
     return models, ports
 
 
-def _run(stop: float, timed: bool, clock=time.perf_counter) -> dict[str, float]:
+def _run(stop: float, timed: bool, clock=time.perf_counter,
+         package: str = "teleop_models") -> dict[str, float]:
     """One run of ``stop`` s at 1 ms; time of the loop or per model (s) by ``clock``."""
-    models, ports = _network()
+    models, ports = _network(package)
     names = {n: {k: i for i, k in enumerate(m.output_names)} for n, m in models.items()}
     y = {n: ports[n][2]() for n in models}
     mx, mv = names["master"]["x"], names["master"]["v"]
@@ -92,13 +103,29 @@ def _run(stop: float, timed: bool, clock=time.perf_counter) -> dict[str, float]:
     return spent
 
 
-def _samples(stop: float, repeat: int, clock=time.perf_counter) -> dict[str, list[float]]:
+def _samples(stop: float, repeat: int, clock=time.perf_counter,
+             package: str = "teleop_models") -> dict[str, list[float]]:
     out: dict[str, list[float]] = {}
-    _run(0.2, False)                                  # warm-up
+    _run(0.2, False, clock, package)                  # warm-up
     for _ in range(repeat):
-        for key, value in {**_run(stop, False, clock), **_run(stop, True, clock)}.items():
+        for key, value in {**_run(stop, False, clock, package),
+                           **_run(stop, True, clock, package)}.items():
             out.setdefault(key, []).append(value)
     return out
+
+
+def _load_against(folder: str) -> str:
+    """Import the package in ``folder`` as ``teleop_models_against``; its name."""
+    path = Path(folder).resolve()
+    spec = importlib.util.spec_from_file_location("teleop_models_against", path / "__init__.py",
+                                                  submodule_search_locations=[str(path)])
+    if spec is None or not (path / "__init__.py").is_file():
+        raise SystemExit(f"bench_models: --against-models {folder}: no package there "
+                         f"(give the folder holding teleop_models' __init__.py)")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return spec.name
 
 
 def _us_per_step(samples: dict[str, list[float]], stop: float) -> dict[str, float]:
@@ -113,11 +140,22 @@ def main(argv=None) -> int:
     p.add_argument("--stop", type=float, default=4.0, help="simulated time per run (s)")
     p.add_argument("--json", action="store_true", help="print the raw samples as JSON")
     p.add_argument("--against", metavar="PYTHON", help="another interpreter to compare with")
+    p.add_argument("--against-models", metavar="FOLDER",
+                   help="another copy of teleop_models to compare with in this process")
     p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                    help="time by the wall clock (default) or by this thread's CPU time")
     args = p.parse_args(argv)
+    clock = time.thread_time if args.clock == "cpu" else time.perf_counter
+    if args.against_models:
+        pair = (("this", "teleop_models"), ("against", _load_against(args.against_models)))
+        runs = {"this": {}, "against": {}}
+        for i in range(args.repeat):
+            for who, package in (pair if i % 2 == 0 else pair[::-1]):
+                for key, values in _samples(args.stop, 1, clock, package).items():
+                    runs[who].setdefault(key, []).extend(values)
+        _print_table(runs, args)
+        return 0
     if not args.against:
-        clock = time.thread_time if args.clock == "cpu" else time.perf_counter
         samples = _samples(args.stop, args.repeat, clock)
         if args.json:
             print(json.dumps(samples))
@@ -126,19 +164,24 @@ def main(argv=None) -> int:
                 print(f"{key:<12} {us:8.3f} us/step")
         return 0
     runs: dict[str, dict[str, list[float]]] = {"this": {}, "against": {}}
-    for _ in range(args.repeat):
-        for who, python in (("this", sys.executable), ("against", args.against)):
+    pair = (("this", sys.executable), ("against", args.against))
+    for i in range(args.repeat):
+        for who, python in (pair if i % 2 == 0 else pair[::-1]):    # each first in turn
             text = subprocess.run([python, __file__, "--repeat", "1", "--stop", str(args.stop),
                                    "--clock", args.clock, "--json"],
                                   check=True, capture_output=True, text=True).stdout
             for key, values in json.loads(text).items():
                 runs[who].setdefault(key, []).extend(values)
+    _print_table(runs, args)
+    return 0
+
+
+def _print_table(runs: dict[str, dict[str, list[float]]], args: argparse.Namespace) -> None:
     this, other = (_us_per_step(runs[w], args.stop) for w in ("this", "against"))
     print(f"us per 1 ms step, medians of {args.repeat} alternating runs, {args.clock} clock\n"
           f"{'':<12} {'this':>9} {'against':>9} {'this/against':>13}")
     for key in this:
         print(f"{key:<12} {this[key]:9.3f} {other[key]:9.3f} {this[key] / other[key]:13.3f}")
-    return 0
 
 
 if __name__ == "__main__":
