@@ -1,6 +1,6 @@
 """Shared pytest fixtures.
 
-``builtin_fmus``: the built-in FMUs, built once per test session into a
+``builtin_fmus``: the built-in FMUs, built once per test run into a
 temporary folder (never the user's cache), as ``{name: pathlib.Path}``.
 ``builtin_dir``: ``COSIM_FMU_DIR`` pointed at that folder for one test.
 """
@@ -17,10 +17,20 @@ import pytest
 
 @pytest.fixture(scope="session")
 def builtin_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Build all built-in FMUs once per session; return ``{name: path}``."""
+    """Build all built-in FMUs once per test run; return ``{name: path}``.
+
+    The pytest-xdist workers share one folder (the run's base temporary folder's parent, which
+    every worker's lies in): the first worker builds under the build folder's lock, the others
+    find the FMUs current (:func:`cosim.teleop.builtin.fmu_path`).
+    """
     from cosim.teleop.builtin import build_all
 
-    return build_all(tmp_path_factory.mktemp("fmus"))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        folder = tmp_path_factory.getbasetemp().parent / "fmus"
+        folder.mkdir(exist_ok=True)
+    else:
+        folder = tmp_path_factory.mktemp("fmus")
+    return build_all(folder)
 
 
 @pytest.fixture()
@@ -29,6 +39,14 @@ def builtin_dir(builtin_fmus, monkeypatch) -> Path:
     folder = next(iter(builtin_fmus.values())).parent
     monkeypatch.setenv("COSIM_FMU_DIR", str(folder))
     return folder
+
+
+@pytest.fixture(scope="session")
+def failing_fmu(tmp_path_factory) -> Path:
+    """An FMU whose step fails (fmi2Error) after ``t_fail`` = 0.05 s (:data:`helpers.FAILING`)."""
+    from helpers import FAILING, build_script_fmu
+
+    return build_script_fmu(tmp_path_factory.mktemp("failing"), "Failing", FAILING)
 
 
 class FormatterChildren:

@@ -72,12 +72,9 @@ def _topology(tmp_path: Path, name: str, *, step: float, stop: float, B: float,
 
 
 def _engine():
-    """The co-simulation engine, or skip (it is another module's)."""
-    try:
-        from cosim.engine.execution import RunOptions, simulate
-        from cosim.engine.structure.topology import load_topology
-    except ImportError as exc:  # pragma: no cover - only while the engine is missing
-        pytest.skip(f"cosim.engine.execution not importable yet: {exc}")
+    """The co-simulation engine's loader, runner and options."""
+    from cosim.engine.execution import RunOptions, simulate
+    from cosim.engine.structure.topology import load_topology
     return load_topology, simulate, RunOptions
 
 

@@ -25,7 +25,6 @@ import cosim
 from cosim.cli import main
 from cosim.engine.structure.topology import TopologyError
 
-from test_cli import failing_fmu  # noqa: F401 - fixture (builtin_dir is conftest.py's)
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 

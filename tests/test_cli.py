@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -20,52 +18,13 @@ from cosim import __version__
 from cosim.cli import main
 from cosim.engine.structure.topology import load_schema
 
-from test_topology import good_doc, make_fmu, MASS, SPRING, write
+from helpers import MASS, SPRING, good_doc, make_fmu, write
 
 
 @pytest.fixture(scope="module")
 def md_fmus(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("md_fmus")
     return {"Mass": make_fmu(folder, "Mass", MASS), "Spring": make_fmu(folder, "Spring", SPRING)}
-
-
-FAILING = '''
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-
-
-class Failing(Fmi2Slave):
-    """x = t (s); fails (an exception: fmi2Error) every step that would end after t_fail (s).
-
-    (Returning False would be fmi2Discard with fmi2Terminated true: a stop request.)
-    """
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.x = 0.0
-        self.t_fail = 0.05
-        self.register_variable(Real("x", causality=Fmi2Causality.output))
-        self.register_variable(Real("t_fail", causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.tunable))
-
-    def do_step(self, current_time, step_size):
-        if current_time + step_size > self.t_fail + 1e-12:
-            raise RuntimeError(f"step to {current_time + step_size} s is after t_fail")
-        self.x = current_time + step_size
-        return True
-'''
-
-
-def build_script_fmu(folder: Path, name: str, source: str) -> Path:
-    """``folder/NAME.fmu`` built by pythonfmu from the slave script ``source`` (class ``NAME``)."""
-    (folder / f"{name}.py").write_text(source)
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", f"{name}.py", "-d", ".",
-                    "--no-external-tool"], cwd=folder, check=True, capture_output=True)
-    return folder / f"{name}.fmu"
-
-
-@pytest.fixture(scope="module")
-def failing_fmu(tmp_path_factory) -> Path:
-    return build_script_fmu(tmp_path_factory.mktemp("failing"), "Failing", FAILING)
 
 
 def run_cli(capsys, *argv) -> tuple[int, str, str]:

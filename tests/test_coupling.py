@@ -16,15 +16,10 @@ from pathlib import Path
 import pytest
 
 from bounds import interval, shifts
-from cosim.cli import main
+from helpers import cosim
 
 STIFF = Path(__file__).parent / "data" / "teleop_stiff.json"
 BONDS = ("hand", "master", "slave", "compensator", "environment")
-
-
-def cosim(capsys, *argv) -> tuple[int, str]:
-    code = main([str(a) for a in argv])
-    return code, capsys.readouterr().err
 
 
 def energy(out: Path) -> list[dict[str, float]]:

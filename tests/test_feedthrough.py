@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from cosim.teleop.metrics import scenario_metrics
-from test_coupling import cosim
+from helpers import cosim
 
 STIFF = Path(__file__).parent / "data" / "teleop_stiff.json"
 
@@ -87,6 +87,7 @@ def test_a_slower_component_is_resolved_when_its_step_ends(builtin_dir, tmp_path
                for i in ends)
 
 
+@pytest.mark.slow
 def test_stiff_case_resolved_jacobi_is_within_10_percent_of_the_reference(builtin_dir, tmp_path,
                                                                            capsys):
     """The stiff teleoperator under Jacobi at 1 ms: held, plain diverges; resolved, ``nepce`` and

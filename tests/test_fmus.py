@@ -282,6 +282,7 @@ def fresh_python(request, tmp_path_factory) -> Path:
     return py
 
 
+@pytest.mark.slow
 def test_each_fmu_simulates_alone_in_a_fresh_venv(builtin_fmus, fresh_python, tmp_path):
     spec = {n: (str(p), FRESH_INPUTS[n]) for n, p in builtin_fmus.items()}
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}

@@ -25,7 +25,7 @@ from cosim.cli import main
 from cosim.engine import archive
 from cosim.engine.structure.topology import MAX_STEPS, TopologyError, load_topology
 
-from test_topology import MASS, SPRING, good_doc, make_fmu, write
+from helpers import MASS, SPRING, good_doc, make_fmu, write
 
 NAME_MAX = 255
 

@@ -35,8 +35,8 @@ from cosim.engine.structure.system import OutputSpec, VarRef
 from cosim.engine.structure.topology import TopologyError
 
 pytest.importorskip("libcosimpy")
-from test_interop import (REL_TOL, figure5_contact, relative_differences,  # noqa: E402
-                          run_cosim, run_libcosim)
+from helpers import (REL_TOL, figure5_contact, relative_differences,  # noqa: E402
+                     run_cosim, run_libcosim)
 
 DATA = Path(__file__).parent / "data"
 SSP_FMUS = {"Operator", "TeleopController", "FrictionCompensator", "SignalSum", "TendonJoint",

@@ -22,10 +22,8 @@ import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from cosim.engine.execution import RunOptions, simulate
 from cosim.engine.formats.export_osp import (OSP_NAMESPACE, EccoConfiguration, OspExportError, OspExportWarning,
                               bond_mappings, export_osp)
 from cosim.cli.export import add_parser as add_export_parser, command as run_export
@@ -33,79 +31,12 @@ from cosim.engine.formats.export_ssp import SspExportError, export_ssp
 from cosim.engine.structure.system import Connection, System, VarRef
 from cosim.engine.structure.topology import load_topology
 
+from helpers import (REL_TOL, figure5_contact, quiet_libcosim as _quiet_libcosim, relative_differences,
+                     run_cosim, run_libcosim)
+
 libcosimpy = pytest.importorskip("libcosimpy")
 
-REL_TOL = 1e-9
 NS = {"osp": OSP_NAMESPACE}
-
-
-# --------------------------------------------------------------------------- helpers
-def _quiet_libcosim() -> None:
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    log_output_level(CosimLogLevel.ERROR)
-
-
-def _with_offset(system: System, target: str, offset: float) -> System:
-    """The system with ``offset`` (m) added on the connection into ``target``."""
-    conns = tuple(replace(c, offset=offset) if str(c.target) == target else c
-                  for c in system.connections)
-    return replace(system, connections=conns)
-
-
-def run_cosim(system: System, out: Path) -> np.ndarray:
-    """Our engine: results.csv rows after t0, time column dropped (columns = outputs.variables).
-
-    Checks the time column is the grid ``k * outputs.interval``, k = 0..N.
-    """
-    result = simulate(system, RunOptions(out_dir=out, write_summary=False))
-    assert result.ok, result.error
-    data = np.genfromtxt(result.results_csv, delimiter=",", names=True)
-    header = [str(v) for v in system.outputs.variables]
-    with open(result.results_csv) as f:
-        assert f.readline().strip().split(",") == ["time"] + header
-    rows = np.array([list(r) for r in data])
-    n = round((system.experiment.stop - system.experiment.start) / system.outputs.interval)
-    np.testing.assert_allclose(rows[:, 0], np.arange(n + 1) * system.outputs.interval,
-                               rtol=0, atol=1e-12)
-    return rows[1:, 1:]                           # drop t0 (libcosim observes after steps)
-
-
-def run_libcosim(config: Path, system: System) -> np.ndarray:
-    """libcosim (``fixedStep``): the recorded variables every ``outputs.interval``.
-
-    ``config`` is an OspSystemStructure.xml or an ``.ssp`` archive.
-    """
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimObserver import CosimObserver
-    _quiet_libcosim()
-    if config.suffix == ".ssp":
-        execution = CosimExecution.from_ssp_file(str(config))
-    else:
-        execution = CosimExecution.from_osp_config_file(str(config))
-    observer = CosimObserver.create_last_value()
-    execution.add_observer(observer)
-    refs = []
-    for v in system.outputs.variables:
-        i = execution.slave_index_from_instance_name(v.component)
-        vrs = {x.name.decode(): x.reference for x in execution.slave_variables(i)}
-        refs.append((i, vrs[v.variable]))
-    ex = system.experiment
-    every = round(system.outputs.interval / ex.step)
-    n_steps = round((ex.stop - ex.start) / ex.step)
-    rows = []
-    for n in range(1, n_steps + 1):
-        assert execution.step(), f"libcosim step {n} failed"
-        if n % every == 0:
-            rows.append([observer.last_real_values(i, [vr])[0] for i, vr in refs])
-    execution.stop()
-    return np.array(rows)
-
-
-def relative_differences(a: np.ndarray, b: np.ndarray, system: System) -> dict[str, float]:
-    """``max|a-b| / max|b|`` per recorded variable."""
-    scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
-    return {str(v): float(d) for v, d in zip(system.outputs.variables,
-                                             np.abs(a - b).max(axis=0) / scale)}
 
 
 def _export(system: System, out: Path, **kw) -> Path:
@@ -114,13 +45,6 @@ def _export(system: System, out: Path, **kw) -> Path:
 
 
 # --------------------------------------------------------------------------- systems
-def figure5_contact() -> System:
-    """figure5, 0.5 s, Jacobi; foam.x = q2 + 8 mm (a LinearTransformation) so the
-    joint reaches the foam (wall at 10 mm) within the short run."""
-    system = load_topology("figure5", stop=0.5, algorithm="jacobi")
-    return _with_offset(system, "foam.x", 0.008)
-
-
 def teleop_foam_contact() -> System:
     """teleop_foam with the joint at 0.5 ms (multi-rate), 1.5 s, Jacobi: the slave reaches the
     foam at about 0.75 s."""

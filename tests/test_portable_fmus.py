@@ -302,6 +302,7 @@ def test_c_host_that_never_calls_finalize_exits_cleanly(free, extracted, hosts, 
     assert [p.returncode for p in codes] == [0] * 5, [p.stderr[-500:] for p in codes]
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 def test_c_host_exit_has_no_invalid_access_under_valgrind(extracted, hosts, tmp_path):

@@ -81,6 +81,7 @@ def pythonfmu_binaries(tmp_path_factory) -> tuple[Path, str]:
     return root / "fmus", str(empty)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 def test_no_use_after_free_at_exit_under_valgrind(pythonfmu_binaries, tmp_path):
     """The exit-time read of freed memory in finalizePythonInterpreter of pythonfmu's binary:

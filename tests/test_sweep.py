@@ -105,6 +105,7 @@ def test_unknown_topology_and_bad_set_exit_2(builtin_dir, tmp_path, capsys):
 THEOREM_GRID = (("compensator.k_c2", (40000.0, 1000.0)), ("compensator.delta_c2", (2e-5, 8e-4)))
 
 
+@pytest.mark.slow
 def test_theorem1_grid_on_a_two_worker_dask_cluster_equals_single_runs(builtin_dir, tmp_path, monkeypatch,
                                                               capsys):
     """Fig. 5 network at a stiff wall: f_CC2 = k_c2 delta_c2 / 2 and Delta_comp = delta_c2.

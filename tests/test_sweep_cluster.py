@@ -43,6 +43,8 @@ from cosim.cli.sweep import DEFAULT_METRICS
 from cosim.engine.packing import file_sha256, local_fmus
 from cosim.engine.sweep import SweepSpec, parse_grid, read_sweep, run_sweep
 
+pytestmark = pytest.mark.slow   # a cluster of its own per test
+
 HERE = Path(__file__).parent
 TIMING = {"wall_time", "setup_time", "rtf", "point_time"}
 
@@ -111,6 +113,22 @@ def _hidden(tmp_path: Path) -> list[str]:
     return [*sorted(found.keys() - {temp}, key=lambda p: -p.count(os.sep)), temp]
 
 
+def _kept(hidden: list[str]) -> list[tuple[int, str]]:
+    """``(file descriptor, folder)`` of the installed environment's folders (the Python's
+    prefix, the cosim packages' folders) that lie in a hidden folder: the namespace opens
+    each before the tmpfs mounts and binds it back over the tmpfs after them, so a venv in
+    the temporary folder (as in many CI clones) serves the workers and nothing else does."""
+    import teleop_fmus
+    import teleop_models
+    roots = [Path(sys.prefix), *(Path(m.__file__).resolve().parent
+                                 for m in (cosim, teleop_models, teleop_fmus))]
+    inside = [str(r.resolve()) for r in roots
+              if any(Path(h) == r.resolve() or Path(h) in r.resolve().parents for h in hidden)]
+    folders = [f for f in dict.fromkeys(inside)
+               if not any(Path(o) in Path(f).parents for o in inside)]   # outermost only
+    return list(enumerate(folders, start=3))
+
+
 def _dask_cli() -> str:
     cli = Path(sys.executable).parent / "dask"
     return str(cli) if cli.is_file() else shutil.which("dask") or "dask"
@@ -156,14 +174,14 @@ def hidden_cluster(tmp_path, builtin_dir):
     if reason:
         pytest.skip(reason)
     hidden = _hidden(tmp_path)
-    python = Path(sys.prefix).resolve()
-    covered = [h for h in hidden if python == Path(h) or Path(h) in python.parents]
-    if covered:
-        pytest.skip(f"this Python ({python}) lives in {covered[0]}, a folder the workers must not "
-                    f"see; install the environment outside it to run this test")
+    kept = _kept(hidden)
     dask_cli = _dask_cli()
     file = shlex.quote(str(Path(tempfile.gettempdir()) / "cosim-scheduler.json"))   # on the tmpfs
-    lines = ["set -e", *(f"mount -t tmpfs tmpfs {shlex.quote(p)}" for p in hidden),
+    lines = ["set -e", *(f"exec {fd}< {shlex.quote(p)}" for fd, p in kept),
+             *(f"mount -t tmpfs tmpfs {shlex.quote(p)}" for p in hidden),
+             # the installed environment stays visible where a hidden folder holds it
+             *(f"mkdir -p {shlex.quote(p)} && mount --no-canonicalize --bind /proc/self/fd/{fd} "
+               f"{shlex.quote(p)}" for fd, p in kept),
              f"{dask_cli} scheduler --host 127.0.0.1 --port 0 --no-dashboard --scheduler-file {file} &",
              f"{dask_cli} worker --scheduler-file {file} --nworkers 2 --nthreads 1 "
              "--host 127.0.0.1 --no-dashboard --memory-limit 0 &",
@@ -214,9 +232,12 @@ def test_user_topology_with_foreign_fmus_on_workers_that_share_no_files(hidden_c
         assert set(client.run(os.path.exists, str(study)).values()) == {False}
         for folder in (tmp_path, fmu_cache, *hidden[:-1]):
             assert list(client.run(glob.glob, f"{folder}/*").values()) == [[], []], folder
-        # the temporary folder holds the namespace's own files only
+        # the temporary folder holds the namespace's own files only (and the installed
+        # environment when it lies there)
+        env = {Path(f).relative_to(hidden[-1]).parts[0] for _, f in _kept(hidden)
+               if Path(hidden[-1]) in Path(f).parents}
         for names in client.run(os.listdir, hidden[-1]).values():
-            assert set(names) <= {"cosim-scheduler.json", "dask-scratch-space"}, names
+            assert set(names) <= {"cosim-scheduler.json", "dask-scratch-space", *env}, names
 
         spec = SweepSpec(str(study), parse_grid(GRID), tmp_path / "remote", sets=("mass.v0=0.3",),
                          keep_runs=True, metrics=DEFAULT_METRICS, scheduler=address)

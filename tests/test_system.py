@@ -12,7 +12,7 @@ from cosim.engine.view.plots import read_csv
 from cosim.engine.structure.topology import load_topology
 from teleop_models.scenario import ScenarioConfig, simulate_reference
 
-pytestmark = pytest.mark.fmu
+pytestmark = [pytest.mark.fmu, pytest.mark.slow]   # full-length runs (fast twins: test_shipped_checks.py)
 
 
 def _run(name: str, out: Path, **overrides):

@@ -9,10 +9,7 @@ shipped topologies are loaded against the built-in FMUs.
 from __future__ import annotations
 
 import json
-import uuid
-import zipfile
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import jsonschema
 import pytest
@@ -22,58 +19,7 @@ from cosim.engine.structure.system import Bond, Connection, PassivitySpec, Port,
 from cosim.engine.structure.topology import (Problem, TopologyError, load_schema, load_topology,
                             resolve_topology, shipped_topologies)
 
-
-# --------------------------------------------------------------------------- tiny FMUs
-def make_fmu(folder: Path, model: str, variables, *, cosim: bool = True, fmi: str = "2.0") -> Path:
-    """An .fmu holding only a modelDescription.xml (enough for the loader).
-
-    ``variables``: (name, type, causality, variability, unit, start, extra attributes).
-    """
-    rows, outputs = [], []
-    for i, (name, typ, caus, varia, unit, start, extra) in enumerate(variables, 1):
-        attrs = f" unit={quoteattr(unit)}" if unit else ""
-        attrs += f" start={quoteattr(str(start))}" if start is not None else ""
-        attrs += "".join(f" {k}={quoteattr(str(v))}" for k, v in (extra or {}).items())
-        attrs += ' declaredType="ModelType"' if typ == "Enumeration" else ""
-        initial = ' initial="exact"' if caus == "parameter" else ""
-        rows.append(f'<ScalarVariable name={quoteattr(name)} valueReference="{i}" causality="{caus}" '
-                    f'variability="{varia}"{initial}><{typ}{attrs}/></ScalarVariable>')
-        if caus == "output":
-            outputs.append(f'<Unknown index="{i}"/>')
-    kind = "CoSimulation" if cosim else "ModelExchange"
-    xml = (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="{fmi}" '
-           f'modelName="{model}" guid="{{{uuid.uuid4()}}}"><{kind} modelIdentifier="{model}"/>'
-           '<TypeDefinitions><SimpleType name="ModelType"><Enumeration>'
-           '<Item name="free" value="1"/><Item name="kelvin_voigt" value="2"/>'
-           '</Enumeration></SimpleType></TypeDefinitions>'
-           f'<ModelVariables>{"".join(rows)}</ModelVariables><ModelStructure><Outputs>'
-           f'{"".join(outputs)}</Outputs></ModelStructure></fmiModelDescription>')
-    path = folder / f"{model}.fmu"
-    with zipfile.ZipFile(path, "w") as z:
-        z.writestr("modelDescription.xml", xml)
-    return path
-
-
-MASS = [("f", "Real", "input", "continuous", "N", 0.0, None),
-        ("x", "Real", "output", "continuous", "m", None, None),
-        ("v", "Real", "output", "continuous", "m/s", None, None),
-        ("E", "Real", "output", "continuous", "J", None, None),
-        ("count", "Integer", "output", "discrete", None, None, None),
-        ("a", "Real", "local", "continuous", "m/s2", None, None),
-        ("w", "Real", "calculatedParameter", "fixed", "rad/s", None, None),
-        ("m", "Real", "parameter", "fixed", "kg", 1.0, {"min": 0}),
-        ("c", "Real", "parameter", "tunable", "N.s/m", 0.0, None),
-        ("n", "Integer", "parameter", "fixed", None, 1, None),
-        ("flag", "Boolean", "parameter", "fixed", None, "false", None),
-        ("mode", "String", "parameter", "fixed", None, "a", None),
-        ("model", "Enumeration", "parameter", "fixed", None, 1, None)]
-SPRING = [("x", "Real", "input", "continuous", "m", 0.0, None),
-          ("v", "Real", "input", "continuous", "m/s", 0.0, None),
-          ("xmm", "Real", "input", "continuous", "mm", 0.0, None),
-          ("n_in", "Integer", "input", "discrete", None, 0, None),
-          ("f", "Real", "output", "continuous", "N", None, None),
-          ("E", "Real", "output", "continuous", "J", None, None),
-          ("k", "Real", "parameter", "fixed", "N/m", 100.0, None)]
+from helpers import MASS, SPRING, good_doc, make_fmu, write
 
 
 @pytest.fixture(scope="module")
@@ -81,36 +27,6 @@ def fmus(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("fmus")
     return {"Mass": make_fmu(folder, "Mass", MASS), "Spring": make_fmu(folder, "Spring", SPRING),
             "MEOnly": make_fmu(folder, "MEOnly", MASS[:2], cosim=False)}
-
-
-def good_doc(fmus) -> dict:
-    """A valid mass-spring topology (paths absolute, so the file may live anywhere)."""
-    return {
-        "name": "mass_spring",
-        "experiment": {"start": 0.0, "stop": 1.0, "step": 0.002, "algorithm": "jacobi"},
-        "components": {"mass": {"fmu": str(fmus["Mass"]), "step": 0.001,
-                                "parameters": {"m": 2, "n": 3, "flag": True, "mode": "b",
-                                               "model": "kelvin_voigt", "c": 0.5}},
-                       "spring": {"fmu": str(fmus["Spring"]), "parameters": {"k": 400.0}}},
-        "connections": [{"from": "mass.x", "to": "spring.x"},
-                        {"from": "mass.v", "to": "spring.v"},
-                        {"from": ["spring.f", "spring.f"], "to": "mass.f", "gain": -0.5, "offset": 0.1},
-                        {"from": "mass.count", "to": "spring.n_in"}],
-        "bonds": [{"name": "spring", "effort": "spring.f", "flow": "mass.v"},
-                  {"name": "explicit", "effort": "spring.f", "flow": "mass.v",
-                   "effort_energy": None, "flow_energy": "mass.E"}],
-        "passivity": [{"name": "net", "ports": [{"effort": "spring.f", "flow": "mass.v", "sign": -1}],
-                       "e0": "2 * mass.m * (spring.k + 1) ** 0.5"},
-                      {"name": "plain", "ports": [{"effort": "spring.f", "flow": "mass.v"}],
-                       "e0": "1e-3 * 2"}],
-        "outputs": {"interval": 0.004, "variables": ["mass.x", "spring.f"]},
-    }
-
-
-def write(tmp_path: Path, doc: dict | str, name: str = "topo.json") -> Path:
-    path = tmp_path / name
-    path.write_text(doc if isinstance(doc, str) else json.dumps(doc, indent=2))
-    return path
 
 
 def problems_of(path: Path, **kw) -> list[Problem]:

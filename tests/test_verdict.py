@@ -26,8 +26,8 @@ from cosim.engine.structure.topology import TopologyError, load_topology, resolv
 from cosim.exit_codes import (EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INCONCLUSIVE, EXIT_OK,
                               most_severe)
 
-from test_cli import build_script_fmu
-from test_topology import good_doc, make_fmu, MASS, SPRING, write
+from helpers import build_script_fmu
+from helpers import good_doc, make_fmu, MASS, SPRING, write
 
 
 def run_cli(capsys, *argv) -> tuple[int, str, str]:
@@ -152,6 +152,7 @@ def test_bound_is_the_coupling_error_of_the_touched_bonds_at_every_step(tmp_path
 
 
 # --------------------------------------------------------------------------- shipped topologies
+@pytest.mark.slow
 def test_shipped_verdicts_with_their_bounds(tmp_path, capsys, builtin_dir):
     """teleop_foam and figure5 passive at their shipped steps (the minimum margin is at t < 0.01 s,
     the bound stays below it; 1 s runs), theorem1_broken active (2 s: the first violation is at
