@@ -72,7 +72,7 @@ def test_run_gives_the_cli_numbers_and_writes_nothing(cli_foam, builtin_dir, cle
     cwd, tmp = clean_dirs
     assert list(cwd.iterdir()) == [] and list(tmp.iterdir()) == []
     assert capfd.readouterr() == ("", "")                    # nothing printed
-    assert r.ok and r.out is None and r.summary["files"] == {"results": None, "energy": None}
+    assert r.ok and r.out is None and r.summary["files"] is None            # docs/api.md
     for table, name in ((r.results, "results.csv"), (r.energy, "energy.csv")):
         text = (cli_foam / name).read_text()
         assert csv_text(table) == text                         # byte for byte
@@ -93,9 +93,15 @@ def test_run_gives_the_cli_numbers_and_writes_nothing(cli_foam, builtin_dir, cle
 
 
 def test_run_with_out_writes_the_files_of_cosim_run(cli_foam, builtin_dir, tmp_path):
-    r = cosim.run("teleop_foam", stop=1.0, out=tmp_path / "o")
+    """``out`` alone: the CSV files and summary.json of ``cosim run``; ``plots=True`` adds the
+    PNGs of ``cosim run --plots``; ``plots=False`` is the default."""
+    r = cosim.run("teleop_foam", stop=1.0, out=tmp_path / "o", plots=True)
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted(
         p.name for p in cli_foam.iterdir())
+    for plots in ({}, {"plots": False}):
+        plain = cosim.run("figure5", stop=0.05, out=tmp_path / f"p{len(plots)}", **plots)
+        assert sorted(p.name for p in plain.out.iterdir()) == ["energy.csv", "results.csv",
+                                                               "summary.json"]
     for name in ("results.csv", "energy.csv"):
         assert (tmp_path / "o" / name).read_bytes() == (cli_foam / name).read_bytes()
     assert csv_text(r.results) == (cli_foam / "results.csv").read_text()
@@ -210,7 +216,7 @@ def test_check_without_recording_gives_the_numbers_of_a_recorded_run(builtin_dir
     c = cosim.check("figure5_nocomp", stop=0.5)
     r = cosim.run("figure5_nocomp", stop=0.5)
     assert c.passivity == r.run_result.passivity and c.summary["bonds"] == r.summary["bonds"]
-    assert c.summary["files"] == {"results": None, "energy": None}
+    assert c.summary["files"] is None
 
 
 def test_check_of_a_failed_run(failing_fmu):
@@ -227,17 +233,26 @@ def test_verdict_of_prefers_the_verdict_field():
     assert cosim.verdict_of({"passed": False, "verdict": "inconclusive"}) == "inconclusive"
 
 
-def test_to_pandas_or_a_clear_import_error(builtin_dir):
+def test_to_pandas_or_a_clear_import_error(builtin_dir, monkeypatch):
     r = cosim.run("figure5", stop=0.05)
-    try:
-        import pandas  # noqa: F401
-    except ImportError:
-        with pytest.raises(ImportError, match="pip install pandas"):
-            r.to_pandas()
-        return
-    frame = r.to_pandas("energy")
+    frame = r.to_pandas("energy")                  # pandas is in [test]
     assert list(frame.columns) == list(r.energy.dtype.names)
     assert np.array_equal(frame["figure5.margin"].to_numpy(), r.energy["figure5.margin"])
+    monkeypatch.setitem(sys.modules, "pandas", None)        # as if not installed
+    with pytest.raises(ImportError, match="pip install pandas"):
+        r.to_pandas()
+
+
+def test_one_spelling_per_keyword(builtin_dir):
+    """``set=`` is the keyword; ``sets=`` (Overrides' field) is refused naming ``set=``; an
+    unknown keyword names the keywords there are."""
+    for call in (cosim.run, cosim.check, cosim.load_system):
+        with pytest.raises(TypeError, match=r"keyword of cosim.run, check, sweep and load_system is set="):
+            call("figure5", stop=0.01, sets=["joint.k_t=2e4"])
+    with pytest.raises(TypeError, match="is set="):
+        cosim.sweep("figure5", {"joint.k_t": [2e4]}, sets=["joint.k_t=2e4"])
+    with pytest.raises(TypeError, match="unknown override plot; the override keywords are .*, set, "):
+        cosim.run("figure5", plot=True)
 
 
 # --------------------------------------------------------------------------- sweep

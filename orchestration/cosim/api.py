@@ -6,7 +6,8 @@ then :func:`check`), so a script gets the numbers, files and errors the
 command line gets:
 
 * nothing is written unless ``out`` is given (then the files of ``cosim run``:
-  ``results.csv``, ``energy.csv``, ``summary.json`` and the plots); without it
+  ``results.csv``, ``energy.csv``, ``summary.json``, and the plots with
+  ``plots=True``); without it
   the rows are kept in memory (:mod:`cosim.engine.observer.memory`), the same
   numbers as the files;
 * nothing is printed unless ``progress=True`` (a tqdm bar on stderr);
@@ -30,7 +31,7 @@ import csv
 import os
 import tempfile
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields as dataclass_fields
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -158,8 +159,17 @@ def overrides_of(overrides: Overrides | None = None, **given) -> Overrides:
     Raises
     ------
     TypeError
-        A keyword that is no override (with the list of those there are).
+        A keyword that is no override (with the list of those there are); ``sets``,
+        :class:`Overrides`' field, is spelled ``set`` here (the message says so).
     """
+    if "sets" in given:
+        raise TypeError("sets= is Overrides' field; the keyword of cosim.run, check, sweep and "
+                        "load_system is set= (set={'comp.var': value} or --set texts)")
+    keywords = sorted({f.name for f in dataclass_fields(Overrides)} - {"sets"} | {"set"})
+    unknown = sorted(set(given) - set(keywords))
+    if unknown:
+        raise TypeError(f"unknown override {', '.join(unknown)}; the override keywords are "
+                        f"{', '.join(keywords)}")
     if "set" in given:
         given["sets"] = _overrides(given.pop("set"))
     given = {k: (_python(v) if k != "sets" else v) for k, v in given.items()
@@ -192,7 +202,8 @@ def load_system(topology, overrides: Overrides | None = None, *,
         Output interval of the recorded rows (s), an integer multiple of the
         base step (as ``--interval``).
     algorithm : str, optional
-        ``"gauss-seidel"`` or ``"jacobi"``.
+        ``"gauss-seidel"``, ``"jacobi"`` or ``"ecco"`` (adaptive macro step, settings in
+        ``experiment.ecco``; docs/coupling.md).
     set : mapping or sequence of str, optional
         Parameter start values ``{"comp.var": value}`` (a Python value of the
         variable's type), or ``--set`` texts ``"comp.var=value"``.
@@ -435,7 +446,7 @@ def _plots(system: System, out: Path) -> list[Path]:
 
 
 def simulate(system: System, *, out: str | os.PathLike | None = None, progress: bool = False,
-             memory: bool = True, record: bool = True, plots: bool = True,
+             memory: bool = True, record: bool = True, plots: bool = False,
              real_time: bool = False) -> Result:
     """Run a loaded :class:`~cosim.engine.structure.system.System` (:func:`load_system`).
 
@@ -454,8 +465,9 @@ def simulate(system: System, *, out: str | os.PathLike | None = None, progress: 
     record : bool
         Record the outputs and energies at all (False: only the summary).
     plots : bool
-        With ``out``: draw the plots ``cosim run`` draws (not after a stop signal,
-        nor when a file could not be written).
+        With ``out``: also draw ``results.png`` and ``energy.png``, as ``cosim run
+        --plots`` (default False: drawing takes longer than a shipped run; never after a
+        stop signal, nor when a file could not be written).
     real_time : bool
         Pace the stepping to the wall clock and report its lateness in
         ``summary["real_time"]`` (``--real-time``, docs/api.md).
@@ -493,7 +505,7 @@ def _plottable(result) -> bool:
 
 def run(topology, overrides: Overrides | None = None, *, out: str | os.PathLike | None = None,
         progress: bool = False, base_dir: str | os.PathLike | None = None,
-        real_time: bool = False, **given) -> Result:
+        real_time: bool = False, plots: bool = False, **given) -> Result:
     """Run a topology; the rows in memory, files only with ``out``.
 
     Parameters
@@ -511,6 +523,9 @@ def run(topology, overrides: Overrides | None = None, *, out: str | os.PathLike 
         As :func:`load_system`.
     out : path-like, optional
         Write the files of ``cosim run -o OUT`` there; default: no file.
+    plots : bool
+        With ``out``: also draw ``results.png`` and ``energy.png`` (``cosim run --plots``;
+        default False).
     progress : bool
         A tqdm progress bar on stderr (default: nothing printed).
     real_time : bool
@@ -530,7 +545,7 @@ def run(topology, overrides: Overrides | None = None, *, out: str | os.PathLike 
         The engine refused the system (nothing simulated).
     """
     system = _system(topology, overrides, base_dir, given)
-    return simulate(system, out=out, progress=progress, real_time=real_time)
+    return simulate(system, out=out, progress=progress, real_time=real_time, plots=plots)
 
 
 # --------------------------------------------------------------------------- check
@@ -662,7 +677,7 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
           base_dir: str | os.PathLike | None = None, max_steps: int | None = None,
           begin: float | None = None, duration: float | None = None,
           interval: float | None = None, coupling: str | None = None,
-          feedthrough: str | None = None):
+          feedthrough: str | None = None, **unknown):
     """Run every point of a parameter grid (``cosim sweep``, :mod:`cosim.engine.sweep`).
 
     Parameters
@@ -674,7 +689,8 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
         ``{"comp.var": values}``: the cartesian product is swept, the first
         axis varying slowest.
     stop, step, algorithm, set, base_dir, max_steps, begin, duration, interval, coupling, feedthrough
-        As :func:`run`; ``set`` values are fixed for every point (a grid value wins).
+        As :func:`run` (``algorithm``: ``"gauss-seidel"``, ``"jacobi"`` or ``"ecco"``); ``set``
+        values are fixed for every point (a grid value wins).
     workers : int, optional
         ``LocalCluster`` worker processes (default: the CPU count); 0 runs the
         points one after another in this process, without Dask.
@@ -704,7 +720,11 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
     TopologyError
         Bad input, nothing run (a bad grid, an unknown parameter with a
         did-you-mean, ...).
+    TypeError
+        An unknown keyword (``sets=`` is spelled ``set=``).
     """
+    if unknown:
+        overrides_of(**unknown)          # the TypeError naming the keyword (and set= for sets=)
     from cosim.engine.sweep import SweepSpec, run_sweep
     axes = tuple((str(name), tuple(_python(v) for v in values)) for name, values in grid.items())
     texts = _set_texts(set)

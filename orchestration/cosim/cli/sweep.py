@@ -26,7 +26,8 @@ def add_parser(subparsers):
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="fixed parameter override of every point (repeatable)")
     add_time_options(p)                  # -b, --stop, -d, --step, --interval: as cosim run
-    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel or jacobi")
+    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel, jacobi or ecco "
+                                                    "(adaptive step, settings in experiment.ecco)")
     add_exchange_options(p)              # --coupling, --feedthrough: as cosim run
     p.add_argument("--workers", type=int, metavar="N",
                    help="LocalCluster worker processes (default: CPU count); 0: serial, no Dask")

@@ -265,8 +265,7 @@ class RunResult:
             "setup_time": self.setup_time,
             "passivity": self.passivity, "bonds": self.bonds,
             "algebraic_loops": self.algebraic_loops,
-            "files": {k: str(v) if v else None for k, v in
-                      (("results", self.results_csv), ("energy", self.energy_csv))},
+            "files": self._files(),
             "error": self.error.to_dict() if self.error is not None else None,
         }
         if self.ended_by is not None:
@@ -278,6 +277,13 @@ class RunResult:
         if self.ecco is not None:
             data["ecco"] = self.ecco
         return _json_safe(data)
+
+    def _files(self) -> dict | None:
+        """``summary["files"]``: ``{"results": path, "energy": path}`` (None for a file not
+        written), or None when neither was written (a run in memory, ``cosim.run`` without ``out``)."""
+        files = {k: str(v) if v else None for k, v in
+                 (("results", self.results_csv), ("energy", self.energy_csv))}
+        return files if any(files.values()) else None
 
 
 def _json_safe(x):
