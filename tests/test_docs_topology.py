@@ -78,25 +78,28 @@ def test_theorem1_broken_numbers_are_those_of_its_runs(builtin_dir, option):
     assert float(t_min) == pytest.approx(p["t_min"], abs=5e-4)
 
 
-def _actions(command: str) -> list[list[str]]:
-    """The option strings of each option of ``cosim COMMAND`` (one list per option)."""
-    import argparse
+def _readme() -> str:
+    return (ROOT / "README.md").read_text(encoding="utf-8")
 
+
+def test_readme_table_has_one_short_line_per_command():
+    """Every command has its row in the README's command table; no table cell of the README
+    is over 300 characters (the options are docs/cli.md's, generated from --help)."""
     from cosim.cli.main import build_parser
+    import argparse
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    return [a.option_strings for a in sub.choices[command]._actions
-            if a.option_strings and "--help" not in a.option_strings]
+    rows = re.findall(r"^\| `cosim (\w+)[ `]", _readme(), flags=re.M)
+    assert sorted(rows) == sorted(sub.choices)
+    cells = [c for line in _readme().splitlines() if line.startswith("|")
+             for c in line.replace("\\|", "/").split("|")[1:-1]]
+    assert cells and max(map(len, cells)) <= 300, max(cells, key=len)
 
 
-@pytest.mark.parametrize("command", ["run", "check", "sweep"])
-def test_readme_names_every_option_of_run_and_check(command):
-    """Each option (by one of its names) is in the README's row of the command, or, for
-    ``check``, in the ``run`` row it refers to; ``--[no-]X`` names both forms."""
-    readme = (ROOT / "README.md").read_text(encoding="utf-8").replace("--[no-]", "--")
-    rows = [line for line in readme.splitlines()
-            if line.startswith(("| `cosim run ", "| `cosim check ", "| `cosim sweep "))]
-    row = next(r for r in rows if r.startswith(f"| `cosim {command} "))
-    text = row + (rows[0] if command == "check" else "")
-    missing = [names for names in _actions(command)
-               if not any(re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", text) for n in names)]
-    assert not missing, f"not in the README: {missing}"
+def test_readme_first_topology_runs_and_is_passive(builtin_dir, tmp_path):
+    """The README's first topology: the constant 2 N force moves the free joint; the energy it
+    delivers is accounted (passive, a bounded coupling error)."""
+    (block,) = re.findall(r"### A first topology.*?```json\n(.*?)\n```", _readme(), flags=re.S)
+    r = cosim.run(json.loads(block))
+    assert r.ok and r.verdicts == {"joint": "passive"}
+    assert r.results["joint.q2"][-1] > 0.1                     # m: it slides
+    assert r.summary["passivity"]["joint"]["residual_bound"] is not None

@@ -36,10 +36,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "when present (docs/analysis.md).")
     p.add_argument("topology", help="topology.json, or the name of a shipped topology")
     p.add_argument("--env", default="foam", metavar="ENV",
-                   help="environment: foam (the topology's own, default), free (free space) or "
-                        "wall (a rigid wall)")
+                   help="environment: foam (default) is the topology's own Environment "
+                        "component, whatever its model (Hunt-Crossley foam linearised at a depth, "
+                        "a Kelvin-Voigt wall as it is); free: free space (Z_e = 0); wall: a rigid "
+                        "wall (Z_e -> infinity)")
     p.add_argument("-o", "--output", dest="out", type=Path, default=None, metavar="DIR",
-                   help="output folder (default: cosim-analysis/NAME)")
+                   help="output folder (default: cosim-results/NAME-analysis, beside the other "
+                        "commands' cosim-results/NAME and cosim-results/NAME-sweep)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="override a parameter (repeatable)")
     p.add_argument("--df-velocity", type=float, default=None, metavar="V",
@@ -80,7 +83,7 @@ def command(args: argparse.Namespace) -> int:
     except (AnalysisInputError, ValueError) as exc:
         err(f"error: {args.topology}: {exc}")
         return EXIT_BAD_INPUT
-    out = args.out if args.out is not None else Path("cosim-analysis") / model.name
+    out = args.out if args.out is not None else Path("cosim-results") / f"{model.name}-analysis"
     try:
         paths = write_report(result, out)
     except OSError as exc:

@@ -174,8 +174,17 @@ def command(args) -> int:
 def add_parser(sub) -> None:
     """Register ``cosim check``."""
     p = sub.add_parser("check", help="run topologies and judge every passivity entry "
-                                     "(exit 0 passive, 1 active, 4 inconclusive, 2 bad input, 3 failed)")
-    p.add_argument("topologies", nargs="+", metavar="TOPOLOGY")
+                                     "(exit 0 passive, 1 active, 4 inconclusive, 2 bad input, 3 failed)",
+                       description="Run each topology as 'cosim run' would (the options of run but "
+                                   "--real-time, --plots and --input) and judge every passivity "
+                                   "entry: passive or active only when the coupling's own energy "
+                                   "error (a bound from the bond residuals) cannot flip the "
+                                   "margin's sign, else inconclusive, with the bond to blame and "
+                                   "a step to try (docs/passivity.md). A CI gate: "
+                                   "'cosim check my_topology.json --junit passivity.xml'.")
+    p.add_argument("topologies", nargs="+", metavar="TOPOLOGY",
+                   help="topology.json files or shipped names (an .ssp or OspSystemStructure.xml "
+                        "with --energy as for run); each is judged, the most severe exit code wins")
     p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
     p.add_argument("-o", "--output", metavar="DIR",
                    help="keep each run's files in DIR/NAME (refined runs in DIR/NAME/refine-K; "

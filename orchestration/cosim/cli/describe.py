@@ -43,7 +43,10 @@ def command(args) -> int:
 
 def add_parser(sub) -> None:
     """Register ``cosim inspect``."""
-    p = sub.add_parser("inspect", help="variables, causality, units, parameters of an FMU or topology")
+    p = sub.add_parser("inspect", help="variables, causality, units, parameters of an FMU or topology",
+                       description="Print an FMU's variables (causality, variability, type, unit, "
+                                   "start), or a topology's experiment, recorded outputs and each "
+                                   "component's FMU and variables, with the values it sets.")
     p.add_argument("target", metavar="FMU_OR_TOPOLOGY",
                    help="an .fmu, a built-in FMU name, a topology.json or a shipped topology name")
     p.set_defaults(func=command)

@@ -13,7 +13,12 @@ __all__ = ["add_parser", "command"]
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``cosim export TOPOLOGY --format osp|ssp|fmu -o OUT`` to a subparsers object."""
     p = subparsers.add_parser(
-        "export", help="export a topology for other FMI tools (OSP, SSP, one network FMU)")
+        "export", help="export a topology for other FMI tools (OSP, SSP, one network FMU)",
+        description="Write the system for libcosim (an OspSystemStructure.xml with Sum, "
+                    "LinearTransformation and power bonds, and the FMUs), as an SSP 1.0 archive "
+                    "(sums through the SignalSum FMU), or the whole network as one co-simulation "
+                    "FMU (an fmpy container) that 'cosim run' and other hosts run alone "
+                    "(docs/topology.md).")
     p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
     p.add_argument("--format", choices=["osp", "ssp", "fmu"], default="osp",
                    help="osp: OspSystemStructure.xml + FMUs in a folder (libcosim); "

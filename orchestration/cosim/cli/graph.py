@@ -39,8 +39,10 @@ def command(args) -> int:
 
 def add_parser(sub) -> None:
     """Register ``cosim graph``."""
-    p = sub.add_parser("graph", help="the network as DOT text and a PNG")
-    p.add_argument("topology", metavar="TOPOLOGY")
+    p = sub.add_parser("graph", help="the network as DOT text and a PNG",
+                       description="Draw a topology's components and connections (bonds marked) "
+                                   "as Graphviz DOT text, and as a PNG with -o FILE.png.")
+    p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
     p.add_argument("-o", "--output", metavar="FILE",
                    help="FILE.dot or FILE.png: writes both; default: DOT to stdout")
     p.set_defaults(func=command)

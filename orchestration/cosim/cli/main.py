@@ -27,32 +27,77 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import sys
+import textwrap
 import warnings
 from typing import Sequence
 
 from cosim import __version__
 from cosim.cli.common import LOG_LEVELS, err
-from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+from cosim.exit_codes import BY_COMMAND, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "build_parser", "COMMANDS", "TOPOLOGY_ARGUMENTS"]
 
 #: The command modules of :mod:`cosim.cli`, in ``cosim --help`` order.
 COMMANDS = ("run", "check", "build", "describe", "graph", "schema", "analyze", "export",
             "identify", "report", "sweep")
 
 
+#: Positional arguments that name a topology: their command's help lists the shipped names.
+TOPOLOGY_ARGUMENTS = ("topology", "topologies", "target")
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, but a description or epilog keeps its paragraphs (blank lines)
+    and its list items (lines that start with two spaces, wrapped under their text)."""
+
+    def _fill_text(self, text, width, indent):
+        paragraphs = []
+        for para in text.split("\n\n"):
+            lines, prose = [], []
+            for line in para.splitlines():
+                if line.startswith("  "):
+                    head = re.match(r"\s*\S+\s+", line)
+                    hang = " " * (len(head.group(0)) if head else 4)
+                    lines.append(textwrap.fill(line.strip(), width,
+                                               initial_indent=indent + line[:len(line) - len(line.lstrip())],
+                                               subsequent_indent=indent + hang))
+                else:
+                    prose.append(line)
+            if prose:
+                lines.insert(0, textwrap.fill(" ".join(prose), width, initial_indent=indent,
+                                              subsequent_indent=indent))
+            paragraphs.append("\n".join(lines))
+        return "\n\n".join(paragraphs)
+
+
+def exit_code_text(command: str) -> str:
+    """The ``exit codes:`` paragraph of ``cosim COMMAND --help`` (:data:`cosim.exit_codes.BY_COMMAND`)."""
+    return "exit codes:\n" + "\n".join(f"  {code:<3} {meaning}" for code, meaning in BY_COMMAND[command])
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``cosim`` (one subcommand per module in :data:`COMMANDS`)."""
+    """The argument parser of ``cosim`` (one subcommand per module in :data:`COMMANDS`).
+
+    Each command's help gets its exit codes and, when it takes a topology, the shipped names.
+    """
     from cosim.engine.catalog import catalog
     shipped = ", ".join(catalog().topologies())
     parser = argparse.ArgumentParser(
-        prog="cosim", description="FMI 2.0 and 3.0 co-simulation with port-energy accounting.",
-        epilog=f"Shipped topologies (run them by name): {shipped}.")
+        prog="cosim", description="FMI 2.0 and 3.0 co-simulation with port-energy accounting. "
+                                  "'cosim COMMAND --help' describes a command, its options and "
+                                  "its exit codes; docs/cli.md lists them all.",
+        epilog=f"Shipped topologies (run them by name): {shipped}.", formatter_class=HelpFormatter)
     parser.add_argument("--version", action="version", version=f"cosim {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         importlib.import_module(f"cosim.cli.{name}").add_parser(sub)
+    for command, p in sub.choices.items():
+        p.formatter_class = HelpFormatter
+        takes_topology = any(a.dest in TOPOLOGY_ARGUMENTS and not a.option_strings for a in p._actions)
+        p.epilog = exit_code_text(command) + (
+            f"\n\nshipped topologies (give the name as TOPOLOGY): {shipped}" if takes_topology else "")
     return parser
 
 

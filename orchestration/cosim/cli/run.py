@@ -137,9 +137,25 @@ def command(args) -> int:
     return EXIT_OK
 
 
+RUN_DESCRIPTION = """\
+Run a system and keep an energy account at every declared port. TOPOLOGY is a topology.json \
+(docs/topology.md), a shipped name, an SSP (.ssp, a folder or an .ssd), an \
+OspSystemStructure.xml (its bonds and passivity entries from --energy or NAME.energy.json beside \
+it) or one .fmu run alone, FMI 2.0 or 3.0, as fmpy runs it (its DefaultExperiment, its inputs at \
+their start values or from --input CSV; also the network FMU 'cosim export' writes; \
+docs/foreign-fmus.md).
+
+Writes results.csv, energy.csv and summary.json (each passivity entry's verdict and coupling \
+error bound) into DIR, and with --plots results.png and energy.png. FMU messages at warning or \
+above are printed with the component's name (--log-level shows fewer or more). A String \
+parameter outside the values its FMU declares is refused before any FMU starts (exit 2, with a \
+did-you-mean). The time options follow libcosim's cosim-cli (-b, -d, --step, --interval)."""
+
+
 def add_parser(sub) -> None:
     """Register ``cosim run``."""
-    p = sub.add_parser("run", help="run a topology (default: the teleoperator probing foam)")
+    p = sub.add_parser("run", help="run a topology (default: the teleoperator probing foam)",
+                       description=RUN_DESCRIPTION)
     p.add_argument("topology", nargs="?", metavar="TOPOLOGY",
                    help="topology.json, a shipped name, an .ssp, an OspSystemStructure.xml or "
                         "one .fmu run alone (default: the shipped teleop_foam)")

@@ -18,5 +18,7 @@ def command(args) -> int:
 
 def add_parser(sub) -> None:
     """Register ``cosim schema``."""
-    p = sub.add_parser("schema", help="print the topology JSON Schema")
+    p = sub.add_parser("schema", help="print the topology JSON Schema",
+                       description="Print the JSON Schema of topology.json (draft 2020-12), for "
+                                   "editors and validators; docs/topology.md explains each key.")
     p.set_defaults(func=command)

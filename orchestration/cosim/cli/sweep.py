@@ -18,7 +18,15 @@ DEFAULT_METRICS = "cosim.metrics:scenario_metrics"
 
 def add_parser(subparsers):
     """Add ``cosim sweep TOPOLOGY --grid comp.var=v1,v2,...`` to a subparsers object."""
-    p = subparsers.add_parser("sweep", help="run the cartesian product of parameter grids (Dask)")
+    p = subparsers.add_parser(
+        "sweep", help="run the cartesian product of parameter grids (Dask)",
+        description="Run every point of the grid as a full co-simulation, each as 'cosim run' "
+                    "with the same time options and --set values would run it, and write "
+                    "sweep.csv (margins, verdicts, residuals, metrics; one row per point as it "
+                    "finishes) and sweep.json into DIR. A small grid runs in this process; a "
+                    "larger one on a dask.distributed LocalCluster (--workers) or an existing "
+                    "cluster (--scheduler): the rule is in docs/sweep.md. A rerun into the same "
+                    "folder resumes; failed points are recorded, never abort the sweep.")
     p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
     p.add_argument("--grid", action="append", required=True, metavar="COMP.VAR=V1,V2,...",
                    help="a parameter axis (repeatable; first axis slowest): a comma list, or "
