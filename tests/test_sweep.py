@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -329,3 +330,41 @@ def test_metrics_absent_columns_give_nothing(tmp_path):
     # master.x stands in for q2; default x_wall 0.01 m: only the last sample is > 2 mm deep
     m = scenario_metrics(tmp_path, {})
     assert m == {"force_error_mean": 1.0, "force_error_max": 1.0, "peak_foam_force": 3.0}
+
+
+# --------------------------------------------------------------------------- small grids, console, metric notes
+def test_where_the_points_run_is_the_documented_rule():
+    """Without workers and scheduler: in process while points x (stop - start) <= 20 s."""
+    from cosim.engine.sweep import IN_PROCESS_SECONDS, runs_in_process
+    system = load_topology("figure5")                    # 4 s
+    spec = SweepSpec("figure5", (), Path("."))
+    assert IN_PROCESS_SECONDS == 20.0
+    assert runs_in_process(spec, 5, system) and not runs_in_process(spec, 6, system)
+    assert runs_in_process(replace(spec, workers=0), 1000, system)
+    assert not runs_in_process(replace(spec, workers=1), 1, system)
+    assert not runs_in_process(replace(spec, scheduler="tcp://127.0.0.1:1"), 1, system)
+
+
+def test_small_sweep_runs_in_process_and_lists_each_points_verdict(builtin_dir, tmp_path, capsys):
+    """2 points of 0.1 s: no cluster; one console line per point with its verdict and bound;
+    the default metrics say they need what figure5 does not record (operator.f_u)."""
+    out = tmp_path / "s"
+    assert main(["sweep", "figure5", "--grid", "joint.k_t=10000,20000", "--stop", "0.1",
+                 "--no-progress", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "2 points: 2 run, 0 skipped, 0 failed (" in text and " s wall, in this process)" in text
+    rows = read_sweep(out / "sweep.csv")
+    for r in rows:
+        line = next(l for l in text.splitlines() if l.strip().startswith(r["id"]))
+        assert f"joint.k_t={r['joint.k_t']:g}" in line and "  ok  figure5: passive (min margin" in line
+        assert f"coupling error <= {r['passivity.figure5.residual_bound']:.4g} J" in line
+        assert not any(k.startswith("metric.") for k in r)
+    note = next(l for l in text.splitlines() if l.startswith("note: metrics "))
+    assert "records no operator.f_u," in note and "--metrics none" in note
+
+
+def test_default_metrics_apply_to_the_teleoperator_without_a_note(builtin_dir, tmp_path):
+    result = run_sweep(SweepSpec("teleop_foam", (("joint.k_t", (20000.0,)),), tmp_path, stop=0.1,
+                                 metrics=DEFAULT_METRICS))
+    assert result.where == "in this process" and result.notes == [] and result.shipped is None
+    assert "metric.peak_foam_force" in result.rows[0]

@@ -692,8 +692,10 @@ def sweep(topology, grid: Mapping[str, Sequence], *, stop: float | None = None,
         As :func:`run` (``algorithm``: ``"gauss-seidel"``, ``"jacobi"`` or ``"ecco"``); ``set``
         values are fixed for every point (a grid value wins).
     workers : int, optional
-        ``LocalCluster`` worker processes (default: the CPU count); 0 runs the
-        points one after another in this process, without Dask.
+        ``LocalCluster`` worker processes; 0 runs the points one after another
+        in this process, without Dask. Default: a small grid (points x simulated
+        time at most :data:`cosim.engine.sweep.IN_PROCESS_SECONDS`) in this
+        process, a larger one on one worker per CPU.
     scheduler : str, optional
         The address of an existing Dask scheduler.
     metrics : str or None

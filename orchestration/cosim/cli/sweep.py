@@ -38,7 +38,9 @@ def add_parser(subparsers):
                                                     "(adaptive step, settings in experiment.ecco)")
     add_exchange_options(p)              # --coupling, --feedthrough: as cosim run
     p.add_argument("--workers", type=int, metavar="N",
-                   help="LocalCluster worker processes (default: CPU count); 0: serial, no Dask")
+                   help="LocalCluster worker processes; 0: one after another in this process, no "
+                        "Dask (default: a grid of at most 20 simulated seconds in all in this "
+                        "process, a larger one on one worker per CPU; docs/sweep.md)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://host:port); its workers need only cosim "
                         "installed, in this version")
@@ -82,7 +84,7 @@ def command(args) -> int:
     except ConfigurationError as exc:      # another sweep writes the folder
         err(f"error: {exc}")
         return EXIT_BAD_INPUT
-    print(sweep_report(result))
+    print(sweep_report(result, [name for name, _ in grid]))
     for r in result.rows:
         if r.get("status") != "ok":
             err(f"point {r['id']} {r.get('status')}: {r.get('error')}")

@@ -6,7 +6,10 @@ point through Dask (:mod:`dask.distributed`): a ``LocalCluster`` of worker
 pythonfmu holds the GIL, so one thread per worker), or an existing cluster
 given by its scheduler address, so a sweep that outgrows one machine needs
 no code change. ``workers=0`` runs the points serially in this process (no
-Dask; for tests and debugging).
+Dask). Without ``workers`` and ``scheduler`` a small grid runs in this process
+too (:func:`runs_in_process`: points to run x simulated time per point at most
+:data:`IN_PROCESS_SECONDS`), where starting a cluster would cost more than the
+points.
 
 Workers share nothing with the client but the scheduler. The client loads
 the topology and sends each point its content (:mod:`cosim.engine.packing`:
@@ -66,7 +69,7 @@ import shutil
 import tempfile
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Sequence
 
@@ -130,8 +133,9 @@ class SweepSpec:
     keep_runs : bool
         Keep the per-point folders (else removed once the metrics are taken).
     workers : int or None
-        ``LocalCluster`` worker processes (default ``os.cpu_count()``);
-        ``0``: serial in this process, without Dask.
+        ``LocalCluster`` worker processes; ``0``: serial in this process,
+        without Dask; None (default): :func:`runs_in_process` decides, else
+        ``os.cpu_count()`` workers.
     scheduler : str or None
         Address of an existing Dask scheduler (``workers`` is then ignored).
         Its workers need only cosim installed, in this client's version:
@@ -202,6 +206,12 @@ class SweepResult:
     shipped : ShipReport or None
         The FMUs sent to the cluster's workers before the points
         (:class:`cosim.engine.cluster.ShipReport`); None when no cluster ran.
+    where : str
+        Where the points ran: ``"in this process"``, ``"on a LocalCluster of N
+        workers"`` or ``"on the scheduler ADDRESS"`` (empty when none ran).
+    notes : list of str
+        What the user should know of the sweep's settings (metrics that cannot
+        apply to this topology: :func:`metric_notes`).
     """
 
     rows: list[dict]
@@ -211,6 +221,8 @@ class SweepResult:
     n_failed: int
     wall_time: float
     shipped: ShipReport | None = None
+    where: str = ""
+    notes: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -469,6 +481,76 @@ def _load_metric(text: str) -> Callable[[Path, dict], dict]:
     if not sep:
         raise ValueError(f"metrics {text!r} is not of the form module:function")
     return getattr(importlib.import_module(module), func)
+
+
+def _recorded(system: System) -> set[str]:
+    """The ``"comp.var"`` names each point's results.csv holds (``outputs.variables``, or
+    every output of every component when it names none)."""
+    if system.outputs.variables:
+        return {str(v) for v in system.outputs.variables}
+    from cosim.engine.structure.topology import model_description
+    return {f"{name}.{v.name}" for name, comp in system.components.items()
+            for v in model_description(comp.fmu).modelVariables if v.causality == "output"}
+
+
+def metric_notes(spec: SweepSpec, system: System) -> list[str]:
+    """Why ``spec.metrics`` gives no ``metric.*`` columns on this topology, if it cannot.
+
+    A metric function may declare what it reads as ``needs``: a tuple of
+    alternatives, each a tuple of ``"comp.var"`` names of which one must be
+    recorded (``(("operator.f_u",), ("joint.q2", "master.x"))``). A metric
+    without ``needs`` is not judged. Without recording (``record=False``) no
+    metric has rows to read.
+    """
+    if not spec.metrics:
+        return []
+    if not spec.record:
+        return [f"metrics {spec.metrics}: nothing is recorded (--no-record), so no metric.* "
+                "columns"]
+    try:
+        needs = getattr(_load_metric(spec.metrics), "needs", None)
+    except (ImportError, AttributeError, ValueError):
+        return []           # each point reports it (its row's error)
+    if not needs:
+        return []
+    recorded = _recorded(system)
+    missing = [alts for alts in needs if not any(a in recorded for a in alts)]
+    if not missing:
+        return []
+    names = lambda groups: ", ".join(" or ".join(alts) for alts in groups)
+    return [f"metrics {spec.metrics} need {names(needs)} recorded; {system.name} records no "
+            f"{names(missing)}, so there are no metric.* columns (record them in "
+            "outputs.variables, or give --metrics none)"]
+
+
+#: Without ``workers`` and ``scheduler``: a grid of at most this much simulated time in all
+#: (points to run x stop - start of each, s) runs in this process (:func:`runs_in_process`).
+IN_PROCESS_SECONDS = 20.0
+
+
+def runs_in_process(spec: SweepSpec, n_points: int, system: System) -> bool:
+    """Whether ``n_points`` points run serially in this process rather than on Dask.
+
+    ``workers == 0``: yes; ``scheduler`` or ``workers >= 1``: no (as asked); neither given:
+    when ``n_points x (stop - start) <= IN_PROCESS_SECONDS``, so a small grid does not pay
+    for starting a ``LocalCluster`` (seconds: a scheduler, the worker processes, their
+    imports, the FMUs shipped).
+    """
+    if spec.scheduler:
+        return False
+    if spec.workers is not None:
+        return spec.workers == 0
+    ex = system.experiment
+    return n_points * (ex.stop - ex.start) <= IN_PROCESS_SECONDS
+
+
+def _where(spec: SweepSpec, serial: bool) -> str:
+    if serial:
+        return "in this process"
+    if spec.scheduler:
+        return f"on the scheduler {spec.scheduler}"
+    n = spec.workers or os.cpu_count() or 1
+    return f"on a LocalCluster of {n} worker{'s' if n != 1 else ''}"
 
 
 def _parameter_values(system: System) -> dict[str, float]:
@@ -807,9 +889,9 @@ def _connect(address: str):
 
 
 @contextmanager
-def _client_for(spec: SweepSpec, client) -> Iterator:
+def _client_for(spec: SweepSpec, client, serial: bool) -> Iterator:
     """The Dask client to use (``None``: serial in-process), closing what it opened."""
-    if client is not None or (not spec.scheduler and spec.workers == 0):
+    if client is not None or serial:
         yield client
         return
     if spec.scheduler:
@@ -830,7 +912,7 @@ def run_points(spec: SweepSpec, points: Sequence[dict], progress: bool = False,
 
     ``spec.grid`` is ignored (only its shared settings are used); the Dask
     choice is :func:`run_sweep`'s (``client``, ``spec.scheduler``, a new
-    ``LocalCluster`` of ``spec.workers``, or serial when ``workers == 0``).
+    ``LocalCluster`` of ``spec.workers``, or serial: :func:`runs_in_process`).
 
     Returns
     -------
@@ -847,13 +929,15 @@ def run_points(spec: SweepSpec, points: Sequence[dict], progress: bool = False,
     if not points:
         return []
     spec = _absolute(spec)
-    job, files = _pack(spec, *_load(spec))
-    rows = {row["id"]: row for row in _iter_rows(spec, job, files, points, progress, client)}
+    doc, file, system = _load(spec)
+    job, files = _pack(spec, doc, file, system)
+    serial = client is None and runs_in_process(spec, len(points), system)
+    rows = {row["id"]: row for row in _iter_rows(spec, job, files, points, progress, client, serial)}
     return [rows[point_id(p)] for p in points]
 
 
 def _iter_rows(spec: SweepSpec, job: _Job, files: dict[str, Path], points: list[dict], progress: bool,
-               client, shipped: list | None = None) -> Iterator[dict]:
+               client, serial: bool, shipped: list | None = None) -> Iterator[dict]:
     """Rows of ``points`` as they complete, kept runs placed in ``OUT/points``; a progress bar.
 
     No client is started for no points. ``shipped`` gets the cluster's
@@ -862,7 +946,7 @@ def _iter_rows(spec: SweepSpec, job: _Job, files: dict[str, Path], points: list[
     if not points:
         return
     from tqdm import tqdm
-    with _client_for(spec, client) as c:
+    with _client_for(spec, client, serial) as c:
         if c is None:
             results = _serial(job, files, spec, points)
         else:
@@ -940,7 +1024,8 @@ def _run_sweep(spec: SweepSpec, progress: bool, client, t0: float, loaded) -> Sw
     new: dict[str, dict] = {}
     shipped: list = []
     job, files = _pack(spec, doc, file, system) if todo else (None, {})
-    for row in _iter_rows(spec, job, files, todo, progress, client, shipped):
+    serial = client is None and runs_in_process(spec, len(todo), system)
+    for row in _iter_rows(spec, job, files, todo, progress, client, serial, shipped):
         if not new:   # the old rows of points run again go once a point is done (not on refusal)
             sheet.drop({point_id(p) for p in todo})
         sheet.append(row)
@@ -951,23 +1036,57 @@ def _run_sweep(spec: SweepSpec, progress: bool, client, t0: float, loaded) -> Sw
         except OSError:
             pass
     rows = [new.get(i) or done[i] for i in ids]
+    where = ("on the caller's Dask client" if client is not None else _where(spec, serial)) if todo else ""
     return SweepResult(rows=rows, path=sheet.path, n_run=len(todo), n_skipped=len(points) - len(todo),
                        n_failed=sum(r.get("status") != "ok" for r in rows),
-                       wall_time=time.perf_counter() - t0, shipped=shipped[0] if shipped else None)
+                       wall_time=time.perf_counter() - t0, shipped=shipped[0] if shipped else None,
+                       where=where, notes=metric_notes(spec, system))
 
 
-def sweep_report(result: SweepResult) -> str:
-    """The short text ``cosim sweep`` prints: counts, file, verdicts per passivity entry."""
+#: ``cosim sweep`` lists at most this many points on the console (all are in sweep.csv).
+REPORT_POINTS = 50
+
+
+def _point_line(row: dict, names: Sequence[str], grid_names: Sequence[str]) -> str:
+    """``ID  comp.var=value ...  ok  entry: verdict (min margin, coupling error bound) ...``
+    of one row (``-`` for an entry no bond bounds)."""
+    values = " ".join(f"{n}={_cell(row.get(n))}" for n in grid_names)
+    if row.get("status") != "ok":
+        return f"  {row['id']}  {values}  {row.get('status')} (the error: sweep.csv, stderr)"
+    verdicts = ", ".join(f"{n}: {row.get(f'passivity.{n}.verdict') or '-'} "
+                         f"(min margin {_margin(row.get(f'passivity.{n}.min_margin'))} J, "
+                         f"coupling error <= {_margin(row.get(f'passivity.{n}.residual_bound'))} J)"
+                         for n in names)
+    return f"  {row['id']}  {values}  ok  {verdicts}".rstrip()
+
+
+def _margin(value) -> str:
+    try:
+        return format(float(value), ".4g")
+    except (TypeError, ValueError):
+        return "-"
+
+
+def sweep_report(result: SweepResult, grid_names: Sequence[str] = ()) -> str:
+    """The text ``cosim sweep`` prints: counts and where the points ran, the file, each
+    point's verdicts (at most :data:`REPORT_POINTS`), the verdicts counted per passivity
+    entry, and the notes (:attr:`SweepResult.notes`)."""
     n = len(result.rows)
+    where = f", {result.where}" if result.where else ""
     lines = [f"{n} points: {result.n_run} run, {result.n_skipped} skipped, {result.n_failed} failed "
-             f"({result.wall_time:.3g} s wall)", f"wrote {result.path}"]
+             f"({result.wall_time:.3g} s wall{where})", f"wrote {result.path}"]
     shipped = result.shipped
     if shipped is not None and shipped.fmus:
         lines.append(f"shipped {shipped.fmus} FMU{'s' if shipped.fmus != 1 else ''} "
                      f"({shipped.bytes / 1e6:.3g} MB) to {shipped.workers} "
                      f"worker{'s' if shipped.workers != 1 else ''} in {shipped.seconds:.2g} s")
-    names = dict.fromkeys(k[len("passivity."):-len(".passed")] for r in result.rows for k in r
-                          if k.startswith("passivity.") and k.endswith(".passed"))
+    names = list(dict.fromkeys(k[len("passivity."):-len(".passed")] for r in result.rows for k in r
+                               if k.startswith("passivity.") and k.endswith(".passed")))
+    if result.rows:
+        lines.append("")
+        lines += [_point_line(r, names, grid_names) for r in result.rows[:REPORT_POINTS]]
+        if n > REPORT_POINTS:
+            lines.append(f"  ... {n - REPORT_POINTS} more points in {result.path.name}")
     if names:
         lines.append("")
         lines.append(f"{'passivity':<20} {'passive':>8} {'active':>8} {'inconclusive':>13} "
@@ -977,4 +1096,5 @@ def sweep_report(result: SweepResult) -> str:
                     for r in result.rows]
             lines.append(f"{name:<20} {vals.count('passive'):>8} {vals.count('active'):>8} "
                          f"{vals.count('inconclusive'):>13} {vals.count(None):>10}")
+    lines += [f"note: {note}" for note in result.notes]
     return "\n".join(lines)

@@ -5,7 +5,9 @@ A metric function has the signature ``f(run_dir, summary) -> dict[str, float]``:
 its ``summary.json`` content (:meth:`cosim.engine.execution.RunResult.summary`). The
 sweep adds ``summary["parameters"]``, the run's Real parameter values by
 ``"component.variable"``. It returns ``{}`` when the run did not record what
-it needs, so a metric is safe on any topology.
+it needs, so a metric is safe on any topology; its ``needs`` attribute names
+what it reads, so the sweep says before it runs when a topology records none of
+it (:func:`cosim.engine.sweep.metric_notes`).
 
 :func:`scenario_metrics` is the teleoperator-probing-foam transparency of the
 paper's section IV.C (Fig. 9): the monolithic reference's definition
@@ -98,3 +100,8 @@ def scenario_metrics(run_dir: Path, summary: dict, *, contact_depth: float = CON
     return {"force_error_mean": run.force_error_in_contact if touching else math.nan,
             "force_error_max": run.max_force_error_in_contact if touching else math.nan,
             "peak_foam_force": float(np.max(cols[_FOAM]))}
+
+
+#: What :func:`scenario_metrics` reads (one of each group recorded; component names of the
+#: shipped teleoperator topologies).
+scenario_metrics.needs = ((_HAND,), (_FOAM,), _POSITIONS)
