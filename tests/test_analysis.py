@@ -341,7 +341,8 @@ def test_cli_missing_component_or_file_exits_2(tmp_path, capsys):
     doc["outputs"]["variables"] = ["master.x"]
     path.write_text(json.dumps(doc))
     assert command(_args(str(path), "-o", str(tmp_path / "o"))) == 2
-    assert "TendonJoint" in capsys.readouterr().err
+    message = capsys.readouterr().err
+    assert "TendonJoint" in message and message.count(path.name) == 1     # the file named once
     assert command(_args(str(tmp_path / "missing.json"), "-o", str(tmp_path / "o"))) == 2
     assert "missing.json" in capsys.readouterr().err
 

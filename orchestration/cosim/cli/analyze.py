@@ -81,7 +81,7 @@ def command(args: argparse.Namespace) -> int:
         err(f"error: {exc}")
         return EXIT_BAD_INPUT
     except (AnalysisInputError, ValueError) as exc:
-        err(f"error: {args.topology}: {exc}")
+        err(f"error: {_named(str(exc), args.topology)}")
         return EXIT_BAD_INPUT
     out = args.out if args.out is not None else Path("cosim-results") / f"{model.name}-analysis"
     try:
@@ -92,3 +92,9 @@ def command(args: argparse.Namespace) -> int:
     sys.stdout.write(summary_text(result))
     print("wrote " + ", ".join(str(p) for p in paths))
     return EXIT_OK
+
+
+def _named(text: str, topology: str) -> str:
+    """``text`` led by the topology's name, unless it already names the file."""
+    first = text.split(": ", 1)[0]
+    return text if topology in first or first.endswith(".json") else f"{topology}: {text}"

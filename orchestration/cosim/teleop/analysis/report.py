@@ -88,10 +88,16 @@ def summary_text(result: AnalysisResult) -> str:
         lines.append(f"closed loop with the topology's hand: largest pole real part {g:.4g} 1/s "
                      f"({'UNSTABLE' if g > 0 else 'stable'})")
     if result.absolutely_stable:
-        lines.append(f"Llewellyn: absolutely stable over {s['band_Hz'][0]:g}..{s['band_Hz'][1]:g} Hz")
+        lines.append(f"Llewellyn: absolutely stable over {s['band_Hz'][0]:g}..{s['band_Hz'][1]:g} Hz: "
+                     "stable with any passive hand and environment")
     else:
         bands = ", ".join(f"{a:.4g}..{b:.4g} Hz" for a, b in s["llewellyn_failure_bands_Hz"])
-        lines.append(f"Llewellyn: NOT absolutely stable in {bands}")
+        lines.append(f"Llewellyn: NOT absolutely stable in {bands}: there, some passive hand and "
+                     "environment can destabilise the teleoperator (the two-port is not passive "
+                     "at those frequencies); whether this topology's own do is what "
+                     + ("the closed-loop line above says" if s["closed_loop_growth_rate_1_s"] is not None
+                        else "a co-simulation says (no closed-loop rate without an Operator, "
+                              "nor against the rigid wall)"))
     header = ("f (Hz)", "|h11| N s/m", "|h12|", "|h21|", "|h22| m/(N s)", "|Z_t| N s/m",
               "|Z_e| N s/m", "error", "|Z_free|", "|Z_wall|", "eta", "abs. stable")
     rows = []
