@@ -70,10 +70,13 @@ def test_build_into_a_relative_folder_says_what_it_builds(tmp_path, capsys, buil
 def test_relative_fmu_cache_builds_and_runs(tmp_path, capsys, builtin_fmus, monkeypatch):
     monkeypatch.chdir(tmp_path)
     _partial_cache(builtin_fmus, tmp_path / "relcache", "Environment")
+    (tmp_path / "relcache" / "SignalSum.fmu").unlink()          # missing too, but not used
     monkeypatch.setenv("COSIM_FMU_DIR", "relcache")
     code, out, err = run_cli(capsys, "run", "teleop_foam", "-o", "out", "--stop", "0.01")
     assert code == 0, err
-    assert "building FMU Environment (1/" in err and "built FMU Environment in " in err
+    # counted over what the topology uses: 1/1, not 1/2 with SignalSum never built
+    assert "building FMU Environment (1/1)..." in err and "built FMU Environment in " in err
+    assert "SignalSum" not in err
     assert (tmp_path / "relcache" / "Environment.fmu").is_file()
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "ok" and summary["sim_time"] == pytest.approx(0.01, abs=1e-12)

@@ -13,6 +13,9 @@ under the entry-point group ``cosim.catalog``; its object has
 ``default_topology``
     str or None: what ``cosim run`` runs without a topology argument.
 
+and optionally ``announce(names)``: the named FMUs a topology is about to ask
+for, so a catalog that builds on demand can count its builds over them.
+
 Several catalogs merge in entry-point name order (the first one naming an
 FMU or topology wins). The merged view is :func:`catalog`.
 """
@@ -48,6 +51,13 @@ class Catalog:
             if name in m.fmu_names:
                 return Path(m.fmu_path(name))
         raise KeyError(name)
+
+    def announce(self, names) -> None:
+        """Tell each catalog that has ``announce`` the named FMUs about to be asked for (its own)."""
+        for m in self.members:
+            tell = getattr(m, "announce", None)
+            if tell is not None:
+                tell([n for n in names if n in m.fmu_names])
 
     def topologies(self) -> dict[str, Path]:
         found: dict[str, Path] = {}

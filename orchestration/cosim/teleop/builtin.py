@@ -53,7 +53,7 @@ from typing import Iterator
 from cosim.teleop import fmu_loader
 
 __all__ = ["BUILTIN_FMUS", "BUILD_LOGGER", "BuildError", "default_build_dir", "fmu_path", "build_all",
-           "is_builtin", "source_hash"]
+           "is_builtin", "source_hash", "announce"]
 
 #: Names of the built-in FMUs (model identifiers = script file names). ``SignalSum``
 #: (pure Python, a summing junction) stands in for summed connections in SSP exports.
@@ -274,12 +274,25 @@ def fmu_path(name: str, build_dir: str | os.PathLike | None = None, force: bool 
 _BUILDS: dict[Path, list] = {}
 
 
+def _stale(out: Path, names, force: bool = False) -> list[str]:
+    return [n for n in names if force or _built_hash(out / f"{n}.fmu") != source_hash(n)]
+
+
+def announce(names, build_dir: str | os.PathLike | None = None) -> None:
+    """The built-ins a topology is about to ask for (:meth:`cosim.engine.catalog.Catalog.announce`):
+    the next builds into the cache are numbered ``k/n`` over the n of them that need one."""
+    out = Path(build_dir).expanduser().absolute() if build_dir is not None else default_build_dir()
+    stale = _stale(out, [n for n in dict.fromkeys(names) if n in BUILTIN_FMUS])
+    if stale:
+        _BUILDS[out] = [0, len(stale)]
+
+
 def _build_number(out: Path, force: bool) -> tuple[int, int]:
-    """``(k, n)``: this is the k-th build into ``out`` of the n built-ins that needed one."""
+    """``(k, n)``: this is the k-th build into ``out`` of the n built-ins that needed one (the
+    announced ones, else every built-in)."""
     entry = _BUILDS.get(out)
     if entry is None or entry[0] >= entry[1]:
-        stale = [n for n in BUILTIN_FMUS if force or _built_hash(out / f"{n}.fmu") != source_hash(n)]
-        entry = _BUILDS[out] = [0, max(len(stale), 1)]
+        entry = _BUILDS[out] = [0, max(len(_stale(out, BUILTIN_FMUS, force)), 1)]
     entry[0] += 1
     return entry[0], entry[1]
 

@@ -10,6 +10,7 @@ from cosim.teleop import builtin
 
 fmu_names = builtin.BUILTIN_FMUS
 fmu_path = builtin.fmu_path
+announce = builtin.announce
 default_topology = "teleop_foam"
 
 

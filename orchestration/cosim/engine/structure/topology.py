@@ -507,6 +507,9 @@ def _components(ctx: _Context) -> None:
     except archive.ArchiveError as exc:
         ctx.add(f"environment variable {archive.ENV_MAX_MB}", exc.reason, command_line=True)
         limit = archive.DEFAULT_MAX_MB << 20
+    named = catalog().fmu_names
+    catalog().announce([s["fmu"] for s in ctx.components().values()
+                        if isinstance(s, dict) and s.get("fmu") in named])
     for name, spec in ctx.components().items():
         if not isinstance(spec, dict) or not isinstance(spec.get("fmu"), str):
             ctx.fmus[name] = None
