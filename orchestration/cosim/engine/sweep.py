@@ -498,7 +498,7 @@ def metric_notes(spec: SweepSpec, system: System) -> list[str]:
 
     A metric function may declare what it reads as ``needs``: a tuple of
     alternatives, each a tuple of ``"comp.var"`` names of which one must be
-    recorded (``(("operator.f_u",), ("joint.q2", "master.x"))``). A metric
+    recorded (``(("hand.f",), ("probe.x", "handle.x"))``). A metric
     without ``needs`` is not judged. Without recording (``record=False``) no
     metric has rows to read.
     """
