@@ -45,3 +45,32 @@ def test_plots_of_a_long_run_are_written(tmp_path):
     assert plot_energy(tmp_path / "energy.csv", tmp_path / "e.png") is not None
     assert (tmp_path / "r.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "e.png").stat().st_size > 10000
+
+
+def test_energy_plot_shows_each_verdict_and_its_error_band(tmp_path, monkeypatch):
+    """The passivity panel: titled with the summary's verdict, margin and bound; the margin
+    shaded +- the bound. An entry without a bound says unbounded and has no band."""
+    import json
+
+    import matplotlib.axes
+
+    from cosim.engine.view.plots import plot_run
+    t = np.linspace(0, 1, 11)
+    (tmp_path / "energy.csv").write_text(
+        "time,p.E,p.margin,q.E,q.margin\n"
+        + "\n".join(f"{a!r},{-a!r},{0.5 - a!r},{a!r},{a!r}" for a in t.tolist()) + "\n")
+    (tmp_path / "summary.json").write_text(json.dumps({"passivity": {
+        "p": {"verdict": "active", "min_margin": -0.5, "t_min": 1.0, "residual_bound": 0.01},
+        "q": {"verdict": "inconclusive", "min_margin": 0.0, "t_min": 0.0, "residual_bound": None}}}))
+    titles, bands = [], []
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_title",
+                        lambda self, text, *a, **k: titles.append(text))
+    real = matplotlib.axes.Axes.fill_between
+    monkeypatch.setattr(matplotlib.axes.Axes, "fill_between",
+                        lambda self, x, lo, hi, **k: bands.append((np.asarray(lo), np.asarray(hi)))
+                        or real(self, x, lo, hi, **k))
+    assert [p.name for p in plot_run(tmp_path)] == ["energy.png"]
+    assert titles == ["passivity p: active, min margin -0.5 J at t = 1 s, coupling error <= 0.01 J",
+                      "passivity q: inconclusive, min margin 0 J at t = 0 s, coupling error unbounded"]
+    ((lo, hi),) = bands
+    assert np.allclose(hi - lo, 0.02) and np.allclose((lo + hi) / 2, 0.5 - t)

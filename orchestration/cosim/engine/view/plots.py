@@ -158,11 +158,15 @@ def _energy_panels(header: Sequence[str]) -> list[tuple[str, str, list[str]]]:
 
 
 def plot_energy(csv_path: str | Path, png_path: str | Path, *,
-                title: str = "port energies") -> Path | None:
+                title: str = "port energies", passivity: Mapping[str, dict] | None = None) -> Path | None:
     """One panel per bond (energy, both sides' own books, residual) and per passivity entry.
 
     Energies in J against time in s; passivity panels mark the zero line that
-    the margin ``E(t) + e0`` must stay above (eq. 11).
+    the margin ``E(t) + e0`` must stay above (eq. 11). With ``passivity`` (the
+    summary's entries), each entry's panel is titled with its verdict, minimum
+    margin and coupling error bound, and shades the margin +- that bound (the
+    bound at the end of the run, the largest it got): a verdict is decided when
+    the band stays on one side of zero.
 
     Returns
     -------
@@ -185,9 +189,11 @@ def plot_energy(csv_path: str | Path, png_path: str | Path, *,
             key = col.rsplit(".", 1)[1]
             labels = _PASSIVITY_LABELS if kind == "passivity" else _BOND_LABELS
             ax.plot(*envelope(t, y), style, label=labels.get(key, key))
+        heading = f"{kind} {owner}"
         if kind == "passivity":
             ax.axhline(0.0, color="k", lw=0.8)
-        ax.set_title(f"{kind} {owner}", loc="left", fontsize="medium")
+            heading += _verdict_band(ax, t, data, index, owner, (passivity or {}).get(owner))
+        ax.set_title(heading, loc="left", fontsize="medium")
         ax.set_ylabel("J")
         ax.legend(loc="upper left", fontsize="small")
         ax.grid(True, alpha=0.3)
@@ -196,9 +202,38 @@ def plot_energy(csv_path: str | Path, png_path: str | Path, *,
     return Path(png_path)
 
 
+def _verdict_band(ax, t, data, index, owner: str, entry: dict | None) -> str:
+    """Shade ``margin +- residual_bound`` of one passivity entry; its title's verdict text."""
+    if not entry:
+        return ""
+    bound, margin = entry.get("residual_bound"), f"{owner}.margin"
+    if bound is not None and margin in index and np.isfinite(bound):
+        tt, y = envelope(t, data[:, index[margin]])
+        ax.fill_between(tt, y - bound, y + bound, color="tab:gray", alpha=0.3, lw=0,
+                        label=f"margin +- coupling error bound ({bound:.3g} J)")
+        ax.legend(loc="upper left", fontsize="small")
+    text = f": {entry.get('verdict', 'passive' if entry.get('passed') else 'active')}"
+    if entry.get("min_margin") is not None:
+        text += f", min margin {entry['min_margin']:.3g} J"
+        if entry.get("t_min") is not None:
+            text += f" at t = {entry['t_min']:.4g} s"
+    text += ", coupling error " + (f"<= {bound:.3g} J" if bound is not None else "unbounded")
+    return text
+
+
+def _passivity_of(out: Path) -> dict | None:
+    """The ``passivity`` entries of ``out/summary.json`` (None without a readable one)."""
+    import json
+    try:
+        return json.loads((out / "summary.json").read_text(encoding="utf-8")).get("passivity")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def plot_run(out_dir: str | Path, *, name: str = "",
              units: Mapping[str, str] | None = None) -> list[Path]:
-    """Write ``results.png`` and ``energy.png`` next to the CSVs in ``out_dir``.
+    """Write ``results.png`` and ``energy.png`` next to the CSVs in ``out_dir`` (the verdicts
+    and error bands from its ``summary.json``, when there is one).
 
     Returns
     -------
@@ -212,7 +247,7 @@ def plot_run(out_dir: str | Path, *, name: str = "",
     for src, dst, func, title in jobs:
         if not (out / src).is_file():
             continue
-        kwargs = {"units": units} if func is plot_results else {}
+        kwargs = {"units": units} if func is plot_results else {"passivity": _passivity_of(out)}
         png = func(out / src, out / dst, title=title, **kwargs)
         if png is not None:
             written.append(png)
