@@ -47,10 +47,21 @@ def _help(action: argparse.Action) -> str:
     return _cell(text) or "-"
 
 
-def _section(name: str, parser: argparse.ArgumentParser) -> str:
+def _rows(parser: argparse.ArgumentParser) -> list[str]:
+    return [f"| {_argument(a)} | {_help(a)} |" for a in parser._actions
+            if not isinstance(a, argparse._HelpAction)]
+
+
+def _section(name: str, parser: argparse.ArgumentParser, shared: list[str]) -> str:
+    """One command's section; its rows equal to one of ``shared`` (``cosim run``'s) are named
+    in one line instead."""
     from cosim.exit_codes import BY_COMMAND
-    actions = [a for a in parser._actions if not isinstance(a, argparse._HelpAction)]
-    rows = "\n".join(f"| {_argument(a)} | {_help(a)} |" for a in actions)
+    own = _rows(parser)
+    same = [r for r in own if r in shared]
+    rows = "\n".join(r for r in own if r not in shared)
+    if same:
+        names = ", ".join(r.split(" | ")[0].removeprefix("| ") for r in same)
+        rows += f"\n\nAnd, as for [`cosim run`](#cosim-run): {names}."
     codes = "\n".join(f"| {code} | {_cell(meaning)} |" for code, meaning in BY_COMMAND[name])
     lines = parser.format_usage().strip().removeprefix("usage: ").splitlines()
     usage = "\n".join([lines[0], *("    " + line.strip() for line in lines[1:])])
@@ -68,7 +79,9 @@ def reference_markdown() -> str:
     try:
         parser = build_parser()
         sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-        sections = [_section(name, p) for name, p in sub.choices.items()]
+        shared = _rows(sub.choices["run"])
+        sections = [_section(name, p, [] if name == "run" else shared)
+                    for name, p in sub.choices.items()]
     finally:
         if saved is None:
             del os.environ["COLUMNS"]

@@ -29,10 +29,13 @@ def add_parser(subparsers):
                     "folder resumes; failed points are recorded, never abort the sweep.")
     p.add_argument("topology", metavar="TOPOLOGY", help="topology.json or a shipped name")
     p.add_argument("--grid", action="append", required=True, metavar="COMP.VAR=V1,V2,...",
-                   help="a parameter axis (repeatable; first axis slowest): a comma list, or "
-                        "START:STOP:N for N evenly spaced values")
+                   help="a parameter axis (repeatable; first axis slowest): a comma list (values "
+                        "read as int, else float, else text: an enumeration or String item), or "
+                        "START:STOP:N for N evenly spaced floats, both ends included "
+                        "(numpy.linspace); a list and a range cannot be mixed in one axis")
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
-                   help="fixed parameter override of every point (repeatable)")
+                   help="fixed parameter override of every point (repeatable), applied before the "
+                        "point's grid values (a grid value wins)")
     add_time_options(p)                  # -b, --stop, -d, --step, --interval: as cosim run
     p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel, jacobi or ecco "
                                                     "(adaptive step, settings in experiment.ecco)")
@@ -43,16 +46,26 @@ def add_parser(subparsers):
                         "process, a larger one on one worker per CPU; docs/sweep.md)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://host:port); its workers need only cosim "
-                        "installed, in this version")
-    p.add_argument("--keep-runs", action="store_true", help="keep each point's run folder (OUT/points/ID)")
+                        "installed, in this version: the topology and its FMUs travel from this "
+                        "client, the rows come back to it (docs/sweep.md)")
+    p.add_argument("--keep-runs", action="store_true",
+                   help="keep each point's run folder OUT/points/ID (results.csv, energy.csv, "
+                        "summary.json); by default it is removed once its metrics are taken")
     p.add_argument("--record", action=argparse.BooleanOptionalAction, default=True,
-                   help="write each point's results.csv/energy.csv (the metrics need them)")
+                   help="write each point's results.csv/energy.csv (the metrics need them); "
+                        "--no-record is faster and still observes passivity and bonds, but gives "
+                        "no metrics")
     p.add_argument("--metrics", default=DEFAULT_METRICS, metavar="MODULE:FUNC",
-                   help="metric function f(run_dir, summary) -> dict (importable on the workers), "
-                        f"or 'none' (default {DEFAULT_METRICS})")
+                   help="metric function f(run_dir, summary) -> dict, run where the point runs "
+                        "(its module importable on the workers), or 'none' (default "
+                        f"{DEFAULT_METRICS}); a 'note:' line says when the topology records none "
+                        "of what it needs")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
-    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME-sweep)")
+    p.add_argument("-o", "--output", metavar="DIR",
+                   help="output folder (default: cosim-results/NAME-sweep); a sweep holds its lock "
+                        "while it runs, so a second sweep into it exits 2 naming the first one's "
+                        "PID (docs/reliability.md)")
     add_max_steps(p)
     add_log_level(p)
     p.set_defaults(func=command)
