@@ -11,6 +11,7 @@ from typing import Sequence
 from cosim.exit_codes import EXIT_BAD_INPUT
 
 __all__ = ["err", "report_problems", "fmt", "table", "load_system", "overrides", "add_overrides", "add_time_options",
+           "add_algorithm", "add_exchange_options",
            "progress_wanted", "default_topology", "output_problem", "check_outputs", "add_max_steps",
            "input_problem", "LOG_LEVELS", "add_log_level"]
 
@@ -160,8 +161,7 @@ def add_overrides(p: argparse.ArgumentParser) -> None:
     """The options ``run`` and ``check`` share: the time options (:func:`add_time_options`),
     algorithm, coupling, feedthrough, set, energy, progress, max-steps."""
     add_time_options(p)
-    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel, jacobi or ecco (adaptive step, "
-                        "settings in experiment.ecco)")
+    add_algorithm(p)
     add_exchange_options(p)
     p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter (repeatable); the value is read as the variable's type")
@@ -174,16 +174,33 @@ def add_overrides(p: argparse.ArgumentParser) -> None:
     add_max_steps(p)
 
 
+def _one_of(names) -> str:
+    """``a, b or c``."""
+    names = list(names)
+    return ", ".join(names[:-1]) + f" or {names[-1]}" if len(names) > 1 else "".join(names)
+
+
+def add_algorithm(p: argparse.ArgumentParser) -> None:
+    """``--algorithm A``, its values those of :data:`cosim.engine.algorithm.algorithms.ALGORITHMS`."""
+    from cosim.engine.algorithm.algorithms import ALGORITHMS
+    p.add_argument("--algorithm", metavar="A",
+                   help=f"master algorithm: {_one_of(ALGORITHMS)} (overrides experiment.algorithm; "
+                        "ecco: adaptive step, settings in experiment.ecco)")
+
+
 def add_exchange_options(p: argparse.ArgumentParser) -> None:
     """How the bonds and the feed-through outputs are exchanged (``run``, ``check``, ``sweep``;
-    :func:`overrides` reads them): coupling, feedthrough."""
+    :func:`overrides` reads them): coupling, feedthrough; the values are the engine's
+    (:data:`cosim.engine.algorithm.coupling.COUPLINGS`, ``feedthrough.FEEDTHROUGHS``)."""
+    from cosim.engine.algorithm.coupling import COUPLINGS
+    from cosim.engine.algorithm.feedthrough import FEEDTHROUGHS
     p.add_argument("--coupling", metavar="C",
-                   help="coupling at the declared bonds: plain, passive, nepce, passive-foh or "
-                        "nepce-foh (overrides experiment.coupling; docs/coupling.md)")
+                   help=f"coupling at the declared bonds: {_one_of(COUPLINGS)} (overrides "
+                        "experiment.coupling; docs/coupling.md)")
     p.add_argument("--feedthrough", metavar="F",
-                   help="feed-through outputs at a communication point: held (as the step left "
-                        "them) or resolved (re-read from the new inputs; overrides "
-                        "experiment.feedthrough; docs/coupling.md)")
+                   help=f"feed-through outputs at a communication point: {_one_of(FEEDTHROUGHS)} "
+                        "(held: as the step left them; resolved: re-read from the new inputs; "
+                        "overrides experiment.feedthrough; docs/coupling.md)")
 
 
 def add_time_options(p: argparse.ArgumentParser) -> None:

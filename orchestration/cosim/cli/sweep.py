@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.cli.common import (add_exchange_options, add_log_level, add_max_steps, add_time_options, check_outputs, err,
+from cosim.cli.common import (add_algorithm, add_exchange_options, add_log_level, add_max_steps, add_time_options, check_outputs, err,
                               overrides, progress_wanted, report_problems)
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
@@ -37,8 +37,7 @@ def add_parser(subparsers):
                    help="fixed parameter override of every point (repeatable), applied before the "
                         "point's grid values (a grid value wins)")
     add_time_options(p)                  # -b, --stop, -d, --step, --interval: as cosim run
-    p.add_argument("--algorithm", metavar="A", help="master algorithm: gauss-seidel, jacobi or ecco "
-                                                    "(adaptive step, settings in experiment.ecco)")
+    add_algorithm(p)
     add_exchange_options(p)              # --coupling, --feedthrough: as cosim run
     p.add_argument("--workers", type=int, metavar="N",
                    help="LocalCluster worker processes; 0: one after another in this process, no "
