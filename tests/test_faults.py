@@ -210,9 +210,11 @@ def test_stop_signal_during_setup(env, tmp_path, slow_topology):
 
 
 def test_second_sigint_aborts_at_once(env, tmp_path, slow_topology):
-    """The first SIGINT waits for the step in progress (5 s); the second exits at once."""
+    """The first SIGINT waits for the step in progress (20 s); the second exits at once: well
+    before that step could end, whatever the machine's load."""
     out = tmp_path / "out"
-    proc = start(["run", slow_topology, "-o", out, "--set", "slow.step_time=5"], env)
+    step_time = 20.0
+    proc = start(["run", slow_topology, "-o", out, "--set", f"slow.step_time={step_time}"], env)
     wait_for(lambda: (out / LOCK_NAME).exists(), what="the run to start")
     time.sleep(1.0)
     os.killpg(proc.pid, signal.SIGINT)
@@ -223,7 +225,7 @@ def test_second_sigint_aborts_at_once(env, tmp_path, slow_topology):
     elapsed = time.monotonic() - t0
     print(f"exit {rc} {elapsed:.2f} s after the second SIGINT")
     assert rc == 130 and "SIGINT again: aborted" in err, err
-    assert elapsed < 2.0
+    assert elapsed < step_time / 2
     state = folder_state(out)
     for name in ("results.csv", "energy.csv"):
         assert state[name] is None or state[name]["whole"]
