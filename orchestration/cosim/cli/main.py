@@ -62,12 +62,13 @@ class HelpFormatter(argparse.HelpFormatter):
                     hang = " " * (len(head.group(0)) if head else 4)
                     lines.append(textwrap.fill(line.strip(), width,
                                                initial_indent=indent + line[:len(line) - len(line.lstrip())],
-                                               subsequent_indent=indent + hang))
+                                               subsequent_indent=indent + hang,
+                                               break_on_hyphens=False))
                 else:
                     prose.append(line)
             if prose:
                 lines.insert(0, textwrap.fill(" ".join(prose), width, initial_indent=indent,
-                                              subsequent_indent=indent))
+                                              subsequent_indent=indent, break_on_hyphens=False))
             paragraphs.append("\n".join(lines))
         return "\n\n".join(paragraphs)
 

@@ -146,7 +146,8 @@ their start values or from --input CSV; also the network FMU 'cosim export' writ
 docs/foreign-fmus.md).
 
 Writes results.csv, energy.csv and summary.json (each passivity entry's verdict and coupling \
-error bound) into DIR, and with --plots results.png and energy.png. FMU messages at warning or \
+error bound) into the output folder (-o DIR, default cosim-results/NAME), and with --plots \
+results.png and energy.png. FMU messages at warning or \
 above are printed with the component's name (--log-level shows fewer or more). A String \
 parameter outside the values its FMU declares is refused before any FMU starts (exit 2, with a \
 did-you-mean). The time options follow libcosim's cosim-cli (-b, -d, --step, --interval)."""
