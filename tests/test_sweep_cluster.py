@@ -118,10 +118,11 @@ def _kept(hidden: list[str]) -> list[tuple[int, str]]:
     prefix, the cosim packages' folders) that lie in a hidden folder: the namespace opens
     each before the tmpfs mounts and binds it back over the tmpfs after them, so a venv in
     the temporary folder (as in many CI clones) serves the workers and nothing else does."""
-    import teleop_fmus
-    import teleop_models
-    roots = [Path(sys.prefix), *(Path(m.__file__).resolve().parent
-                                 for m in (cosim, teleop_models, teleop_fmus))]
+    found = subprocess.run(      # where a fresh interpreter (as a worker) finds the packages
+        [sys.executable, "-c", "import cosim, teleop_models, teleop_fmus\n"
+         "for m in (cosim, teleop_models, teleop_fmus): print(m.__file__)"],
+        cwd="/", capture_output=True, text=True, check=True).stdout.split()
+    roots = [Path(sys.prefix), *(Path(f).resolve().parent for f in found)]
     inside = [str(r.resolve()) for r in roots
               if any(Path(h) == r.resolve() or Path(h) in r.resolve().parents for h in hidden)]
     folders = [f for f in dict.fromkeys(inside)
