@@ -368,3 +368,19 @@ def test_default_metrics_apply_to_the_teleoperator_without_a_note(builtin_dir, t
                                  metrics=DEFAULT_METRICS))
     assert result.where == "in this process" and result.notes == [] and result.shipped is None
     assert "metric.peak_foam_force" in result.rows[0]
+
+
+def test_one_worker_cluster_gives_the_rows_of_the_in_process_run(builtin_dir, tmp_path):
+    """The Dask path (a 1-worker LocalCluster: version check, FMUs shipped, points as tasks)
+    on two short points: the rows equal those run in this process, timing columns aside
+    (the 2-worker study and the shared-nothing cluster are the slow tests')."""
+    grid = (("joint.k_t", (10000.0, 20000.0)),)
+    timing = {"wall_time", "setup_time", "rtf", "point_time"}
+    rows = {}
+    for workers in (0, 1):
+        result = run_sweep(SweepSpec("figure5", grid, tmp_path / str(workers), stop=0.02,
+                                     workers=workers, metrics=DEFAULT_METRICS))
+        assert result.ok
+        rows[workers] = [{k: v for k, v in r.items() if k not in timing} for r in result.rows]
+    assert result.where == "on a LocalCluster of 1 worker" and result.shipped.fmus == 5   # figure5
+    assert rows[1] == rows[0]
