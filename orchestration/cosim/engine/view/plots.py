@@ -164,9 +164,10 @@ def plot_energy(csv_path: str | Path, png_path: str | Path, *,
     Energies in J against time in s; passivity panels mark the zero line that
     the margin ``E(t) + e0`` must stay above (eq. 11). With ``passivity`` (the
     summary's entries), each entry's panel is titled with its verdict, minimum
-    margin and coupling error bound, and shades the margin +- that bound (the
-    bound at the end of the run, the largest it got): a verdict is decided when
-    the band stays on one side of zero.
+    margin and coupling error bound, and shades the margin +- that bound. The
+    bound is the largest over the run, so the band is conservative: where it
+    stays on one side of zero no account of the coupling error moves the margin
+    across; the verdict itself weighs the bound at each time (docs/passivity.md).
 
     Returns
     -------
