@@ -72,12 +72,9 @@ def _topology(tmp_path: Path, name: str, *, step: float, stop: float, B: float,
 
 
 def _engine():
-    """The co-simulation engine, or skip (it is another module's)."""
-    try:
-        from cosim.engine.execution import RunOptions, simulate
-        from cosim.engine.structure.topology import load_topology
-    except ImportError as exc:  # pragma: no cover - only while the engine is missing
-        pytest.skip(f"cosim.engine.execution not importable yet: {exc}")
+    """The co-simulation engine's loader, runner and options."""
+    from cosim.engine.execution import RunOptions, simulate
+    from cosim.engine.structure.topology import load_topology
     return load_topology, simulate, RunOptions
 
 
@@ -344,7 +341,8 @@ def test_cli_missing_component_or_file_exits_2(tmp_path, capsys):
     doc["outputs"]["variables"] = ["master.x"]
     path.write_text(json.dumps(doc))
     assert command(_args(str(path), "-o", str(tmp_path / "o"))) == 2
-    assert "TendonJoint" in capsys.readouterr().err
+    message = capsys.readouterr().err
+    assert "TendonJoint" in message and message.count(path.name) == 1     # the file named once
     assert command(_args(str(tmp_path / "missing.json"), "-o", str(tmp_path / "o"))) == 2
     assert "missing.json" in capsys.readouterr().err
 

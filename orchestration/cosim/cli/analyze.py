@@ -36,10 +36,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "when present (docs/analysis.md).")
     p.add_argument("topology", help="topology.json, or the name of a shipped topology")
     p.add_argument("--env", default="foam", metavar="ENV",
-                   help="environment: foam (the topology's own, default), free (free space) or "
-                        "wall (a rigid wall)")
+                   help="environment: foam (default) is the topology's own Environment "
+                        "component, whatever its model (Hunt-Crossley foam linearised at a depth, "
+                        "a Kelvin-Voigt wall as it is); free: free space (Z_e = 0); wall: a rigid "
+                        "wall (Z_e -> infinity)")
     p.add_argument("-o", "--output", dest="out", type=Path, default=None, metavar="DIR",
-                   help="output folder (default: cosim-analysis/NAME)")
+                   help="output folder (default: cosim-results/NAME-analysis, beside the other "
+                        "commands' cosim-results/NAME and cosim-results/NAME-sweep)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="override a parameter (repeatable)")
     p.add_argument("--df-velocity", type=float, default=None, metavar="V",
@@ -78,9 +81,9 @@ def command(args: argparse.Namespace) -> int:
         err(f"error: {exc}")
         return EXIT_BAD_INPUT
     except (AnalysisInputError, ValueError) as exc:
-        err(f"error: {args.topology}: {exc}")
+        err(f"error: {_named(str(exc), args.topology)}")
         return EXIT_BAD_INPUT
-    out = args.out if args.out is not None else Path("cosim-analysis") / model.name
+    out = args.out if args.out is not None else Path("cosim-results") / f"{model.name}-analysis"
     try:
         paths = write_report(result, out)
     except OSError as exc:
@@ -89,3 +92,9 @@ def command(args: argparse.Namespace) -> int:
     sys.stdout.write(summary_text(result))
     print("wrote " + ", ".join(str(p) for p in paths))
     return EXIT_OK
+
+
+def _named(text: str, topology: str) -> str:
+    """``text`` led by the topology's name, unless it already names the file."""
+    first = text.split(": ", 1)[0]
+    return text if topology in first or first.endswith(".json") else f"{topology}: {text}"
