@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from bounds import interval, shifts
+from cosim.cli import main
 from helpers import cosim
 
 STIFF = Path(__file__).parent / "data" / "teleop_stiff.json"

@@ -17,8 +17,8 @@ import cosim
 from cosim.cli import main
 from cosim.exit_codes import EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_INCONCLUSIVE, EXIT_OK
 
-from test_cli import build_script_fmu
-from test_topology import write
+from helpers import build_script_fmu
+from helpers import write
 
 
 def run_cli(capsys, *argv) -> tuple[int, str, str]:

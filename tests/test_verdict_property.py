@@ -25,8 +25,8 @@ from cosim.cli import main
 from cosim.engine.structure.topology import TopologyError
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
-from test_cli import build_script_fmu
-from test_topology import write
+from helpers import build_script_fmu
+from helpers import write
 
 SOURCE = '''
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
