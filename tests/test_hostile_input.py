@@ -413,3 +413,180 @@ def test_fuzz_command_lines(capsys, tmp_path, fmus, data, monkeypatch):
         argv += ["--workers", "0", "--metrics", "none"]
     code, _, _ = cli(capsys, *argv)
     _exit_ok(code)
+
+
+# --------------------------------------------------------------------------- names that are paths
+def _named(tmp_path: Path, name: str) -> Path:
+    """teleop_foam with another ``name``, in a file of its own."""
+    doc = json.loads(Path(load_topology("teleop_foam").source).read_text())
+    doc["name"] = name
+    path = tmp_path / "named.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _tree(folder: Path) -> set[str]:
+    return {str(p.relative_to(folder)) for p in folder.rglob("*")}
+
+
+@pytest.mark.parametrize("name", ["/", "../../X", "ABSOLUTE", "a\x00b", ".", "\u00e9/..\\x"])
+def test_a_name_that_is_a_path_stays_a_folder_name(capsys, tmp_path, builtin_dir, monkeypatch, name):
+    """The name is data: run, check and analyze write under their default folder (or -o),
+    in a folder named by ``file_name``; nothing is written beside or above it."""
+    from cosim.cli.common import file_name
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "results.csv").write_text("keep me")
+    name = str(victim) if name == "ABSOLUTE" else name
+    topo = _named(tmp_path, name)
+    work = tmp_path / "work" / "deeper"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    root_before = set(os.listdir("/"))
+    safe = file_name(name)
+    assert "/" not in safe and "\x00" not in safe and not safe.startswith(".") and safe
+    code, out, _ = cli(capsys, "run", topo, "--stop", "0.01")
+    assert code == 0 and f"cosim-results/{safe}/" in out
+    code, _, _ = cli(capsys, "check", topo, "--stop", "0.01", "-o", "out")
+    assert code in (0, 1, 4)
+    assert _tree(work) >= {f"cosim-results/{safe}/summary.json", f"out/{safe}/summary.json"}
+    assert {p.split("/")[0] for p in _tree(work)} == {"cosim-results", "out"}
+    assert sorted(os.listdir(tmp_path)) == ["named.json", "victim", "work"]
+    assert _tree(tmp_path / "work") == {"deeper", *(f"deeper/{p}" for p in _tree(work))}
+    assert (victim / "results.csv").read_text() == "keep me" and _tree(victim) == {"results.csv"}
+    assert set(os.listdir("/")) == root_before
+    summary = json.loads((work / "cosim-results" / safe / "summary.json").read_text())
+    assert summary["name"] == name                                   # kept for display
+
+
+def test_file_name_keeps_plain_names_and_separates_the_others():
+    from cosim.cli.common import file_name
+    assert file_name("teleop_foam") == "teleop_foam" and file_name("a-1.b") == "a-1.b"
+    made = {file_name(n) for n in ("/", "//", "../../X", "..", ".", "", "x" * 300, "a/b", "a_b ")}
+    assert len(made) == 9 and all(0 < len(m) <= 100 and "/" not in m and m[0] != "." for m in made)
+
+
+# --------------------------------------------------------------------------- grids
+def test_a_grid_is_counted_before_it_is_made(capsys):
+    from cosim.engine.sweep import MAX_POINTS, Linspace, parse_grid
+    code, _, err = cli(capsys, "sweep", "teleop_foam", "--workers", "0", "--grid",
+                       "compensator.delta_c1=0:1:1000000000")
+    assert code == 2 and "1e+09 points" in err and "--max-points" in err and "--grid" in err
+    code, _, err = cli(capsys, "sweep", "teleop_foam", "--workers", "0", "--grid",
+                       "compensator.delta_c1=0:1:1001", "--grid", "compensator.k_c1=0:1:1000")
+    assert code == 2 and "1.001e+06 points (1001 x 1000)" in err
+    grid = parse_grid(["a.x=0:1:1000000000"], max_points=10**9)      # allowed: nothing made
+    assert isinstance(grid[0][1], Linspace) and len(grid[0][1]) == 10**9
+    assert grid[0][1][-1] == 1.0 and grid[0][1][1] == 1 / 999_999_999 and MAX_POINTS == 10**6
+    code, _, err = cli(capsys, "sweep", "teleop_foam", "--grid", "compensator.delta_c1=1:1:3",
+                       "--workers", "0")
+    assert code == 2 and "repeats values" in err
+
+
+@pytest.mark.parametrize("a, b, n", [(0, 1, 7), (2e-5, 8e-4, 5), (-3.3, 1e3, 1001), (1, 1, 1),
+                                     (5e-324, 1e-300, 9)])
+def test_a_lazy_range_has_numpys_values_bit_for_bit(a, b, n):
+    import numpy as np
+    from cosim.engine.sweep import Linspace
+    assert [float(x) for x in np.linspace(a, b, n)] == list(Linspace(a, b, n))
+
+
+def test_a_huge_grid_is_refused_in_flat_memory(tmp_path):
+    """The 1e9-point grid under a 300 MB address-space ceiling: refused by its count (a list of
+    its values alone would take 8 GB)."""
+    import subprocess
+    import sys
+    limit = 300 * 2**20
+    code = ("import resource, sys; resource.setrlimit(resource.RLIMIT_AS, (%d, %d)); "
+            "from cosim.cli import main; sys.exit(main(['sweep', 'teleop_foam', '--workers', '0', "
+            "'--grid', 'compensator.delta_c1=0:1:1000000000', '--grid', "
+            "'compensator.k_c1=0:1:1000000000', '--max-points', '1000000000000000']))") % (limit, limit)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert "1e+18 points" in done.stderr and "Traceback" not in done.stderr
+
+
+# --------------------------------------------------------------------------- readers
+@pytest.mark.parametrize("content, text", [
+    (bytes(range(256)) * 4, "line 2: not UTF-8 text (invalid start byte at byte 128)"),
+    (b"joint.q1,controller.f_s\n1,2\n" + b"\xff\xfe" * 10, "line 3: not UTF-8 text"),
+    (b"joint.q1,controller.f_s\n1," + b"9" * 200_000 + b"\n", "line 2: not CSV"),
+    (b"joint.q1,controller.f_s\n" + b"1e308,1\n2,2\n3,3\n", "line 2: 'joint.q1' = 1e+308"),
+])
+def test_identify_of_bytes_that_are_not_a_loop(capsys, tmp_path, content, text):
+    loop = tmp_path / "loop.csv"
+    loop.write_bytes(content)
+    code, _, err = cli(capsys, "identify", loop, "-o", tmp_path / "p.json")
+    assert code == 2 and str(loop) in err and text in err, err
+    assert not (tmp_path / "p.json").exists()
+
+
+@pytest.mark.parametrize("args, option", [
+    (["--fmax", "1e308"], "--fmax"), (["--fmin", "nan"], "--fmin"), (["--fmin", "-1"], "--fmin"),
+    (["--depth", "1e308"], "--depth"), (["--df-velocity", "0"], "--df-velocity"),
+    (["--period", "inf"], "--period"), (["--fmax", "1e-7"], "--fmax")])
+def test_analyze_absurd_numbers_name_the_option(capsys, tmp_path, args, option):
+    code, _, err = cli(capsys, "analyze", "teleop_foam", "-o", tmp_path / "an", *args)
+    assert code == 2 and f"argument {option}: " in err and "outside" in err
+    assert not (tmp_path / "an").exists()
+
+
+# --------------------------------------------------------------------------- JSON duplicate keys
+def test_a_key_given_twice_is_bad_input_at_its_path(capsys, tmp_path, fmus):
+    text = json.dumps(good_doc(fmus))
+    text = text.replace('"components": {', '"components": {"mass": {"fmu": "gone.fmu"}, ', 1)
+    text = text.replace('"k": 400.0', '"k": 400.0, "k": 1.0', 1)
+    text = text.replace('{"name": "mass_spring"', '{"name": "a", "name": "mass_spring"', 1)
+    err = refused(capsys, tmp_path, write(tmp_path, text), where="$.components.mass: key given twice")
+    assert "$.components.spring.parameters.k: key given twice" in err and "$.name: key" in err
+    energy = tmp_path / "e.json"
+    energy.write_text('{"bonds": [], "bonds": []}')
+    osp = tmp_path / "OspSystemStructure.xml"
+    osp.write_text(OSP.format(mass=fmus["Mass"], spring=fmus["Spring"], stop=1, step=0.01))
+    err = refused(capsys, tmp_path, osp, "--energy", energy, where="$.bonds: key given twice")
+    assert str(energy) in err
+
+
+# --------------------------------------------------------------------------- unusable outputs
+@pytest.mark.parametrize("argv", [
+    ["run", "TOPO", "-o", "/proc/x"], ["check", "TOPO", "-o", "/proc/x"],
+    ["check", "TOPO", "--junit", "/proc/x.xml"], ["sweep", "TOPO", "--grid", "mass.c=1,2",
+                                                  "--workers", "0", "-o", "/proc/x"],
+    ["build", "-o", "/proc/x"], ["graph", "TOPO", "-o", "/proc/x.png"],
+    ["identify", "LOOP", "-o", "/proc/x.json"], ["analyze", "teleop_foam", "-o", "/proc/x"],
+    ["export", "TOPO", "--format", "ssp", "-o", "/proc/x.ssp"],
+    ["run", "TOPO", "-o", "/sys/x/y"]])
+def test_unusable_output_paths_are_refused_before_any_work(capsys, tmp_path, fmus, monkeypatch, argv):
+    if not Path("/proc/self").is_dir():
+        pytest.skip("no /proc here")
+    import cosim.engine.structure.topology as topology
+    monkeypatch.setattr(topology, "load_topology", lambda *a, **k: pytest.fail("loaded"))
+    monkeypatch.setattr(topology, "load_document", lambda *a, **k: pytest.fail("loaded"))
+    loop = tmp_path / "loop.csv"
+    loop.write_text("joint.q1,controller.f_s\n")
+    subst = {"TOPO": str(write(tmp_path, good_doc(fmus))), "LOOP": str(loop)}
+    code, _, err = cli(capsys, *[subst.get(a, a) for a in argv])
+    option = "--junit" if "--junit" in argv else "--output"
+    assert code == 2 and f"{option}: cannot write" in err, err
+
+
+def test_a_binary_that_cannot_load_leaves_no_lock_and_no_folders(capsys, tmp_path, fmus, monkeypatch):
+    """fmpy changes into the binary's folder and stays there when the binary does not load:
+    the lock (and the folders made for -o a/b/c) are still found and removed."""
+    broken = {}
+    for name, src in fmus.items():
+        broken[name] = tmp_path / src.name
+        shutil.copy(src, broken[name])
+        with zipfile.ZipFile(broken[name], "a") as z:
+            z.writestr(f"binaries/linux64/{name}.so", b"\x7fELF not a library")
+    topo = write(tmp_path, good_doc(broken))
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "old").mkdir()
+    for out in ("old", "a/b/c"):
+        code, _, err = cli(capsys, "run", topo, "-o", out)
+        assert code == 2 and "cannot load" in err and "Failed to load shared library" in err
+        assert Path.cwd() == tmp_path
+    assert list((tmp_path / "old").iterdir()) == [] and not (tmp_path / "a").exists()
+    code, _, err = cli(capsys, "run", topo, "-o", "old")
+    assert "took over the lock" not in err

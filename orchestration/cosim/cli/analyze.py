@@ -15,10 +15,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from cosim.cli.common import check_outputs, err
+from cosim.cli.common import bounded_float, check_outputs, default_output, err
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
-__all__ = ["add_parser", "command"]
+__all__ = ["add_parser", "command", "F_RANGE"]
+
+#: The frequencies ``--fmin`` and ``--fmax`` may name (Hz): a micro-hertz to a giga-hertz.
+F_RANGE = (1e-6, 1e9)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -42,17 +45,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="output folder (default: cosim-analysis/NAME)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="override a parameter (repeatable)")
-    p.add_argument("--df-velocity", type=float, default=None, metavar="V",
+    p.add_argument("--df-velocity", type=bounded_float(0, 1e3, "m/s", low_open=True), default=None,
+                   metavar="V",
                    help="keep friction as describing-function damping 4 f_c/(pi V) at velocity "
-                        "amplitude V (m/s); default: friction removed")
-    p.add_argument("--depth", type=float, default=None, metavar="D",
-                   help="Hunt-Crossley linearisation depth (m); default: equilibrium under the "
-                        "hand's deepest command")
-    p.add_argument("--period", type=float, default=None, metavar="T",
-                   help="controller sample period (s); default: the controller's step")
-    p.add_argument("--fmin", type=float, default=0.1, help="lowest frequency (Hz, default 0.1)")
-    p.add_argument("--fmax", type=float, default=None,
-                   help="highest frequency (Hz; default min(1 kHz, Nyquist 1/(2T)))")
+                        "amplitude V (m/s, 0 < V <= 1000); default: friction removed")
+    p.add_argument("--depth", type=bounded_float(0, 1, "m"), default=None, metavar="D",
+                   help="Hunt-Crossley linearisation depth (m, 0 to 1); default: equilibrium "
+                        "under the hand's deepest command")
+    p.add_argument("--period", type=bounded_float(0, 10, "s"), default=None, metavar="T",
+                   help="controller sample period (s, 0 to 10); default: the controller's step")
+    p.add_argument("--fmin", type=bounded_float(*F_RANGE, "Hz"), default=0.1, metavar="F",
+                   help="lowest frequency (Hz, 1e-6 to 1e9; default 0.1)")
+    p.add_argument("--fmax", type=bounded_float(*F_RANGE, "Hz"), default=None, metavar="F",
+                   help="highest frequency (Hz, 1e-6 to 1e9; default min(1 kHz, Nyquist 1/(2T)))")
     p.add_argument("--pade-order", type=int, default=4, help="Pade order of the ZOH delay T/2")
     p.set_defaults(func=command)
     return p
@@ -80,7 +85,10 @@ def command(args: argparse.Namespace) -> int:
     except (AnalysisInputError, ValueError) as exc:
         err(f"error: {args.topology}: {exc}")
         return EXIT_BAD_INPUT
-    out = args.out if args.out is not None else Path("cosim-analysis") / model.name
+    out = args.out if args.out is not None else default_output("cosim-analysis", model.name)
+    bad = None if args.out is not None else check_outputs((out, "--output", True))
+    if bad is not None:
+        return bad
     try:
         paths = write_report(result, out)
     except OSError as exc:

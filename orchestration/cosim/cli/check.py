@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.cli.common import (add_log_level, add_overrides, check_outputs, err, fmt, load_system,
+from cosim.cli.common import (add_log_level, add_overrides, check_outputs, err, file_name, fmt, load_system,
                               progress_wanted, report_problems)
 from cosim.cli.run import failure_text, interrupted_text
 from cosim.cli.verdicts import TAGS, hint_line, verdict_line
@@ -94,7 +94,7 @@ def _check_one(args, topology: str, out_root: Path | None):
     except TopologyError as exc:
         return _bad_input_suite(topology, exc)
     classname = f"cosim.{system.name}"
-    out_dir = out_root / system.name if out_root is not None else None
+    out_dir = out_root / file_name(system.name) if out_root is not None else None
     code, result = _run(args, system, out_dir)
     if code is not None:
         return code, Suite(system.name, [Case("load", classname, error=str(result))])

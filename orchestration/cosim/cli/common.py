@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
+import re
 import sys
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -12,7 +15,8 @@ from cosim.exit_codes import EXIT_BAD_INPUT
 
 __all__ = ["err", "report_problems", "fmt", "table", "load_system", "overrides", "add_overrides", "add_time_options",
            "progress_wanted", "default_topology", "output_problem", "check_outputs", "add_max_steps",
-           "input_problem", "LOG_LEVELS", "add_log_level"]
+           "input_problem", "LOG_LEVELS", "add_log_level", "file_name", "default_output", "positive_int",
+           "bounded_float"]
 
 #: ``--log-level`` values (cosim-cli's, most severe first) and the :mod:`logging` level each shows.
 LOG_LEVELS = {"error": 40, "warning": 30, "info": 20, "debug": 10, "trace": 5}
@@ -76,13 +80,65 @@ def input_problem(text: str, where: str):
     return None
 
 
+#: Characters a system's name keeps in a file name; any other becomes ``_``.
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
+#: Longest file name :func:`file_name` makes (bytes; every file system allows 255).
+_NAME_BYTES = 100
+
+
+def file_name(name: str) -> str:
+    """``name`` (a system's, as given in its file) made a plain file name: never a path.
+
+    A name of letters, digits, ``_``, ``-`` and ``.`` (not starting with ``.``),
+    at most 100 characters, is kept. Any other has each other character
+    replaced by ``_``, leading dots dropped, is cut to 80 characters and gets
+    ``-`` and 8 hex digits of the SHA-1 of the name appended, so two names that
+    differ keep different folders: ``"/"`` -> ``_-42099b4a``, ``"../../X"`` ->
+    ``_.._X-0c8bb2a6``. The name itself is kept for display (console,
+    ``summary.json``, JUnit).
+    """
+    text = str(name)
+    plain = _UNSAFE.sub("_", text).lstrip(".")
+    if plain == text and plain and len(plain) <= _NAME_BYTES:
+        return plain
+    digest = hashlib.sha1(text.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+    return f"{plain[:80] or 'unnamed'}-{digest}"
+
+
+def default_output(root: str, name: str, suffix: str = "") -> Path:
+    """The default output folder ``root/NAME[suffix]`` under the working folder, NAME the
+    :func:`file_name` of ``name``."""
+    return Path(root) / f"{file_name(name)}{suffix}"
+
+
+def _probe(parent: Path, folder: bool, option: str, target: Path):
+    """A Problem when a temporary folder (``folder``) or file cannot be created (and
+    removed at once) in ``parent``: the error a real write there would meet
+    (``/proc``, a read-only mount, no space or inodes left), else None."""
+    from cosim.engine.structure.topology import Problem
+    try:
+        if folder:
+            os.rmdir(tempfile.mkdtemp(prefix=".cosim-probe-", dir=parent))
+        else:
+            fd, probe = tempfile.mkstemp(prefix=".cosim-probe-", dir=parent)
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as exc:
+        return Problem(option, f"cannot write {_short(target)}: creating a "
+                       f"{'folder' if folder else 'file'} in {_short(parent)} fails: {exc.strerror}",
+                       None, "give a path on a file system this user can write")
+    return None
+
+
 def output_problem(path, option: str, folder: bool):
     """A :class:`~cosim.engine.structure.topology.Problem` when ``path`` cannot be the
     output folder (``folder``) or file an option names, else None; nothing is written.
 
     Refused: an existing file where a folder is wanted (or a folder where a file
     is), a path under an existing file, a name longer than the file system
-    allows, a folder that cannot be written, a NUL character.
+    allows, a folder that cannot be written, a NUL character; a folder where a
+    probe (a temporary file or folder, removed at once) cannot be created, such
+    as ``/proc`` or a read-only or full file system.
     """
     from cosim.engine.structure.topology import Problem
     p = Path(path)
@@ -97,7 +153,7 @@ def output_problem(path, option: str, folder: bool):
                                "a folder is created if missing" if folder else None)
             if folder and not os.access(p, os.W_OK | os.X_OK):
                 return Problem(option, f"the folder {_short(p)} is not writable")
-            return None
+            return _probe(p if folder else p.parent, folder, option, p)
         parent = next((q for q in p.parents if q.exists()), Path("."))
         if not parent.is_dir():
             return Problem(option, f"{_short(parent)} is a file, so the {want} {_short(p)} cannot "
@@ -110,9 +166,9 @@ def output_problem(path, option: str, folder: bool):
         if long is not None:
             return Problem(option, f"the name {_short(long)!r} is longer than the {limit} bytes "
                            "the file system allows")
+        return _probe(parent, folder or parent != p.parent, option, p)
     except (OSError, ValueError) as exc:
         return Problem(option, f"cannot use {_short(p)!r}: {getattr(exc, 'strerror', None) or exc}")
-    return None
 
 
 def check_outputs(*checks) -> int | None:
@@ -205,7 +261,7 @@ def add_time_options(p: argparse.ArgumentParser) -> None:
                         "integer multiple of the base step")
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
@@ -215,9 +271,25 @@ def _positive_int(text: str) -> int:
     return n
 
 
+def bounded_float(low: float, high: float, unit: str, low_open: bool = False):
+    """An ``argparse`` type: a finite number in ``[low, high]`` (``(low, high]`` when
+    ``low_open``), else a usage error naming the range (exit 2 with the option named)."""
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text[:30]!r} is not a number") from None
+        if not (low < x <= high if low_open else low <= x <= high):
+            raise argparse.ArgumentTypeError(
+                f"{text[:30]!r} is outside {'(' if low_open else '['}{low:g}, {high:g}] {unit}")
+        return x
+    parse.__name__ = "number"
+    return parse
+
+
 def add_max_steps(p: argparse.ArgumentParser) -> None:
     """``--max-steps N``: the most base steps a run may take."""
-    p.add_argument("--max-steps", type=_positive_int, metavar="N",
+    p.add_argument("--max-steps", type=positive_int, metavar="N",
                    help="allow up to N base steps per run (default 1e8; a run that would take "
                         "more is refused before it starts)")
 

@@ -7,7 +7,7 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.cli.common import (add_log_level, add_overrides, check_outputs, default_topology, err, fmt,
+from cosim.cli.common import (add_log_level, add_overrides, check_outputs, default_output, default_topology, err, fmt,
                               load_system, progress_wanted, report_problems, table)
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
@@ -113,7 +113,7 @@ def command(args) -> int:
         system = load_system(args, args.topology or default_topology())
     except TopologyError as exc:
         return report_problems(exc)
-    out_dir = Path(args.output) if args.output else Path("cosim-results") / system.name
+    out_dir = Path(args.output) if args.output else default_output("cosim-results", system.name)
     bad = None if args.output else check_outputs((out_dir, "--output", True))
     if bad is not None:
         return bad
@@ -143,7 +143,8 @@ def add_parser(sub) -> None:
     p.add_argument("topology", nargs="?", metavar="TOPOLOGY",
                    help="topology.json, a shipped name, an .ssp, an OspSystemStructure.xml or "
                         "one .fmu run alone (default: the shipped teleop_foam)")
-    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME)")
+    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME, NAME the "
+                        "topology's name made a plain file name)")
     p.add_argument("--plots", action=argparse.BooleanOptionalAction, default=False,
                    help="also draw results.png and energy.png (default: no plots; drawing them "
                         "takes longer than a shipped run)")

@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.cli.common import (add_exchange_options, add_log_level, add_max_steps, add_time_options, check_outputs, err,
-                              overrides, progress_wanted, report_problems)
+from cosim.cli.common import (positive_int, add_exchange_options, add_log_level, add_max_steps, add_time_options,
+                              check_outputs, default_output, err, overrides, progress_wanted, report_problems)
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["add_parser", "command", "DEFAULT_METRICS"]
@@ -42,6 +42,9 @@ def add_parser(subparsers):
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default: cosim-results/NAME-sweep)")
+    p.add_argument("--max-points", type=positive_int, default=None, metavar="N",
+                   help="allow a grid of up to N points (default 1e6; a larger grid is refused "
+                        "by its count, before any point is made)")
     add_max_steps(p)
     add_log_level(p)
     p.set_defaults(func=command)
@@ -51,15 +54,20 @@ def add_parser(subparsers):
 def command(args) -> int:
     from cosim.engine.errors import ConfigurationError
     from cosim.engine.structure.topology import TopologyError, resolve_topology
-    from cosim.engine.sweep import SweepSpec, parse_grid, run_sweep, sweep_report
+    from cosim.engine.sweep import MAX_POINTS, SweepSpec, parse_grid, run_sweep, sweep_report
     bad = check_outputs((args.output, "--output", True))
     if bad is not None:
         return bad
     try:
-        grid = parse_grid(args.grid)
+        max_points = args.max_points or MAX_POINTS
+        grid = parse_grid(args.grid, max_points)
         name = _system_name(resolve_topology(args.topology))
+        out = Path(args.output) if args.output else default_output("cosim-results", name, "-sweep")
+        bad = None if args.output else check_outputs((out, "--output", True))
+        if bad is not None:
+            return bad
         ov = overrides(args)             # the options cosim run reads, the same way
-        spec = SweepSpec(args.topology, grid, Path(args.output or Path("cosim-results") / f"{name}-sweep"),
+        spec = SweepSpec(args.topology, grid, out, max_points=max_points,
                          stop=ov.stop, step=ov.step, algorithm=ov.algorithm, sets=ov.sets,
                          begin=ov.begin, duration=ov.duration, interval=ov.interval,
                          coupling=ov.coupling, feedthrough=ov.feedthrough,

@@ -656,8 +656,7 @@ def simulate(system: System, options: RunOptions, *, slave_factory=None) -> RunR
         finally:
             if lock is not None:
                 lock.release()
-                if lock.created:
-                    _remove_if_empty(lock.folder)
+                lock.remove_made()
 
 
 #: The files of a run in its output folder (removed when a new run takes the folder).
@@ -680,13 +679,6 @@ def _lock(out: Path) -> FolderLock:
             lock.release()
             raise ConfigurationError(f"{out / name}: cannot replace it: {exc.strerror}") from None
     return lock
-
-
-def _remove_if_empty(folder: Path) -> None:
-    try:
-        folder.rmdir()
-    except OSError:
-        pass
 
 
 def _write_summary(path: Path, data: dict) -> None:

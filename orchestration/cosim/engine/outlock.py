@@ -64,14 +64,18 @@ class FolderLock:
         The PID found in a stale lock file that :meth:`acquire` took over.
     created : bool
         :meth:`acquire` created the folder.
+    made : list of Path
+        The folders :meth:`acquire` created (the folder and any missing parents,
+        deepest first), which :meth:`remove_made` removes again when empty.
     """
 
     def __init__(self, folder):
         self.folder = Path(folder)
-        self.path = self.folder / LOCK_NAME
+        self.path = self.folder.absolute() / LOCK_NAME     # whatever changes the working folder
         self.fd: int | None = None
         self.stale_pid: int | None = None
         self.created = False
+        self.made: list[Path] = []
 
     def acquire(self) -> "FolderLock":
         """Take the lock; a stale one (its process is gone) is taken over with a warning.
@@ -84,8 +88,14 @@ class FolderLock:
             The folder cannot be created or written.
         """
         import fcntl
-        self.created = not self.folder.exists()
-        self.folder.mkdir(parents=True, exist_ok=True)
+        target = self.folder.absolute()
+        self.made = [q for q in (target, *target.parents) if not q.exists()]
+        self.created = bool(self.made)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            self.remove_made()           # a/b made, a/b/c refused (no inodes left): a/b goes
+            raise
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             try:
@@ -130,6 +140,14 @@ class FolderLock:
             pass
         finally:
             os.close(fd)
+
+    def remove_made(self) -> None:
+        """Remove the folders :meth:`acquire` created, deepest first, while they are empty."""
+        for folder in self.made:
+            try:
+                folder.rmdir()
+            except OSError:
+                return
 
     def __enter__(self) -> "FolderLock":
         return self.acquire()

@@ -76,12 +76,13 @@ from cosim.engine.packing import PackedTopology, cosim_version, local_fmus, pack
 from cosim.engine.structure.overrides import Overrides
 from cosim.engine.structure.system import System, VarRef
 from cosim.engine.structure.topology import (Problem, TopologyError, did_you_mean, load_document, model_description,
-                       number_or_text, read_topology, resolve_topology)
+                                             number_or_text, parse_json, read_topology, resolve_topology)
 
 if TYPE_CHECKING:
     from cosim.engine.cluster import ShipReport
 
-__all__ = ["SweepSpec", "SweepResult", "parse_grid", "grid_points", "point_id", "run_point",
+__all__ = ["SweepSpec", "SweepResult", "parse_grid", "grid_points", "iter_points", "grid_size",
+           "Linspace", "MAX_POINTS", "point_id", "run_point",
            "run_sweep", "run_points", "read_sweep", "sweep_report", "SWEEP_CSV", "STATUSES"]
 
 SWEEP_CSV = "sweep.csv"
@@ -93,7 +94,10 @@ _TEXT_COLUMNS = frozenset({"id", "status", "error", "error_component", "error_fu
 _BASE = ("status", "error", "error_component", "error_function", "error_time",
          "t_end", "wall_time", "setup_time", "rtf", "point_time")
 
-Grid = tuple[tuple[str, tuple], ...]
+Grid = tuple[tuple[str, Sequence], ...]
+#: Most points a grid may have unless ``--max-points`` (:attr:`SweepSpec.max_points`) allows more;
+#: a larger grid is refused by its count, before a value is generated.
+MAX_POINTS = 10**6
 
 
 # --------------------------------------------------------------------------- spec / result
@@ -148,6 +152,8 @@ class SweepSpec:
     coupling, feedthrough : str, optional
         ``experiment.coupling`` and ``experiment.feedthrough`` of every point
         (``--coupling``, ``--feedthrough``; docs/coupling.md).
+    max_points : int
+        Most points the grid may have (default :data:`MAX_POINTS`; ``--max-points``).
 
     Every point is loaded with :attr:`overrides` plus its grid values, so it
     runs as ``cosim run`` with the same options and ``--set`` values would.
@@ -171,6 +177,7 @@ class SweepSpec:
     interval: float | None = None
     coupling: str | None = None
     feedthrough: str | None = None
+    max_points: int = MAX_POINTS
 
     @property
     def overrides(self) -> Overrides:
@@ -224,7 +231,56 @@ def _value(text: str):
     return number_or_text(text.strip())
 
 
-def _linspace(text: str, rhs: str) -> tuple[float, ...]:
+class Linspace(Sequence):
+    """``N`` evenly spaced floats from ``a`` to ``b`` inclusive, computed on demand.
+
+    The values are those of ``numpy.linspace(a, b, n)`` bit for bit (``a + i*step``,
+    ``step = (b - a)/(n - 1)``, the last one ``b``), but a range of 10^9 points
+    takes no memory until its values are read.
+    """
+
+    def __init__(self, a: float, b: float, n: int):
+        self.a, self.b, self.n = float(a), float(b), int(n)
+        self._step = (self.b - self.a) / (self.n - 1) if self.n > 1 else 0.0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return tuple(self[j] for j in range(*i.indices(self.n)))
+        if i < 0:
+            i += self.n
+        if not 0 <= i < self.n:
+            raise IndexError(i)
+        return self.b if i == self.n - 1 and self.n > 1 else float(i) * self._step + self.a
+
+    def distinct(self) -> bool:
+        """No two values are the same double (false when the step is lost to rounding).
+
+        A step over 4 ulp of the larger end cannot be lost (each value is within
+        1.5 ulp of its exact place); a smaller one is checked value by value,
+        for at most 10^6 values (a longer range with such a step is refused).
+        """
+        if self.n == 1:
+            return True
+        if abs(self._step) > 4 * math.ulp(max(abs(self.a), abs(self.b))):
+            return True
+        return self.n <= 10**6 and all(x != y for x, y in zip(self, itertools.islice(self, 1, None)))
+
+    def __eq__(self, other) -> bool:
+        if isinstance(other, Linspace):
+            return (self.a, self.b, self.n) == (other.a, other.b, other.n)
+        return tuple(self) == tuple(other) if isinstance(other, Sequence) else NotImplemented
+
+    def __hash__(self) -> int:
+        return hash((self.a, self.b, self.n))
+
+    def __repr__(self) -> str:
+        return f"Linspace({self.a!r}, {self.b!r}, {self.n})"
+
+
+def _linspace(text: str, rhs: str) -> Linspace:
     parts = rhs.split(":")
     try:
         a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
@@ -233,11 +289,10 @@ def _linspace(text: str, rhs: str) -> tuple[float, ...]:
     if len(parts) != 3 or n is None or n < 1 or not (math.isfinite(a) and math.isfinite(b)):
         raise TopologyError([Problem(f"--grid {text}", f"{rhs!r} is not a range START:STOP:N "
                                      "(two numbers and a point count N >= 1)", None, _GRID_HINT)])
-    import numpy as np
-    return tuple(float(x) for x in np.linspace(a, b, n))
+    return Linspace(a, b, n)
 
 
-def parse_grid(texts: Sequence[str]) -> Grid:
+def parse_grid(texts: Sequence[str], max_points: int = MAX_POINTS) -> Grid:
     """Grid axes from ``--grid`` texts.
 
     Parameters
@@ -246,18 +301,22 @@ def parse_grid(texts: Sequence[str]) -> Grid:
         Each ``"comp.var=v1,v2,..."`` (values read as int, else float, else
         text such as an enumeration item) or ``"comp.var=START:STOP:N"``:
         ``N`` evenly spaced floats from ``START`` to ``STOP`` inclusive
-        (``numpy.linspace``).
+        (``numpy.linspace``'s values, generated on demand: :class:`Linspace`).
+    max_points : int
+        Most points the product of the axes may have (:data:`MAX_POINTS`).
 
     Returns
     -------
-    tuple of (str, tuple)
+    tuple of (str, sequence)
         ``((name, values), ...)`` in the order given.
 
     Raises
     ------
     TopologyError
         Every malformed text (no ``=``, no values, an empty or repeated
-        value, a bad range, a parameter given twice), path ``--grid TEXT``.
+        value, a bad range, a parameter given twice), path ``--grid TEXT``;
+        a grid of more than ``max_points`` points (path ``--grid``, counted
+        from the axes' lengths before any value is made).
     """
     axes, wheres, problems = [], [], []
     for text in texts:
@@ -280,10 +339,27 @@ def parse_grid(texts: Sequence[str]) -> Grid:
             continue
         axes.append((name, values))
         wheres.append(where)
-    problems += _axis_problems(axes, wheres)
+    problems += _size_problems(axes, max_points) or _axis_problems(axes, wheres)
     if problems:
         raise TopologyError(problems)
     return tuple(axes)
+
+
+def grid_size(grid: Grid) -> int:
+    """The number of points of ``grid``: the product of its axes' lengths (nothing expanded)."""
+    return math.prod(len(values) for _, values in grid)
+
+
+def _size_problems(axes: Grid, max_points: int) -> list[Problem]:
+    """A grid of more than ``max_points`` points, refused by its count."""
+    n = grid_size(axes)
+    if n <= max_points:
+        return []
+    counts = " x ".join(f"{len(v)}" for _, v in axes)
+    return [Problem("--grid", f"the grid has {n:.4g} points ({counts}), more than the limit of "
+                    f"{max_points:.4g}", None,
+                    f"use fewer points, or allow them with --max-points {n}" if n <= 10**15
+                    else "use fewer points")]
 
 
 def _canon(value) -> str:
@@ -301,6 +377,11 @@ def _axis_problems(axes: Sequence[tuple[str, tuple]], wheres: Sequence[str]) -> 
             problems.append(Problem(where, f"parameter {name} has two grid axes",
                                     None, "give all its values in one --grid"))
         seen.add(name)
+        if isinstance(values, Linspace):
+            if not values.distinct():
+                problems.append(Problem(where, f"the range of {name} repeats values (its "
+                                        "step is zero or lost to rounding)", None, _GRID_HINT))
+            continue
         texts = [_canon(v) for v in values]
         if not values or any(t == "s:" for t in texts):
             problems.append(Problem(where, f"empty value in the grid of {name}", None, _GRID_HINT))
@@ -312,8 +393,14 @@ def _axis_problems(axes: Sequence[tuple[str, tuple]], wheres: Sequence[str]) -> 
 
 def grid_points(grid: Grid) -> list[dict[str, object]]:
     """The cartesian product of the axes, first axis slowest: ``[{name: value}, ...]``."""
+    return list(iter_points(grid))
+
+
+def iter_points(grid: Grid) -> Iterator[dict[str, object]]:
+    """:func:`grid_points` one point at a time (the axes' values read as they are needed)."""
     names = [name for name, _ in grid]
-    return [dict(zip(names, combo)) for combo in itertools.product(*(v for _, v in grid))]
+    for index in itertools.product(*(range(len(v)) for _, v in grid)):
+        yield {name: values[i] for name, (_, values), i in zip(names, grid, index)}
 
 
 def point_id(point: dict) -> str:
@@ -373,7 +460,8 @@ def _preflight(spec: SweepSpec) -> tuple[dict, Path, System]:
 
     Returns the document, its file and the loaded system (:func:`_pack`'s input).
     """
-    problems = _axis_problems(spec.grid, [f"grid {name}" for name, _ in spec.grid])
+    problems = (_size_problems(spec.grid, spec.max_points)
+                or _axis_problems(spec.grid, [f"grid {name}" for name, _ in spec.grid]))
     for name, _ in spec.grid:
         try:
             VarRef.parse(name)
@@ -410,11 +498,23 @@ def _manifest(spec: SweepSpec) -> dict:
     return mine
 
 
+def _read_manifest(path: Path) -> dict:
+    """An earlier sweep's ``sweep.json``; TopologyError naming it when it is not such a file."""
+    try:
+        theirs = parse_json(path.read_bytes().decode("utf-8"), str(path))
+    except (OSError, UnicodeDecodeError) as exc:
+        theirs = exc
+    if not isinstance(theirs, dict):
+        raise TopologyError([Problem("$", f"not the sweep.json of a cosim sweep ({theirs})"[:300],
+                                     str(path), "use another output folder, or delete it")])
+    return theirs
+
+
 def _check_manifest(spec: SweepSpec) -> None:
     path = Path(spec.out_dir) / _MANIFEST
     mine = _manifest(spec)
     if path.is_file():
-        theirs = json.loads(path.read_text())
+        theirs = _read_manifest(path)
         keys = [*mine, *(k for k in _OPTIONAL_SETTINGS if k in theirs and k not in mine)]
         diff = [f"{k} {theirs.get(k)!r} (now {mine.get(k)!r})" for k in keys
                 if theirs.get(k) != mine.get(k)]
@@ -932,7 +1032,7 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
 def _run_sweep(spec: SweepSpec, progress: bool, client, t0: float, loaded) -> SweepResult:
     doc, file, system = loaded
     _check_manifest(spec)
-    points = grid_points(spec.grid)
+    points = grid_points(spec.grid)      # at most spec.max_points (_preflight)
     ids = [point_id(p) for p in points]
     sheet = _SweepFile(Path(spec.out_dir) / SWEEP_CSV, [n for n, _ in spec.grid])
     done = {r["id"]: r for r in sheet.rows if r.get("status") == "ok"}

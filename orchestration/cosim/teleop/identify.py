@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import itertools
 import json
 import sys
@@ -100,6 +101,32 @@ class LoopData:
     source: str = ""
 
 
+#: Largest displacement (m) and force (N) a loop file may hold; beyond it the fit's sums of
+#: squares would overflow a double long before any physical loop reaches it.
+LOOP_LIMIT = 1e6
+
+
+def _csv_rows(p: Path) -> list[list[str]]:
+    """The rows of the CSV file ``p``; IdentifyError naming the line of bytes that are not
+    UTF-8 text or not CSV (a NUL, a field beyond the csv module's limit)."""
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise IdentifyError(f"{p}: cannot read it: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise IdentifyError(f"{p}: line {line}: not UTF-8 text ({exc.reason} at byte {exc.start}); "
+                            "give a CSV text file") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        return list(reader)
+    except csv.Error as exc:
+        raise IdentifyError(f"{p}: line {reader.line_num}: not CSV ({exc}); give a CSV text "
+                            "file") from None
+
+
 def read_loop(path: str | Path, x_column: str = "joint.q1", f_column: str = "controller.f_s") -> LoopData:
     """Read displacement and force columns from a CSV file with a header row.
 
@@ -113,16 +140,16 @@ def read_loop(path: str | Path, x_column: str = "joint.q1", f_column: str = "con
     Raises
     ------
     IdentifyError
-        Missing file, missing column (with a did-you-mean among the header
-        names), a non-numeric cell, or fewer than 3 rows.
+        Missing file, bytes that are not UTF-8 CSV text (line named), missing
+        column (with a did-you-mean among the header names), a non-numeric
+        cell, a value beyond :data:`LOOP_LIMIT`, or fewer than 3 rows.
     """
     from cosim.engine.structure.topology import did_you_mean
     p = Path(path)
     if not p.is_file():
         raise IdentifyError(f"{p}: no such file (give the CSV of a force-displacement loop, e.g. "
                             f"results.csv of 'cosim run identification')")
-    with open(p, newline="") as fh:
-        rows = list(csv.reader(fh))
+    rows = _csv_rows(p)
     header = [h.strip() for h in rows[0]] if rows else []
     cols = []
     for role, name in (("--x-column", x_column), ("--f-column", f_column)):
@@ -143,6 +170,11 @@ def read_loop(path: str | Path, x_column: str = "joint.q1", f_column: str = "con
     arr = np.asarray(data, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise IdentifyError(f"{p}: columns {x_column!r}, {f_column!r} contain non-finite values")
+    beyond = np.flatnonzero(np.any(np.abs(arr) > LOOP_LIMIT, axis=1))
+    if beyond.size:
+        raise IdentifyError(f"{p}: line {beyond[0] + 2}: {x_column!r} = {arr[beyond[0], 0]:.6g}, "
+                            f"{f_column!r} = {arr[beyond[0], 1]:.6g}: beyond +-{LOOP_LIMIT:g} (m, N); "
+                            "give the loop in metres and newtons")
     return LoopData(arr[:, 0].copy(), arr[:, 1].copy(), str(p))
 
 

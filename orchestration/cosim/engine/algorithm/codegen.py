@@ -78,6 +78,7 @@ def transfer_lines(copies, general, env: dict, key: str, terms=None) -> list[str
 
 
 def _compile(source: str, env: dict, name: str, label: str):
+    label = label.replace("\x00", "\\x00")        # a system name is data: it may hold a NUL
     exec(compile(source, f"<cosim {label}>", "exec"), env)  # noqa: S102 - the engine's own plans
     fn = env[name]
     fn.source = source

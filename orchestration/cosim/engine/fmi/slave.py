@@ -49,6 +49,7 @@ from __future__ import annotations
 import ctypes
 import difflib
 import logging
+import os
 import shutil
 import tempfile
 from collections import deque
@@ -62,7 +63,7 @@ from cosim.engine.fmi import pythonfmu_runtime
 from cosim.engine.errors import ConfigurationError, FMUError, StopRequested, status_name
 
 __all__ = ["VariableInfo", "SlaveLike", "FMI2Calls", "FMUSlave", "read_variables",
-           "open_slave", "coerce_start_value", "FMU_LOGGER", "FMU_LEVELS"]
+           "open_slave", "coerce_start_value", "FMU_LOGGER", "FMU_LEVELS", "fmpy_slave"]
 
 #: The logger that FMU messages at fmi2Warning or worse go to (module docstring).
 FMU_LOGGER = logging.getLogger("cosim.fmu")
@@ -131,6 +132,22 @@ class SlaveLike(Protocol):
 _LOGS: dict[int, tuple[str, deque, Any, Any]] = {}   # key -> (component, its log, status names, its slave)
 _next_log_key = [1]
 _QUOTED = 3          # warnings/errors an FMUError quotes
+
+
+def fmpy_slave(cls, **kwargs):
+    """``cls(**kwargs)`` (fmpy's ``FMU2Slave`` or ``FMU3Slave``) with the working folder kept.
+
+    fmpy changes into the binary's folder to load it and changes back only when
+    the load succeeds; a binary that cannot load would leave the process in the
+    extracted FMU's folder (a temporary one, removed next), and every relative
+    path after it (the output folder's lock, the CSV files) would miss.
+    """
+    cwd = os.getcwd()
+    try:
+        return cls(**kwargs)
+    finally:
+        if os.getcwd() != cwd:
+            os.chdir(cwd)
 
 
 def register_log(name: str, names=status_name, owner=None) -> tuple[int, deque]:
@@ -454,7 +471,7 @@ class FMUSlave:
         self.unzip_dir = Path(unzip_dir) if unzip_dir is not None else self._extract(name, path)
         self._log_key, self.log = register_log(name, owner=self)
         try:
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self.unzip_dir),
+            fmu = fmpy_slave(FMU2Slave, guid=md.guid, unzipDirectory=str(self.unzip_dir),
                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         except Exception as exc:
             self._cleanup_dir()

@@ -73,7 +73,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from cosim.engine.errors import ConfigurationError, FMUError, StopRequested
-from cosim.engine.fmi.slave import (FMUSlave, log_record, quoted_log, read_model_description,
+from cosim.engine.fmi.slave import (FMUSlave, fmpy_slave, log_record, quoted_log, read_model_description,
                                     read_variables, register_log, unregister_log)
 
 __all__ = ["ENGINE_TYPES", "engine_type", "start_value", "EngineVariable", "interface_problem",
@@ -232,7 +232,7 @@ class FMI3Slave(FMUSlave):
         self.unzip_dir = Path(unzip_dir) if unzip_dir is not None else self._extract(name, path)
         self._log_key, self.log = register_log(name, status_name3)
         try:
-            fmu = FMU3Slave(guid=md.guid, unzipDirectory=str(self.unzip_dir),
+            fmu = fmpy_slave(FMU3Slave, guid=md.guid, unzipDirectory=str(self.unzip_dir),
                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         except Exception as exc:
             unregister_log(self._log_key)

@@ -321,10 +321,11 @@ def parse_json(text: str, file: str) -> Any:
     ------
     TopologyError
         Invalid JSON (line and column), a number beyond the parser's limits,
-        or nesting deeper than :data:`MAX_JSON_DEPTH`.
+        nesting deeper than :data:`MAX_JSON_DEPTH`, or a key given twice in
+        one object (each at its JSON path).
     """
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, object_pairs_hook=_pairs)
     except json.JSONDecodeError as exc:
         lines = text.splitlines()
         line = lines[exc.lineno - 1] if 0 < exc.lineno <= len(lines) else ""
@@ -336,7 +337,47 @@ def parse_json(text: str, file: str) -> Any:
                                      file)]) from None
     if _json_depth(doc) > MAX_JSON_DEPTH:
         raise TopologyError([Problem("$", f"JSON nested deeper than {MAX_JSON_DEPTH} levels", file)])
+    twice = _duplicate_keys(doc)
+    if twice:
+        raise TopologyError([Problem(_jsonpath(parts), "key given twice in one object (JSON "
+                                     "keeps only the last, so the first would be dropped)", file,
+                                     "remove or rename one of them") for parts in twice])
     return doc
+
+
+class _Twice(dict):
+    """A JSON object that held a key more than once (:attr:`twice`: those keys)."""
+
+    twice: list
+
+
+def _pairs(pairs: list) -> dict:
+    """``object_pairs_hook``: a dict, or a :class:`_Twice` when a key repeats."""
+    obj = dict(pairs)
+    if len(obj) == len(pairs):
+        return obj
+    seen, twice = set(), []
+    for key, _ in pairs:
+        if key in seen and key not in twice:
+            twice.append(key)
+        seen.add(key)
+    obj = _Twice(obj)
+    obj.twice = twice
+    return obj
+
+
+def _duplicate_keys(doc: Any) -> list[tuple]:
+    """The JSON paths (as parts) of every key given twice in an object of ``doc``."""
+    found, todo = [], [(doc, ())]
+    while todo:
+        node, parts = todo.pop()
+        if isinstance(node, _Twice):
+            found += [(*parts, key) for key in node.twice]
+        if isinstance(node, dict):
+            todo.extend((v, (*parts, k)) for k, v in node.items())
+        elif isinstance(node, list):
+            todo.extend((v, (*parts, i)) for i, v in enumerate(node))
+    return sorted(found, key=str)
 
 
 def _json_depth(doc: Any) -> int:
