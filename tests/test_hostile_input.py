@@ -522,13 +522,18 @@ def test_identify_of_bytes_that_are_not_a_loop(capsys, tmp_path, content, text):
     assert not (tmp_path / "p.json").exists()
 
 
-@pytest.mark.parametrize("args, option", [
-    (["--fmax", "1e308"], "--fmax"), (["--fmin", "nan"], "--fmin"), (["--fmin", "-1"], "--fmin"),
-    (["--depth", "1e308"], "--depth"), (["--df-velocity", "0"], "--df-velocity"),
-    (["--period", "inf"], "--period"), (["--fmax", "1e-7"], "--fmax")])
-def test_analyze_absurd_numbers_name_the_option(capsys, tmp_path, args, option):
+@pytest.mark.parametrize("args, named", [
+    (["--fmax", "1e308"], "argument --fmax: '1e308' is outside [1e-06, 1e+09] Hz"),
+    (["--fmin", "nan"], "argument --fmin: 'nan' is outside"),
+    (["--fmin", "-1"], "argument --fmin"), (["--fmax", "1e-7"], "argument --fmax"),
+    (["--depth", "1e308"], "argument --depth: '1e308' is outside [0, 1] m"),
+    (["--df-velocity", "inf"], "df_velocity must be a positive number"),
+    (["--df-velocity", "1e-400"], "df_velocity must be a positive number"),
+    (["--period", "inf"], "period must be a positive number"),
+    (["--pade-order", "99999999999"], "pade_order must be an integer in 1..10")])
+def test_analyze_absurd_numbers_name_the_option(capsys, tmp_path, args, named):
     code, _, err = cli(capsys, "analyze", "teleop_foam", "-o", tmp_path / "an", *args)
-    assert code == 2 and f"argument {option}: " in err and "outside" in err
+    assert code == 2 and named in err, err
     assert not (tmp_path / "an").exists()
 
 
@@ -590,3 +595,26 @@ def test_a_binary_that_cannot_load_leaves_no_lock_and_no_folders(capsys, tmp_pat
     assert list((tmp_path / "old").iterdir()) == [] and not (tmp_path / "a").exists()
     code, _, err = cli(capsys, "run", topo, "-o", "old")
     assert "took over the lock" not in err
+
+
+def test_the_next_build_removes_what_a_killed_build_left(tmp_path):
+    """SIGKILL during an FMU build leaves its ``.NAME-xxxx`` folder; the next build into the
+    same cache (under the cache's lock) removes it."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from cosim.teleop.builtin import fmu_path
+    cache = tmp_path / "cache"
+    code = f"from cosim.teleop.builtin import fmu_path; fmu_path('Environment', {str(cache)!r})"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    while not list(cache.glob(".Environment-*/src/*")) and time.monotonic() - t0 < 60:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert list(cache.glob(".Environment-*")), "the build was not caught in the act"
+    (cache / ".fmu_loader-0123456789abcdef.4242.tmp").write_bytes(b"half a compiler output")
+    assert fmu_path("Environment", cache).is_file()
+    assert not list(cache.glob(".Environment-*")) and not list(cache.glob("*.tmp"))

@@ -45,15 +45,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="output folder (default: cosim-analysis/NAME)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="override a parameter (repeatable)")
-    p.add_argument("--df-velocity", type=bounded_float(0, 1e3, "m/s", low_open=True), default=None,
-                   metavar="V",
+    p.add_argument("--df-velocity", type=float, default=None, metavar="V",
                    help="keep friction as describing-function damping 4 f_c/(pi V) at velocity "
-                        "amplitude V (m/s, 0 < V <= 1000); default: friction removed")
+                        "amplitude V (m/s); default: friction removed")
     p.add_argument("--depth", type=bounded_float(0, 1, "m"), default=None, metavar="D",
                    help="Hunt-Crossley linearisation depth (m, 0 to 1); default: equilibrium "
                         "under the hand's deepest command")
-    p.add_argument("--period", type=bounded_float(0, 10, "s"), default=None, metavar="T",
-                   help="controller sample period (s, 0 to 10); default: the controller's step")
+    p.add_argument("--period", type=float, default=None, metavar="T",
+                   help="controller sample period (s); default: the controller's step")
     p.add_argument("--fmin", type=bounded_float(*F_RANGE, "Hz"), default=0.1, metavar="F",
                    help="lowest frequency (Hz, 1e-6 to 1e9; default 0.1)")
     p.add_argument("--fmax", type=bounded_float(*F_RANGE, "Hz"), default=None, metavar="F",

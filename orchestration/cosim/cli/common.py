@@ -271,17 +271,16 @@ def positive_int(text: str) -> int:
     return n
 
 
-def bounded_float(low: float, high: float, unit: str, low_open: bool = False):
-    """An ``argparse`` type: a finite number in ``[low, high]`` (``(low, high]`` when
-    ``low_open``), else a usage error naming the range (exit 2 with the option named)."""
+def bounded_float(low: float, high: float, unit: str):
+    """An ``argparse`` type: a number in ``[low, high]`` (so finite), else a usage error
+    naming the range (exit 2 with the option named)."""
     def parse(text: str) -> float:
         try:
             x = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text[:30]!r} is not a number") from None
-        if not (low < x <= high if low_open else low <= x <= high):
-            raise argparse.ArgumentTypeError(
-                f"{text[:30]!r} is outside {'(' if low_open else '['}{low:g}, {high:g}] {unit}")
+        if not low <= x <= high:
+            raise argparse.ArgumentTypeError(f"{text[:30]!r} is outside [{low:g}, {high:g}] {unit}")
         return x
     parse.__name__ = "number"
     return parse

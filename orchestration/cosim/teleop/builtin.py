@@ -171,18 +171,18 @@ def _built_hash(fmu: Path) -> str | None:
 
 
 @contextlib.contextmanager
-def _lock(folder: Path) -> Iterator[None]:
+def _lock(folder: Path) -> Iterator[bool]:
     """Advisory exclusive lock on the build folder itself (no lock file is left behind;
-    a no-op where fcntl is missing)."""
+    a no-op where fcntl is missing); yields whether the lock is held."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - Windows: the atomic rename alone keeps builds safe
-        yield
+        yield False
         return
     fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
+        yield True
     finally:
         os.close(fd)             # drops the lock
 
@@ -204,6 +204,23 @@ def _stage(name: str, stage: Path, digest: str, loader: bool) -> list[Path]:
     stamp = stage / _STAMP
     stamp.write_text(json.dumps({"fmu": name, "source_hash": digest, "loader": loader}))
     return [stage / script.name, pkg, stage / _MODELS_PACKAGE, stamp, fmu_loader.record(stage)]
+
+
+def _remove_stale_builds(out: Path) -> None:
+    """Remove the ``.NAME-xxxx`` build folders (and ``.fmu_loader-*.PID.tmp`` files) of
+    builds that were killed (``kill -9``).
+
+    Every build runs under the folder's lock (:func:`_lock`), so while this
+    process holds it any such folder belongs to a build that ended without
+    cleaning up.
+    """
+    for name in BUILTIN_FMUS:
+        for stale in out.glob(f".{name}-*"):
+            if stale.is_dir() and not stale.is_symlink():
+                BUILD_LOGGER.debug("removing %s, left by a build that was killed", stale)
+                shutil.rmtree(stale, ignore_errors=True)
+    for stale in out.glob(".fmu_loader-*.tmp"):
+        stale.unlink(missing_ok=True)
 
 
 def _build(name: str, out: Path, digest: str) -> Path:
@@ -259,9 +276,11 @@ def fmu_path(name: str, build_dir: str | os.PathLike | None = None, force: bool 
     digest = source_hash(name)
     if not force and _built_hash(target) == digest:
         return target
-    with _lock(out):
+    with _lock(out) as locked:
         if not force and _built_hash(target) == digest:  # another process built it meanwhile
             return target
+        if locked:
+            _remove_stale_builds(out)
         k, n = _build_number(out, force)
         BUILD_LOGGER.info("building FMU %s (%d/%d)...", name, k, n)
         t0 = time.perf_counter()
