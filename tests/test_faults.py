@@ -192,6 +192,42 @@ def test_stop_signal_mid_run_keeps_every_row(env, tmp_path, sig, group, code):
     assert_tmp_clean(env)
 
 
+@pytest.mark.parametrize("sig, group", [(signal.SIGINT, True), (signal.SIGTERM, False)])
+def test_signal_after_the_last_file_is_written(env, tmp_path, sig, group):
+    """A signal in the milliseconds after summary.json is written (while the process
+    ends: atexit, the formatter child) gives exit 0 with status ok, or 130/143 with the
+    files complete; never a traceback, never death by the signal."""
+    out = tmp_path / "out"
+    proc = start(["run", "teleop_foam", "-o", out, "--stop", "0.05"], env)
+    wait_for(lambda: (out / "summary.json").exists() or proc.poll() is not None, what="summary")
+    try:
+        (os.killpg if group else os.kill)(proc.pid, sig)
+    except ProcessLookupError:
+        pass                                # it had ended already
+    rc, err = finish(proc)
+    assert "Exception ignored" not in err and "KeyboardInterrupt" not in err, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert (rc, summary["status"]) in ((0, "ok"), (128 + sig, "ok"), (128 + sig, "interrupted")), err
+    assert_consistent(folder_state(out), summary["t_end"])
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_a_sweep_on_a_local_cluster(env, tmp_path):
+    """Ctrl-C (to the process group) during a sweep on two worker processes: the workers
+    stay quiet, the client says so once and exits 130."""
+    out = tmp_path / "sweep"
+    proc = start(["sweep", "teleop_foam", "--workers", "2", "--stop", "30", "--metrics", "none",
+                  "--grid", "compensator.delta_c1=1e-4:2e-4:4", "-o", out], env)
+    scratch = Path(env["TMPDIR"])             # the workers' local folders (a point runs there)
+    wait_for(lambda: any(scratch.rglob("cosim_point_*/results.csv")), what="a point running")
+    os.killpg(proc.pid, signal.SIGINT)
+    rc, err = finish(proc)
+    assert rc == 130, err
+    assert err.count("interrupted by SIGINT") == 1, err
+    for word in ("Traceback", "KeyboardInterrupt", "CancelledError"):
+        assert word not in err, err
+
+
 def test_stop_signal_during_setup(env, tmp_path, slow_topology):
     """SIGINT while the FMUs initialise (an FMU that takes 2 s to leave initialisation):
     exit 130 once it has, no traceback, no FMU failure, no results."""

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from cosim.cli.common import check_outputs, err
-from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_OK
+from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
 __all__ = ["add_parser", "command"]
 
@@ -49,7 +49,12 @@ def command(args) -> int:
     print(_report(result, loop.source))
     overrides = parameter_overrides(result, args.component)
     out = Path(args.output)
-    out.write_text(json.dumps(overrides, indent=2) + "\n")
+    try:
+        out.write_text(json.dumps(overrides, indent=2) + "\n")
+    except OSError as exc:              # a full disk: name the file
+        err(f"error: {out}: cannot write it: {exc.strerror or exc}")
+        out.unlink(missing_ok=True)
+        return EXIT_FAILED
     sets = " ".join(f"--set {args.component}.{k}={v!r}" for k, v in overrides[args.component].items())
     print(f"wrote {out} (topology parameter overrides); use them with\n  cosim run TOPOLOGY {sets}")
     return EXIT_OK

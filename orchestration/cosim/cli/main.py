@@ -59,12 +59,23 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cosim`` console script; returns the exit code."""
     from cosim.engine import interrupt
-    with interrupt.handling():
-        try:
-            return _main(argv)
-        except interrupt.Interrupted as exc:
-            err(f"interrupted by {interrupt.signal_name(exc.signum)}")
-            return exc.exit_code
+    if argv is None:                         # this process's own command line: it ends after it
+        interrupt.ignore_at_exit()
+    try:
+        with interrupt.handling(to_exit=argv is None):
+            try:
+                return _main(argv)
+            except interrupt.Interrupted as exc:
+                return _interrupted(exc)
+    except interrupt.Interrupted as exc:     # in the microseconds the handlers are swapped
+        return _interrupted(exc)
+
+
+def _interrupted(exc) -> int:
+    """``interrupted by SIGINT`` on stderr; the exit code 130 (143 for SIGTERM)."""
+    from cosim.engine import interrupt
+    err(f"interrupted by {interrupt.signal_name(exc.signum)}")
+    return exc.exit_code
 
 
 def _main(argv) -> int:

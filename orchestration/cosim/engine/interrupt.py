@@ -30,6 +30,7 @@ Exit status: ``128 + signal number``, 130 for SIGINT and 143 for SIGTERM
 
 from __future__ import annotations
 
+import atexit
 import os
 import shutil
 import signal
@@ -37,7 +38,7 @@ import threading
 from contextlib import contextmanager
 from typing import Iterator
 
-__all__ = ["Interrupted", "handling", "deferred", "requested", "check", "register_temp",
+__all__ = ["Interrupted", "handling", "ignore_at_exit", "deferred", "requested", "check", "register_temp",
            "unregister_temp", "STATE", "SIGNALS", "exit_code", "signal_name"]
 
 #: The signals that stop a run.
@@ -70,6 +71,8 @@ class State:
         The first stop signal received since :func:`handling` began.
     deferred : int
         Depth of nested :func:`deferred` zones.
+    late : int or None
+        A stop signal received after the command's work (:func:`handling` with ``to_exit``).
     depth : int
         Depth of nested :func:`handling` calls (handlers installed at the outermost).
     """
@@ -79,6 +82,7 @@ class State:
         self.deferred = 0
         self.depth = 0
         self.temps: set[str] = set()
+        self.late: int | None = None
 
 
 STATE = State()
@@ -114,12 +118,42 @@ def _abort(signum: int) -> None:
         os._exit(exit_code(signum))
 
 
+def _late(signum, frame) -> None:
+    """After the command's work (:func:`handling` with ``to_exit``): a first signal is only
+    recorded in :attr:`State.late` (the files are complete; the process is ending), a
+    second aborts as :func:`_abort` does."""
+    if STATE.late is not None:
+        _abort(signum)
+    STATE.late = signum
+
+
+def _ignore() -> None:
+    for sig in SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def ignore_at_exit() -> None:
+    """Ignore SIGINT and SIGTERM once the ``atexit`` callbacks registered after this call
+    have run (call it first thing): Python restores the default handlers while it
+    finalises, and a signal then would kill the process by the signal, though its
+    files are complete and its exit code chosen. Only for a process that ends after
+    its command (``cosim``'s own)."""
+    if threading.current_thread() is threading.main_thread():
+        atexit.register(_ignore)
+
+
 @contextmanager
-def handling() -> Iterator[State]:
+def handling(to_exit: bool = False) -> Iterator[State]:
     """Install the stop handlers for SIGINT and SIGTERM (module docstring) for the block.
 
     Re-entrant: only the outermost call installs (and then restores) the
     handlers and clears :attr:`State.signum`; off the main thread it does nothing.
+    With ``to_exit`` (the ``cosim`` process's own command, which ends after the
+    block) the handlers are not restored but replaced by one that only records
+    a signal (:attr:`State.late`): a Ctrl-C or SIGTERM in the last milliseconds,
+    while the interpreter shuts down (``atexit``, the formatter child, Dask),
+    neither prints a ``KeyboardInterrupt`` nor kills the process by the signal;
+    the exit code stays the command's. A second one aborts at once.
     """
     outer = STATE.depth == 0
     if outer and threading.current_thread() is not threading.main_thread():
@@ -137,7 +171,7 @@ def handling() -> Iterator[State]:
         STATE.depth -= 1
         if outer:
             for sig, old in previous.items():
-                signal.signal(sig, old)
+                signal.signal(sig, _late if to_exit else old)
             STATE.signum = None
 
 

@@ -887,12 +887,35 @@ def _local_client(workers: int | None):
     import logging
     import warnings
     from dask.distributed import Client, LocalCluster
-    with warnings.catch_warnings():   # the scheduler's health endpoint moves off a busy port 8787
-        warnings.filterwarnings("ignore", message="Port .* is already in use")
+    with warnings.catch_warnings(), _workers_ignore_sigint():   # the scheduler's health endpoint moves
+        warnings.filterwarnings("ignore", message="Port .* is already in use")   # off a busy 8787
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                processes=True, dashboard_address=None, host="127.0.0.1",
                                silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+@contextmanager
+def _workers_ignore_sigint():
+    """SIGINT ignored while the cluster's worker processes start, so that they inherit it
+    ignored (an ignored signal stays ignored across ``exec``, and Python keeps it so).
+
+    A Ctrl-C reaches the whole process group: the workers would each print a
+    ``KeyboardInterrupt`` traceback. The client alone handles it
+    (:mod:`cosim.engine.interrupt`) and closes the cluster, which ends them.
+    The price: a Ctrl-C in the second or two while the cluster starts is not
+    seen by the client either (the next one is).
+    """
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
 
 
 def _connect(address: str):
