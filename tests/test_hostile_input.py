@@ -388,8 +388,12 @@ def test_fuzz_command_lines(capsys, tmp_path, fmus, data, monkeypatch):
     afile = tmp_path / "afile"
     afile.write_text("x")
     (tmp_path / "adir").mkdir(exist_ok=True)
+    garbage = tmp_path / "garbage.csv"                 # a loop file of binary bytes
+    garbage.write_bytes(bytes(range(256)) * 3)
     value = st.sampled_from(HOSTILE_TEXT + [str(topo), str(afile), str(afile / "x"), "adir",
-                                            "mass.c=0.1,0.2", "0.5", "3", "-o", "--help"])
+                                            str(garbage), "/proc/x", "-1e308", "1e-320",
+                                            "mass.c=0.1,0.2", "mass.c=0:1:1000000000", "0.5",
+                                            "3", "99999999999999999999", "-o", "--help"])
     command = data.draw(st.sampled_from(["run", "check", "graph", "inspect", "schema", "export",
                                          "identify", "analyze", "sweep", "nonsense"]))
     options = {"run": ["-o", "--stop", "--step", "--algorithm", "--set", "--energy",
@@ -399,14 +403,18 @@ def test_fuzz_command_lines(capsys, tmp_path, fmus, data, monkeypatch):
                          "--interval", "--log-level"],
                "graph": ["-o"], "inspect": [], "schema": [],
                "export": ["-o", "--format", "--stop", "--set", "--expose"],
-               "identify": ["-o", "--elements", "--friction", "--x-column"],
-               "analyze": ["-o", "--env", "--set", "--fmin"],
-               "sweep": ["-o", "--grid", "--stop", "--max-steps", "-b", "-d", "--interval",
-                         "--coupling", "--feedthrough"],
+               "identify": ["-o", "--elements", "--friction", "--x-column", "--f-column",
+                            "--min-delta", "--component"],
+               "analyze": ["-o", "--env", "--set", "--fmin", "--fmax", "--depth", "--df-velocity",
+                           "--period", "--pade-order"],
+               "sweep": ["-o", "--grid", "--set", "--stop", "--step", "--max-steps", "--max-points",
+                         "-b", "-d", "--interval", "--algorithm", "--coupling", "--feedthrough",
+                         "--keep-runs"],
                "nonsense": []}[command]
     argv = [command]
     if data.draw(st.booleans()) or command != "sweep":      # ("" would run the default topology)
-        argv.append(data.draw(st.one_of(st.just(str(topo)), value.filter(bool))))
+        first = st.just(str(garbage)) if command == "identify" else st.just(str(topo))
+        argv.append(data.draw(st.one_of(first, value.filter(bool))))
     for opt in data.draw(st.lists(st.sampled_from(options or ["-x"]), max_size=3)):
         argv += [opt, data.draw(value)]
     if command == "sweep":
@@ -618,3 +626,53 @@ def test_the_next_build_removes_what_a_killed_build_left(tmp_path):
     (cache / ".fmu_loader-0123456789abcdef.4242.tmp").write_bytes(b"half a compiler output")
     assert fmu_path("Environment", cache).is_file()
     assert not list(cache.glob(".Environment-*")) and not list(cache.glob("*.tmp"))
+
+
+# --------------------------------------------------------------------------- full file systems
+@pytest.fixture()
+def tiny_fs(tmp_path):
+    """A 1 MB tmpfs of 8 inodes (skipped where mounting is not permitted); unmounted after."""
+    import subprocess
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M,nr_inodes=8", "tmpfs", str(mnt)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here (needs root): {done.stderr.strip() or done.returncode}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_out_of_inodes_leaves_no_parent_folders(capsys, tmp_path, fmus, tiny_fs):
+    topo = write(tmp_path, good_doc(fmus))
+    made = 0
+    try:
+        while True:                                   # use up the inodes
+            (tiny_fs / f"f{made}").touch()
+            made += 1
+    except OSError:
+        pass
+    code, _, err = cli(capsys, "run", topo, "-o", tiny_fs / "a" / "b" / "c")
+    assert code == 2 and "--output: cannot write" in err and "No space left on device" in err, err
+    assert sorted(p.name for p in tiny_fs.iterdir()) == sorted(f"f{i}" for i in range(made))
+
+
+def test_out_of_space_names_the_file(capsys, tmp_path, tiny_fs):
+    from test_identify import model_force
+    from cosim.teleop.reproduction.fig8 import multi_amplitude_path
+    q = multi_amplitude_path()[::10]
+    f = model_force(q, [10000.0, 1000.0], [1e-4, 8e-4])
+    loop = tmp_path / "loop.csv"
+    loop.write_text("joint.q1,controller.f_s\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(q, f)))
+    with open(tiny_fs / "filler", "wb", buffering=0) as fill:      # use up the space
+        try:
+            while True:
+                fill.write(b"\0" * 65536)
+        except OSError:
+            pass
+    out = tiny_fs / "params.json"
+    code, _, err = cli(capsys, "identify", loop, "-o", out)
+    assert code == 3 and f"{out}: cannot write it: No space left on device" in err, err
+    assert not out.exists()

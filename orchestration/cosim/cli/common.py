@@ -94,7 +94,7 @@ def file_name(name: str) -> str:
     replaced by ``_``, leading dots dropped, is cut to 80 characters and gets
     ``-`` and 8 hex digits of the SHA-1 of the name appended, so two names that
     differ keep different folders: ``"/"`` -> ``_-42099b4a``, ``"../../X"`` ->
-    ``_.._X-0c8bb2a6``. The name itself is kept for display (console,
+    ``_.._X-f7b23999``. The name itself is kept for display (console,
     ``summary.json``, JUnit).
     """
     text = str(name)
