@@ -437,7 +437,7 @@ def _tree(folder: Path) -> set[str]:
     return {str(p.relative_to(folder)) for p in folder.rglob("*")}
 
 
-@pytest.mark.parametrize("name", ["/", "../../X", "ABSOLUTE", "a\x00b", ".", "\u00e9/..\\x"])
+@pytest.mark.parametrize("name", ["/", "../../X", "ABSOLUTE", "a\x00b\x1b<&", ".", "\u00e9/..\\x"])
 def test_a_name_that_is_a_path_stays_a_folder_name(capsys, tmp_path, builtin_dir, monkeypatch, name):
     """The name is data: run, check and analyze write under their default folder (or -o),
     in a folder named by ``file_name``; nothing is written beside or above it."""
@@ -455,8 +455,11 @@ def test_a_name_that_is_a_path_stays_a_folder_name(capsys, tmp_path, builtin_dir
     assert "/" not in safe and "\x00" not in safe and not safe.startswith(".") and safe
     code, out, _ = cli(capsys, "run", topo, "--stop", "0.01")
     assert code == 0 and f"cosim-results/{safe}/" in out
-    code, _, _ = cli(capsys, "check", topo, "--stop", "0.01", "-o", "out")
+    code, _, _ = cli(capsys, "check", topo, "--stop", "0.01", "-o", "out", "--junit", "out/j.xml")
     assert code in (0, 1, 4)
+    import xml.etree.ElementTree as ET
+    suite = ET.parse(work / "out" / "j.xml").getroot()[0]            # valid XML, whatever the name
+    assert suite.get("name") == name.replace("\x00", "\\x00").replace("\x1b", "\\x1b")
     assert _tree(work) >= {f"cosim-results/{safe}/summary.json", f"out/{safe}/summary.json"}
     assert {p.split("/")[0] for p in _tree(work)} == {"cosim-results", "out"}
     assert sorted(os.listdir(tmp_path)) == ["named.json", "victim", "work"]

@@ -14,6 +14,7 @@ bound; ``None`` when no bond bounds it), ``margin_lower`` / ``margin_upper``
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,7 +85,16 @@ def to_xml(suites: Sequence[Suite]) -> str:
     for k, v in totals.items():
         root.set(k, str(v))
     ET.indent(root)
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    text = ET.tostring(root, encoding="unicode")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + _NOT_XML.sub(_escape, text) + "\n"
+
+
+#: Characters XML 1.0 cannot hold even escaped (a NUL in a topology's name, an FMU message).
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
+
+
+def _escape(match: re.Match) -> str:
+    return f"\\x{ord(match.group()):02x}" if ord(match.group()) < 256 else f"\\u{ord(match.group()):04x}"
 
 
 def write_junit(path: str | Path, suites: Sequence[Suite]) -> Path:
