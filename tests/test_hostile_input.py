@@ -470,6 +470,26 @@ def test_a_name_that_is_a_path_stays_a_folder_name(capsys, tmp_path, builtin_dir
     assert summary["name"] == name                                   # kept for display
 
 
+@pytest.mark.slow
+def test_sweep_and_analyze_default_folders_keep_a_path_name_inside(capsys, tmp_path, builtin_dir,
+                                                                  monkeypatch):
+    from cosim.cli.common import file_name
+    topo = _named(tmp_path, "../../X")
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    code, _, _ = cli(capsys, "sweep", topo, "--workers", "0", "--stop", "0.01", "--metrics", "none",
+                     "--grid", "compensator.delta_c1=1e-4")
+    assert code == 0
+    code, _, _ = cli(capsys, "analyze", topo)
+    assert code == 0
+    safe = file_name("../../X")
+    assert (work / "cosim-results" / f"{safe}-sweep" / "sweep.csv").is_file()
+    assert (work / "cosim-analysis" / safe / "analysis.json").is_file()
+    assert sorted(os.listdir(tmp_path)) == ["a", "named.json"] and os.listdir(tmp_path / "a") == ["b"]
+    assert sorted(os.listdir(work)) == ["cosim-analysis", "cosim-results"]
+
+
 def test_file_name_keeps_plain_names_and_separates_the_others():
     from cosim.cli.common import file_name
     assert file_name("teleop_foam") == "teleop_foam" and file_name("a-1.b") == "a-1.b"
