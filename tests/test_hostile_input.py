@@ -699,3 +699,16 @@ def test_out_of_space_names_the_file(capsys, tmp_path, tiny_fs):
     code, _, err = cli(capsys, "identify", loop, "-o", out)
     assert code == 3 and f"{out}: cannot write it: No space left on device" in err, err
     assert not out.exists()
+
+
+def test_a_sweep_folder_holding_bytes_that_are_no_sweep_csv(capsys, tmp_path, fmus):
+    topo = write(tmp_path, good_doc(fmus))
+    out = tmp_path / "sweep"
+    out.mkdir()
+    for name, content in (("sweep.csv", bytes(range(128, 256))), ("sweep.json", b'{"a": 1, "a": 2}')):
+        (out / name).write_bytes(content)
+        code, _, err = cli(capsys, "sweep", topo, "--grid", "mass.c=0.1,0.2", "--workers", "0",
+                           "--metrics", "none", "-o", out)
+        assert code == 2 and str(out / name) in err, err
+        assert sorted(p.name for p in out.iterdir()) == [name]          # nothing written
+        (out / name).unlink()

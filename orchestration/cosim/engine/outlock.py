@@ -154,3 +154,4 @@ class FolderLock:
 
     def __exit__(self, *exc) -> None:
         self.release()
+        self.remove_made()

@@ -800,7 +800,7 @@ def _parse_cell(column: str, text: str):
 
 def read_sweep(path: Path) -> list[dict]:
     """The rows of a ``sweep.csv`` (numbers as int/float, ``True``/``False`` as bool, empty as None)."""
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8") as f:
         return [{k: _parse_cell(k, v) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
@@ -813,9 +813,25 @@ class _SweepFile:
         self.rows: list[dict] = []
         self.columns: list[str] = []          # the header on disk
         if self.path.is_file():
-            self.rows = read_sweep(self.path)
-            with open(self.path, newline="") as f:
-                self.columns = next(csv.reader(f), [])
+            self.rows, self.columns = self._read()
+
+    def _read(self) -> tuple[list[dict], list[str]]:
+        """The rows and header of an earlier sweep's file; TopologyError naming the file and
+        line when it is not a sweep.csv (bytes that are not UTF-8 text, a NUL, no ``id``)."""
+        try:
+            rows = read_sweep(self.path)
+            with open(self.path, newline="", encoding="utf-8") as f:
+                columns = next(csv.reader(f), [])
+        except (UnicodeDecodeError, csv.Error, ValueError) as exc:
+            raise TopologyError([Problem("$", f"not the sweep.csv of a cosim sweep: "
+                                         f"{str(exc)[:200]}", str(self.path),
+                                         "use another output folder, or delete its sweep.csv "
+                                         "and sweep.json")]) from None
+        if rows and "id" not in columns:
+            raise TopologyError([Problem("$", "not the sweep.csv of a cosim sweep: no 'id' column",
+                                         str(self.path), "use another output folder, or delete "
+                                         "its sweep.csv and sweep.json")])
+        return rows, columns
 
     def _order(self, rows: Iterable[dict], first: Sequence[str]) -> list[str]:
         seen = dict.fromkeys(first)
@@ -833,12 +849,13 @@ class _SweepFile:
 
     def _rewrite(self) -> None:
         tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(self.columns)
-            for r in self.rows:
-                w.writerow([_cell(r.get(c)) for c in self.columns])
-        os.replace(tmp, self.path)
+        with _naming(tmp):
+            with open(tmp, "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(self.columns)
+                for r in self.rows:
+                    w.writerow([_cell(r.get(c)) for c in self.columns])
+            os.replace(tmp, self.path)
 
     def append(self, row: dict) -> None:
         self.rows.append(row)
@@ -847,9 +864,20 @@ class _SweepFile:
             self.columns = columns
             self._rewrite()
             return
-        with open(self.path, "a", newline="") as f:
+        with _naming(self.path), open(self.path, "a", newline="") as f:
             csv.writer(f).writerow([_cell(row.get(c)) for c in self.columns])
             f.flush()
+
+
+@contextmanager
+def _naming(path: Path):
+    """An :class:`OSError` of writing ``path`` (a full disk names no file) with its file name."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is not None:
+            raise
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
 # --------------------------------------------------------------------------- execution
@@ -1054,10 +1082,10 @@ def run_sweep(spec: SweepSpec, progress: bool = False, client=None) -> SweepResu
 
 def _run_sweep(spec: SweepSpec, progress: bool, client, t0: float, loaded) -> SweepResult:
     doc, file, system = loaded
+    sheet = _SweepFile(Path(spec.out_dir) / SWEEP_CSV, [n for n, _ in spec.grid])   # read only
     _check_manifest(spec)
     points = grid_points(spec.grid)      # at most spec.max_points (_preflight)
     ids = [point_id(p) for p in points]
-    sheet = _SweepFile(Path(spec.out_dir) / SWEEP_CSV, [n for n, _ in spec.grid])
     done = {r["id"]: r for r in sheet.rows if r.get("status") == "ok"}
     todo = [p for p, i in zip(points, ids) if i not in done]
     new: dict[str, dict] = {}
