@@ -125,6 +125,11 @@ def _late(signum, frame) -> None:
     if STATE.late is not None:
         _abort(signum)
     STATE.late = signum
+    try:
+        os.write(2, f"cosim: {signal_name(signum)} after the command ended (its files are "
+                    f"complete); exiting as it ended\n".encode())
+    except OSError:
+        pass
 
 
 def _ignore() -> None:
