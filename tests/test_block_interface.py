@@ -26,9 +26,9 @@ from teleop_models.compensator import (CompensatorElement, FrictionCompensator,
 from teleop_models.controller import ControllerParams, TeleopController
 from teleop_models.environment import Environment, EnvironmentParams
 from teleop_models.friction import CoulombViscous, LuGre
-from teleop_models.manipulator import Manipulator
+from teleop_models.manipulator import Manipulator, ManipulatorParams
 from teleop_models.operator import Operator, OperatorParams
-from teleop_models.tendon_joint import TableTendon, TendonJoint
+from teleop_models.tendon_joint import TableTendon, TendonJoint, TendonJointParams
 
 
 def _hex(values) -> list[str]:
@@ -39,9 +39,10 @@ def _inputs(name: str, rng: random.Random) -> list[float]:
     """Plausible random inputs of each model (SI units), zeros of both signs included."""
     if name == "joint":
         return [rng.choice([0.0, rng.uniform(-0.6, 0.6), rng.uniform(-4, 4)]),
-                rng.choice([0.0, -0.0, rng.uniform(-2, 2)])]
+                rng.choice([0.0, -0.0, rng.uniform(-2, 2)]), rng.choice([0.0, rng.uniform(-2, 2)])]
     if name == "master":
-        return [rng.choice([0.0, -0.0, rng.uniform(-0.05, 0.05), rng.uniform(-0.6, 0.6)])]
+        return [rng.choice([0.0, -0.0, rng.uniform(-0.05, 0.05), rng.uniform(-0.6, 0.6)]),
+                rng.choice([0.0, -0.0, rng.uniform(-0.6, 0.6)])]
     if name == "compensator":
         return [rng.choice([0.0, -0.0, rng.uniform(-2e-3, 2e-3)])]
     if name == "controller":
@@ -58,6 +59,8 @@ MODELS = {
     "joint, LuGre and table tendon": lambda: TendonJoint(
         friction2=LuGre(1e5, 1.0, 0.01, 0.5), tendon=TableTendon((0.0, 1e-3, 2e-3), (0.0, 10.0, 40.0))),
     "master": lambda: Manipulator(),
+    "master, line": lambda: Manipulator(ManipulatorParams(Z_line=10.0)),
+    "joint, line": lambda: TendonJoint(TendonJointParams(Z_line=10.0)),
     "master, LuGre": lambda: Manipulator(friction=LuGre(2e3, 1.0, 0.1, 0.02, f_s=0.03)),
     "master, Stribeck": lambda: Manipulator(friction=CoulombViscous(0.02, c=0.1, f_s=0.03)),
     "compensator": lambda: FrictionCompensator(),

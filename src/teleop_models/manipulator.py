@@ -32,6 +32,7 @@ from typing import ClassVar
 from .block import Block
 from .friction import (CoulombViscous, FrictionLaw, implicit_velocity, is_plain_coulomb,
                        substep_count)
+from .line import line_power, wave_energy, wave_out
 from .params import require_finite, require_nonnegative, require_positive
 
 __all__ = ["ManipulatorParams", "Manipulator"]
@@ -48,6 +49,8 @@ class ManipulatorParams:
         "unit": "s", "description": "longest internal implicit sub-step"})
     omega_h: float = field(default=0.02, metadata={
         "unit": "1", "description": "bound on omega*h for a compliant (LuGre) friction surface"})
+    Z_line: float = field(default=0.0, metadata={
+        "unit": "N.s/m", "description": "impedance of a transmission line at the port c_line/w_line (0: off)"})
 
     def __post_init__(self) -> None:
         owner = "ManipulatorParams"
@@ -56,6 +59,7 @@ class ManipulatorParams:
         require_nonnegative(owner, "f_c", self.f_c)
         require_positive(owner, "max_substep", self.max_substep)
         require_positive(owner, "omega_h", self.omega_h)
+        require_nonnegative(owner, "Z_line", self.Z_line)
 
 
 class Manipulator(Block):
@@ -78,9 +82,10 @@ class Manipulator(Block):
     ``sigma0``, ``sqrt(sigma0/m) h <= omega_h``.
     """
 
-    input_names: ClassVar[tuple[str, ...]] = ("f",)
+    input_names: ClassVar[tuple[str, ...]] = ("f", "c_line")
     output_names: ClassVar[tuple[str, ...]] = (
-        "x", "v", "E", "E_kin", "E_stored", "E_diss", "E_damp", "E_fric", "E_num")
+        "x", "v", "E", "E_kin", "E_stored", "E_diss", "E_damp", "E_fric", "E_num",
+        "w_line", "E_line", "E_wave")
     feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {}   # outputs are state only
     port_info: ClassVar[dict[str, tuple[str, str]]] = {
         "f": ("N", "net force applied to the manipulator (+x toward the environment)"),
@@ -93,6 +98,10 @@ class Manipulator(Block):
         "E_damp": ("J", "energy dissipated by the viscous damping c"),
         "E_fric": ("J", "energy dissipated by friction"),
         "E_num": ("J", "algorithmic dissipation of the implicit integrator, >= 0"),
+        "c_line": ("N", "incident wave of the transmission line; line force c_line - Z_line v"),
+        "w_line": ("N", "outgoing wave of the last step, 2 Z_line dx/dt - c_line"),
+        "E_line": ("J", "energy delivered by the line, int (c_line - Z_line v) v dt"),
+        "E_wave": ("J", "energy of the outgoing wave over the next step, w_line^2 dt/(4 Z_line)"),
     }
 
     def __init__(self, params: ManipulatorParams | None = None, x0: float = 0.0,
@@ -115,12 +124,15 @@ class Manipulator(Block):
         self._E_damp = 0.0
         self._E_fric = 0.0
         self._E_num = 0.0
+        self._E_line = self._w = self._E_wave = 0.0       # transmission-line end (teleop_models.line)
+        self._cz = self.params.c + self.params.Z_line     # the line's Z v is implicit: damping c + Z
         self._plain = is_plain_coulomb(friction)    # constant step law: once per dt
         self._half_m = 0.5 * self.params.m
         self._per_dt: dict[float, tuple] = {}     # dt -> constants of a step (not state)
 
     def _state_attrs(self) -> tuple[str, ...]:
-        return ("_u", "_x", "_v", "_z", "_E", "_E_damp", "_E_fric", "_E_num")
+        return ("_u", "_x", "_v", "_z", "_E", "_E_damp", "_E_fric", "_E_num",
+                "_E_line", "_w", "_E_wave")
 
     @property
     def friction(self) -> FrictionLaw:
@@ -143,7 +155,8 @@ class Manipulator(Block):
         # a constant step law (is_plain_coulomb) stores no energy
         E_stored = E_kin + (0.0 if self._plain else self._friction.stored_energy(self._z))
         E_damp, E_fric, E_num = self._E_damp, self._E_fric, self._E_num
-        return (self._x, v, self._E, E_kin, E_stored, E_damp + E_fric + E_num, E_damp, E_fric, E_num)
+        return (self._x, v, self._E, E_kin, E_stored, E_damp + E_fric + E_num, E_damp, E_fric, E_num,
+                self._w, self._E_line, self._E_wave)
 
     # -- time ------------------------------------------------------------
     def substeps(self, dt: float) -> int:
@@ -158,7 +171,7 @@ class Manipulator(Block):
         n = self.substeps(dt)
         h = dt / n
         m, c = self.params.m, self.params.c
-        law = _coefficients(m, c, h, self._friction.step_law(0.0, 0.0, h)) if self._plain else None
+        law = _coefficients(m, self._cz, h, self._friction.step_law(0.0, 0.0, h)) if self._plain else None
         per_dt = (n, h, c * h, 0.5 * m, law)
         if len(self._per_dt) < 16:
             self._per_dt[dt] = per_dt
@@ -174,20 +187,24 @@ class Manipulator(Block):
         written back once.
         """
         n, h, ch, half_m, surface = self._per_dt.get(dt) or self._constants(dt)
-        m, c, law = self.params.m, self.params.c, self._friction
+        m, c, law = self.params.m, self._cz, self._friction
         plain = surface is not None
         f = self._u["f"]
+        cl, Z = self._u["c_line"], self.params.Z_line
+        line = Z > 0.0 or cl != 0.0               # a line end: force c_line - Z v (line.py)
+        fl = f + cl if line else f
         x, v, z = self._x, self._v, self._z
+        x0, E_line = x, self._E_line
         E, E_damp, E_fric, E_num = self._E, self._E_damp, self._E_fric, self._E_num
         if plain:
             f0, cf, a, hr = surface
-            hf = h * (f - f0)
+            hf = h * (fl - f0)
         dS = 0.0                                  # stored-energy change (0: constant law)
         while n:                                  # the n sub-steps (cheaper than a range)
             n -= 1
             if not plain:                         # Stribeck level, LuGre: this sub-step's law
                 f0, cf, a, hr = _coefficients(m, c, h, law.step_law(z, v, h))
-                hf = h * (f - f0)
+                hf = h * (fl - f0)
             v_new = implicit_velocity(a, m * v + hf, hr)
             hv = h * v_new
             x_new = x + hv
@@ -199,8 +216,14 @@ class Manipulator(Block):
             E_damp += ch * v_new * v_new
             E_fric += hv * (f0 + cf * v_new) + hr * abs(v_new) - dS
             E_num += half_m * (v_new - v) ** 2
+            if line:
+                E_line += line_power(cl, Z, v_new, hv)
             x, v = x_new, v_new
         self._x, self._v, self._z = x, v, z
+        if line:
+            self._E_line = E_line
+            self._w = wave_out(cl, Z, x - x0, dt)
+            self._E_wave = wave_energy(self._w, Z, dt)
         self._E, self._E_damp, self._E_fric, self._E_num = E, E_damp, E_fric, E_num
 
 

@@ -73,6 +73,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 from .block import Block
 from .friction import (CoulombViscous, FrictionLaw, implicit_velocity, is_plain_coulomb,
                        substep_count)
+from .line import line_power, wave_energy, wave_out
 from .params import require_finite, require_nonnegative, require_positive
 
 __all__ = [
@@ -310,12 +311,14 @@ class TendonJointParams:
         "unit": "1", "description": "bound on omega*h of the internal sub-step (accuracy)"})
     max_substep: float = field(default=1e-4, metadata={
         "unit": "s", "description": "longest internal implicit sub-step"})
+    Z_line: float = field(default=0.0, metadata={
+        "unit": "N.s/m", "description": "impedance of a transmission line at the actuator, port c_line/w_line (0: off)"})
 
     def __post_init__(self) -> None:
         owner = "TendonJointParams"
         for name in ("m1", "m2", "k_t", "omega_h", "max_substep"):
             require_positive(owner, name, getattr(self, name))
-        for name in ("c1", "c2", "f_c1", "f_c2"):
+        for name in ("c1", "c2", "f_c1", "f_c2", "Z_line"):
             require_nonnegative(owner, name, getattr(self, name))
 
 
@@ -425,6 +428,9 @@ _OUTPUTS = {
     "E_fric1": ("J", "energy dissipated by the actuator friction"),
     "E_fric2": ("J", "energy dissipated by the joint friction"),
     "E_num": ("J", "algorithmic dissipation of the implicit integrator, >= 0"),
+    "w_line": ("N", "outgoing wave of the actuator's line end over the last step, 2 Z_line dq1/dt - c_line"),
+    "E_line": ("J", "energy delivered by the line to the actuator, int (c_line - Z_line v1) v1 dt"),
+    "E_wave": ("J", "energy of the outgoing wave over the next step, w_line^2 dt/(4 Z_line)"),
 }
 
 
@@ -451,12 +457,13 @@ class TendonJoint(Block):
     energy books.
     """
 
-    input_names: ClassVar[tuple[str, ...]] = ("f_a", "f_e")
+    input_names: ClassVar[tuple[str, ...]] = ("f_a", "f_e", "c_line")
     output_names: ClassVar[tuple[str, ...]] = tuple(_OUTPUTS)
     feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {}   # outputs are state only
     port_info: ClassVar[dict[str, tuple[str, str]]] = {
         "f_a": ("N", "actuator force f_a (+x toward the environment)"),
         "f_e": ("N", "environment force on the joint; enters eq. 6 as -f_e"),
+        "c_line": ("N", "incident wave of the actuator's transmission line; force c_line - Z_line v1 on m1"),
         **_OUTPUTS,
     }
 
@@ -493,11 +500,14 @@ class TendonJoint(Block):
         self._reg = (0, 0)            # last active set (warm start)
         self._E_a = self._E_e = self._E_damp = 0.0
         self._E_fric1 = self._E_fric2 = self._E_num = 0.0
+        self._E_line = self._w = self._E_wave = 0.0       # actuator's line end (teleop_models.line)
+        self._c1z = p.c1 + p.Z_line                      # the line's Z v1 is implicit: damping c1 + Z
         self._per_dt: dict[float, tuple] = {}     # dt -> constants of a step (not state)
 
     def _state_attrs(self) -> tuple[str, ...]:
         return ("_u", "_q1", "_q2", "_v1", "_v2", "_z1", "_z2", "_F", "_reg",
-                "_E_a", "_E_e", "_E_damp", "_E_fric1", "_E_fric2", "_E_num")
+                "_E_a", "_E_e", "_E_damp", "_E_fric1", "_E_fric2", "_E_num",
+                "_E_line", "_w", "_E_wave")
 
     # -- configuration ---------------------------------------------------
     @property
@@ -558,7 +568,7 @@ class TendonJoint(Block):
         E_damp, E_fric1, E_fric2, E_num = self._E_damp, self._E_fric1, self._E_fric2, self._E_num
         return (q1, v1, q2, v2, f_t, s, self._E_a, self._E_e, E_stored,
                 E_damp + E_fric1 + E_fric2 + E_num, E_damp, E_fric1 + E_fric2,
-                E_fric1, E_fric2, E_num)
+                E_fric1, E_fric2, E_num, self._w, self._E_line, self._E_wave)
 
     # -- time ------------------------------------------------------------
     def _constants(self, dt: float) -> tuple:
@@ -570,7 +580,7 @@ class TendonJoint(Block):
         m1, m2, c1, c2, k, _ = self._consts
         surfaces = None
         if self._plain:            # is_plain_coulomb: the step law ignores z and v_prev
-            surfaces = (_surface(m1, c1, h, self._fr1.step_law(0.0, 0.0, h))
+            surfaces = (_surface(m1, self._c1z, h, self._fr1.step_law(0.0, 0.0, h))
                         + _surface(m2, c2, h, self._fr2.step_law(0.0, 0.0, h)))
         per_dt = (n, h, k * h, surfaces)
         if len(self._per_dt) < 16:
@@ -594,13 +604,17 @@ class TendonJoint(Block):
         m1, m2, c1, c2, k, half_k = self._consts
         fr1, fr2, energy, plain = self._fr1, self._fr2, self._energy, self._plain
         f_a, f_e = self._u["f_a"], self._u["f_e"]
+        cl, Z, c1z = self._u["c_line"], self.params.Z_line, self._c1z
+        line = Z > 0.0 or cl != 0.0               # a line end at m1: force c_line - Z v1 (line.py)
+        fl = f_a + cl if line else f_a
         q1, q2, v1, v2, z1, z2, F = self._q1, self._q2, self._v1, self._v2, self._z1, self._z2, self._F
+        q10, E_line = q1, self._E_line
         E_a, E_e, E_damp = self._E_a, self._E_e, self._E_damp
         E_fric1, E_fric2, E_num = self._E_fric1, self._E_fric2, self._E_num
         s1, s2 = self._reg
         if plain:
             f01, cf1, a1, hr1, ga1, f02, cf2, a2, hr2, ga2 = surfaces
-            hfa = h * (f_a - f01)
+            hfa = h * (fl - f01)
             hfe = h * (f_e + f02)
         linear_U = energy is None        # a LinearTendon: U = k s^2 / 2
         xi = q1 - q2
@@ -608,9 +622,9 @@ class TendonJoint(Block):
         stale, missed_at = True, -1
         for i in range(n):
             if not plain:                # Stribeck level, LuGre: the step laws of this sub-step
-                f01, cf1, a1, hr1, ga1 = _surface(m1, c1, h, fr1.step_law(z1, v1, h))
+                f01, cf1, a1, hr1, ga1 = _surface(m1, c1z, h, fr1.step_law(z1, v1, h))
                 f02, cf2, a2, hr2, ga2 = _surface(m2, c2, h, fr2.step_law(z2, v2, h))
-                hfa = h * (f_a - f01)
+                hfa = h * (fl - f01)
                 hfe = h * (f_e + f02)
                 stale = True
             p1 = m1 * v1 + hfa
@@ -643,6 +657,8 @@ class TendonJoint(Block):
             hv2 = h * v2n
             q1n = q1 + hv1
             E_a += f_a * (q1n - q1)
+            if line:
+                E_line += line_power(cl, Z, v1n, hv1)
             q1 = q1n
             q2n = q2 + hv2
             E_e += f_e * (q2n - q2)
@@ -668,6 +684,10 @@ class TendonJoint(Block):
             U = Un
         self._q1, self._q2, self._v1, self._v2, self._z1, self._z2 = q1, q2, v1, v2, z1, z2
         self._F, self._reg = F, (s1, s2)
+        if line:
+            self._E_line = E_line
+            self._w = wave_out(cl, Z, q1 - q10, dt)
+            self._E_wave = wave_energy(self._w, Z, dt)
         self._E_a, self._E_e, self._E_damp = E_a, E_e, E_damp
         self._E_fric1, self._E_fric2, self._E_num = E_fric1, E_fric2, E_num
 
