@@ -15,6 +15,17 @@ master and the joint; ``master.w_line -> joint.c_line`` and ``joint.w_line -> ma
 reference's, the peak foam force against the reference's, and for the line its parasitic mass
 ``Z h`` (kg), the largest energy the line ever created (``max_t sum E_line + sum E_wave``, J,
 ``<= 0`` by construction up to round-off) and the energy it dissipated by the end (J).
+
+With ``--ecos ECOS`` (the ``ecos`` executable of PyPI ``ecospy``; ``LD_LIBRARY_PATH`` must find
+``libtbb.so.12``) each system, the spring and the line, is also exported
+(``cosim export --format ssp --no-step-search``: the line's ``Z`` belongs to the step) and run by
+``ecos simulate --path X.ssp --stepSize h --stopTime STOP``, nothing else; its CSV is read with the
+the positions of the run in the host's algorithm: ecos records a feed-through output such as
+``operator.f_u`` after it has set the next inputs, so its forces are not those the transparency
+error is made of. The exported system is therefore also run by ``cosim run X.ssp --algorithm
+jacobi`` (ecos's exchange: each summed input is a component of its own, one step of delay more
+than the topology's run), its transparency printed, and the largest difference of the positions
+(``master.x``, ``joint.q1``, ``joint.q2``, m; the CSV has six decimals) between ecos and that run.
 """
 
 from __future__ import annotations
@@ -22,8 +33,11 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import csv
 import math
+import subprocess
 import sys
+import time
 import tempfile
 from pathlib import Path
 
@@ -50,15 +64,22 @@ def tlm_topology(topo: dict, h: float, controller: str = "controller", master: s
     -------
     dict
         A copy: ``K = 0`` on the controller (its ``B`` stays, as a damper on the positions the
-        host passes), ``Z_line`` on both ends, the two wave connections, the step ``h``, the
-        line's energy outputs recorded; its ``passivity`` section removed (its port is the
-        controller's force alone, which no longer is the force on the slave actuator).
+        host passes; with ``B = 0`` the controller is removed with its connections and bonds,
+        so that the hand's and the compensator's forces go to the master and the joint
+        directly, with no summing block, which an exported system would step as a component
+        of its own, one step of delay more), ``Z_line`` on both ends, the two wave
+        connections, the step ``h``, the line's energy outputs recorded; its ``passivity``
+        section removed (its port is the controller's force alone, which no longer is the
+        force on the slave actuator).
     """
     t = copy.deepcopy(topo)
     comps = t["components"]
-    K = float(comps[controller].get("parameters", {}).get("K", 10000.0))
+    gains = comps[controller].get("parameters", {})
+    K, B = float(gains.get("K", 10000.0)), float(gains.get("B", 0.0))
     Z = K * h
     comps[controller].setdefault("parameters", {})["K"] = 0.0
+    if B == 0.0:
+        _remove(t, controller)
     for name in (master, joint):
         comps[name].setdefault("parameters", {})["Z_line"] = Z
     t["connections"] += [{"from": f"{master}.w_line", "to": f"{joint}.c_line"},
@@ -70,6 +91,33 @@ def tlm_topology(topo: dict, h: float, controller: str = "controller", master: s
     variables += [v for v in LINE_OUTPUTS if v not in variables]
     t["name"] = f"{t.get('name', 'teleop')}_tlm"
     return t
+
+
+def _remove(t: dict, name: str) -> None:
+    """Remove component ``name`` of topology ``t`` with its connections, bonds and outputs."""
+    mine = (lambda v: isinstance(v, str) and v.startswith(f"{name}."))
+    del t["components"][name]
+    kept = []
+    for c in t["connections"]:
+        if mine(c["to"]):
+            continue
+        if isinstance(c["from"], list):
+            sources = [s for s in c["from"] if not mine(s)]
+            c = dict(c, **{"from": sources[0] if len(sources) == 1 else sources})
+        kept.append(c)
+    t["connections"] = kept
+    t["bonds"] = [b for b in t.get("bonds", []) if not any(mine(v) for v in b.values())]
+    t["outputs"]["variables"] = [v for v in t["outputs"]["variables"] if not mine(v)]
+
+
+def _position_gap(a: Path, b: Path) -> float:
+    """Largest difference of the positions recorded in two runs (m; NaN when absent)."""
+    names = ("master.x", "joint.q1", "joint.q2")
+    ca, cb = columns(a, ("time",) + names), columns(b, ("time",) + names)
+    at = {round(t, 9): i for i, t in enumerate(cb["time"])}        # rows at the same instants
+    pairs = [(i, at[round(t, 9)]) for i, t in enumerate(ca["time"]) if round(t, 9) in at]
+    gaps = [abs(ca[n][i] - cb[n][j]) for n in names for i, j in pairs if len(ca[n]) > i]
+    return max(gaps) if gaps and all(math.isfinite(g) for g in gaps) else math.nan
 
 
 def measure(r: dict, ref: dict | None = None) -> dict:
@@ -96,7 +144,36 @@ def row(label: str, d: dict, ref: dict, mass: float = math.nan) -> str:
             f"{mass:7.3g} {d['created']:13.3g} {d['dissipated']:10.3g} {d['wall']:7.2f}")
 
 
-def case(path: Path, tmp: Path, steps, stop, algorithm: str) -> None:
+def ecos(topology: Path, tmp: Path, h: float, stop: float, exe: str) -> dict:
+    """Export ``topology`` as SSP and run it in ecos at ``h``; a ``run``-like result whose
+    ``out`` holds the ecos CSV rewritten as ``results.csv`` (``COMP.VAR`` columns)."""
+    out = tmp / f"{topology.stem}_ecos_{h}"
+    out.mkdir(parents=True, exist_ok=True)
+    ssp = out / "system.ssp"
+    subprocess.run([sys.executable, "-m", "cosim", "export", str(topology), "--format", "ssp",
+                    "--no-step-search", "--step", str(h), "-o", str(ssp)], check=True,
+                   capture_output=True)
+    t0 = time.perf_counter()
+    p = subprocess.run([exe, "simulate", "--path", str(ssp), "--stepSize", str(h), "--stopTime",
+                        str(stop)], cwd=out, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    found = sorted(out.glob("*.csv"))
+    if p.returncode == 0 and found:
+        with open(found[0], newline="") as f, open(out / "results.csv", "w", newline="") as g:
+            rows = csv.reader(f)
+            head = [c.strip().split("[")[0].replace("::", ".") for c in next(rows)]
+            keep = [i for i, c in enumerate(head) if c == "time" or "." in c]
+            w = csv.writer(g)
+            w.writerow([head[i] for i in keep])
+            for r in rows:
+                w.writerow([r[i].strip() for i in keep])
+    finite = all(abs(v) < 1.0 for v in columns(out, ("joint.q2",))["joint.q2"])   # m
+    rc = p.returncode if p.returncode else (0 if finite and found else 3)
+    return {"rc": rc, "wall": wall, "summary": {"parameters": {}} if found else {}, "out": out,
+            "stderr": p.stderr}
+
+
+def case(path: Path, tmp: Path, steps, stop, algorithm: str, exe: str | None = None) -> None:
     topo = json.loads(path.read_text())
     print(f"\n{path.stem}: {topo.get('description', '')[:110]}")
     print(HEADER)
@@ -104,12 +181,22 @@ def case(path: Path, tmp: Path, steps, stop, algorithm: str) -> None:
     print(row("gauss-seidel 0.1 ms (ref)", ref, ref), flush=True)
     K = float(topo["components"]["controller"].get("parameters", {}).get("K", 10000.0))
     for h in steps:
-        d = measure(run(path, tmp / f"{path.stem}_plain_{h}", algorithm, h, "plain", "held", stop))
-        print(row(f"{algorithm} {1e3 * h:g} ms spring", d, ref), flush=True)
         tlm = tmp / f"{path.stem}_tlm_{h}.json"
         tlm.write_text(json.dumps(tlm_topology(topo, h)))
-        d = measure(run(tlm, tmp / f"{path.stem}_tlm_{h}", algorithm, h, "plain", "held", stop))
-        print(row(f"{algorithm} {1e3 * h:g} ms line", d, ref, mass=K * h * h), flush=True)
+        for label, topology in (("spring", path), ("line", tlm)):
+            mass = K * h * h if label == "line" else math.nan
+            r = run(topology, tmp / f"{path.stem}_{label}_{h}", algorithm, h, "plain", "held", stop)
+            print(row(f"{algorithm} {1e3 * h:g} ms {label}", measure(r), ref, mass=mass), flush=True)
+            if exe:
+                e = ecos(topology, tmp, h, stop, exe)
+                x = run(e["out"] / "system.ssp", e["out"] / "ssp_run", "jacobi", h, "plain", "held",
+                        stop)
+                print(row(f"{'exported ' + f'{1e3 * h:g} ms ' + label:28s}", measure(x), ref,
+                          mass=mass), flush=True)
+                print(f"{'ecos ' + f'{1e3 * h:g} ms ' + label:28s} {e['rc']:4d} "
+                      f"{'diverged' if e['rc'] == 3 else 'stable' if e['rc'] == 0 else 'failed'}"
+                      f"   positions - exported's: {_position_gap(e['out'], x['out']):.2g} m",
+                      flush=True)
 
 
 def main(argv=None) -> int:
@@ -120,13 +207,15 @@ def main(argv=None) -> int:
     p.add_argument("--steps", default="0.0005,0.001,0.002", help="comma-separated host steps (s)")
     p.add_argument("--stop", type=float, default=3.0, help="override experiment.stop (s)")
     p.add_argument("--algorithm", default="jacobi", help="the host's algorithm of the runs")
+    p.add_argument("--ecos", default=None, metavar="ECOS",
+                   help="also run each exported system in this ecos executable")
     args = p.parse_args(argv)
     steps = [float(s) for s in args.steps.split(",")]
     with tempfile.TemporaryDirectory(prefix="bench_tlm_") as tmp:
         for name in args.cases.split(","):
             path = CASES / f"{name}.json"
             case(path if path.is_file() else SHIPPED / f"{name}.json", Path(tmp), steps, args.stop,
-                 args.algorithm)
+                 args.algorithm, args.ecos)
     return 0
 
 

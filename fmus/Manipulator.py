@@ -4,6 +4,9 @@ Input ``f`` (net applied force, N); outputs ``x`` (m), ``v`` (m/s), ``E`` =
 int f v dt (J) and the energy books (``E_stored``, ``E_diss`` and its parts).
 Parameters ``m`` = 0.1 kg, ``c`` = 0.2 N s/m, ``f_c`` = 0.02 N, the implicit
 sub-step bounds ``max_substep``, ``omega_h`` and the initial position ``x0``.
+Transmission-line port (``teleop_models.line``; off with ``Z_line`` = 0): input
+``c_line`` (incident wave, N), outputs ``w_line`` (outgoing wave, N), ``E_line``,
+``E_wave`` (J).
 """
 
 from teleop_fmus.wrapper import BlockSlave, ParamSpec, bootstrap, params_from_dataclass

@@ -8,6 +8,8 @@ E_a - E_e = E_stored + E_diss to rounding) and their parts. Parameters
 ``m1`` = 0.1 kg, ``m2`` = 0.3 kg, ``c1`` = ``c2`` = 0.5 N s/m, ``k_t`` =
 10000 N/m, ``f_c1`` = 0.55 N, ``f_c2`` = 0.45 N, the implicit sub-step bounds
 ``omega_h``, ``max_substep``, and the initial position ``q0`` of both masses.
+Transmission-line port at the actuator (``teleop_models.line``; off with
+``Z_line`` = 0): input ``c_line``, outputs ``w_line``, ``E_line``, ``E_wave``.
 No feed-through (outputs are state).
 """
 

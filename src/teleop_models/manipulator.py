@@ -15,6 +15,12 @@ kinetic + friction-surface (LuGre bristle) energy and ``E_diss`` =
 ``E_damp`` (``c h v+**2``) + ``E_fric`` (friction work minus bristle energy
 change) + ``E_num`` (backward Euler's ``m (v+ - v)**2 / 2 >= 0``).
 
+Transmission-line end (:mod:`teleop_models.line`, off with ``Z_line = 0``):
+the line force ``c_line - Z_line v+`` is applied inside each sub-step, its
+``Z_line`` as implicit damping, ``E_line`` adds ``(c_line - Z_line v+) (x+ - x)``
+and the books read ``E + E_line = E_stored + E_diss``; ``w_line`` is the
+outgoing wave of the step, ``E_wave`` its energy.
+
 One implementation of the step (:meth:`Manipulator._advance`) serves every
 law: a law whose step law is constant (a
 :class:`~teleop_models.friction.CoulombViscous` surface without Stribeck

@@ -60,6 +60,13 @@ v_i)^2 / 2 + F dxi - (U(xi+) - U(xi))`` (``= k_t dxi^2 / 2`` for a linear
 tendon; >= 0 for any convex tendon energy ``U``). Then
 ``E_a - E_e = E_stored + E_diss`` holds to rounding (about 1e-12 J) and, for
 Coulomb/viscous friction, ``E_diss`` never decreases.
+
+Transmission-line end at the actuator (:mod:`teleop_models.line`, off with
+``Z_line = 0``): the line force ``c_line - Z_line v1+`` acts on ``m1`` inside
+each sub-step (``Z_line`` as implicit damping in ``a1``), ``E_line`` adds
+``(c_line - Z_line v1+) (q1+ - q1)`` and the books read
+``E_a + E_line - E_e = E_stored + E_diss``; ``w_line`` is the outgoing wave of
+the step, ``E_wave`` its energy.
 """
 
 from __future__ import annotations
