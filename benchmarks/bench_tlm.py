@@ -124,9 +124,11 @@ def measure(r: dict, ref: dict | None = None) -> dict:
     """Transparency, peak force and the line's energy of one run (NaN where absent)."""
     from cosim.teleop.metrics import scenario_metrics
     m = scenario_metrics(r["out"], r["summary"]) if r["summary"] else {}
-    c = columns(r["out"], ("time",) + LINE_OUTPUTS)
+    c = columns(r["out"], ("time", "joint.q2") + LINE_OUTPUTS)
     created = [sum(v) for v in zip(*(c[n] for n in LINE_OUTPUTS))]
-    return {"rc": r["rc"], "t_end": c["time"][-1] if c["time"] else math.nan,
+    # a run that ends with exit 0 on positions of no physical size (> 1 m) diverged too
+    rc = 3 if r["rc"] == 0 and max(map(abs, c["joint.q2"]), default=0.0) > 1.0 else r["rc"]
+    return {"rc": rc, "t_end": c["time"][-1] if c["time"] else math.nan,
             "mean": m.get("force_error_mean", math.nan), "peak": m.get("peak_foam_force", math.nan),
             "created": max(created, default=math.nan),
             "dissipated": -created[-1] if created else math.nan, "wall": r["wall"]}
