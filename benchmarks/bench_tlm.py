@@ -1,4 +1,4 @@
-"""The controller's spring as a transmission line (TLM) at the master and the joint, plain Jacobi.
+"""The controller's spring as a transmission line (TLM) at the master and the joint, plain exchange.
 
 Usage::
 
@@ -6,34 +6,35 @@ Usage::
         [--steps 0.0005,0.001,0.002] [--stop 3] [--algorithm jacobi]
 
 For each case (``benchmarks/heldout/*.json`` and the shipped ``teleop_foam``) the reference is
-Gauss-Seidel at 0.1 ms with the controller's spring (``plain``). Then, per step ``h``, plain
-Jacobi (``--coupling plain``, outputs held) with the spring, and with the spring as a line
+Gauss-Seidel at 0.1 ms with the controller's spring (``plain``). Then, per step ``h``, the
+host's algorithm (``--algorithm``, default Jacobi; ``--coupling plain``, outputs held) with the spring, and with the spring as a line
 (:func:`tlm_topology`: the controller's ``K`` set to 0, its ``B`` kept; ``Z_line = K h`` on the
 master and the joint; ``master.w_line -> joint.c_line`` and ``joint.w_line -> master.c_line``;
 ``teleop_models.line``). Per run: exit code and end time, the in-contact transparency error
 (mean ``|f_u - f_e|``, N, :func:`cosim.teleop.metrics.scenario_metrics`) against the
 reference's, the peak foam force against the reference's, and for the line its parasitic mass
-``Z h`` (kg), the largest energy the line ever created (``max_t sum E_line + sum E_wave``, J,
-``<= 0`` by construction up to round-off) and the energy it dissipated by the end (J).
+(``Z`` times the line's delay, kg; with ``--algorithm gauss-seidel`` the line is ``Z = K h / 2``,
+:func:`tlm_topology`), the largest energy the line ever created (``max_t`` of both ends' ``E_line`` plus the
+``E_wave`` of the waves in flight, :func:`measure`; J, ``<= 0`` by construction up to round-off) and the energy it dissipated by the end (J).
 
 With ``--ecos ECOS`` (the ``ecos`` executable of PyPI ``ecospy``; ``LD_LIBRARY_PATH`` must find
 ``libtbb.so.12``) each system, the spring and the line, is also exported
-(``cosim export --format ssp --no-step-search``: the line's ``Z`` belongs to the step) and run by
-``ecos simulate --path X.ssp --stepSize h --stopTime STOP``, nothing else; its CSV is read with the
-the positions of the run in the host's algorithm: ecos records a feed-through output such as
-``operator.f_u`` after it has set the next inputs, so its forces are not those the transparency
-error is made of. The exported system is therefore also run by ``cosim run X.ssp --algorithm
-jacobi`` (ecos's exchange: each summed input is a component of its own, one step of delay more
-than the topology's run), its transparency printed, and the largest difference of the positions
-(``master.x``, ``joint.q1``, ``joint.q2``, m; the CSV has six decimals) between ecos and that run.
+(``cosim export --format ssp --no-step-search --step h``: the line's ``Z`` belongs to the step),
+run by ``ecos simulate --path X.ssp --stepSize h --stopTime STOP``, nothing else, and by
+``cosim run X.ssp --algorithm jacobi`` (ecos's exchange; each summed input is a component of its
+own there, one step of delay more than in the topology's run). ecos records a feed-through output
+such as ``operator.f_u`` after it has set the next inputs, so its forces are not those the
+transparency error is made of: the "exported" row gives the transparency, the "ecos" row whether
+ecos ran to the end and the largest difference of the positions (``master.x``, ``joint.q1``,
+``joint.q2``, m; its CSV has six decimals) between ecos and the "exported" run.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
-import json
 import csv
+import json
 import math
 import subprocess
 import sys
@@ -48,8 +49,8 @@ SHIPPED = ROOT / "orchestration" / "cosim" / "teleop" / "topologies"
 LINE_OUTPUTS = ("master.E_line", "master.E_wave", "joint.E_line", "joint.E_wave")
 
 
-def tlm_topology(topo: dict, h: float, controller: str = "controller", master: str = "master",
-                 joint: str = "joint") -> dict:
+def tlm_topology(topo: dict, h: float, algorithm: str = "jacobi", controller: str = "controller",
+                 master: str = "master", joint: str = "joint") -> dict:
     """The topology with the controller's spring ``K`` as a transmission line of delay ``h``.
 
     Parameters
@@ -58,7 +59,12 @@ def tlm_topology(topo: dict, h: float, controller: str = "controller", master: s
         A teleoperator topology (``topology.json``) with a ``TeleopController`` between a
         ``Manipulator`` and a ``TendonJoint``.
     h : float
-        The host's step (s): the line's delay, ``Z = K h`` (N s/m).
+        The host's step (s).
+    algorithm : str
+        The host's exchange: under ``jacobi`` each wave is one step late, the line's delay is
+        ``h`` and ``Z = K h`` (N s/m); under ``gauss-seidel`` (the master stepped before the
+        joint) the master's wave reaches the joint in the same step, the delay is ``h / 2`` each
+        way on average and ``Z = K h / 2``.
 
     Returns
     -------
@@ -76,7 +82,7 @@ def tlm_topology(topo: dict, h: float, controller: str = "controller", master: s
     comps = t["components"]
     gains = comps[controller].get("parameters", {})
     K, B = float(gains.get("K", 10000.0)), float(gains.get("B", 0.0))
-    Z = K * h
+    Z = K * h * (0.5 if algorithm == "gauss-seidel" else 1.0)
     comps[controller].setdefault("parameters", {})["K"] = 0.0
     if B == 0.0:
         _remove(t, controller)
@@ -120,12 +126,17 @@ def _position_gap(a: Path, b: Path) -> float:
     return max(gaps) if gaps and all(math.isfinite(g) for g in gaps) else math.nan
 
 
-def measure(r: dict, ref: dict | None = None) -> dict:
-    """Transparency, peak force and the line's energy of one run (NaN where absent)."""
+def measure(r: dict, algorithm: str = "jacobi") -> dict:
+    """Transparency, peak force and the line's energy of one run (NaN where absent).
+
+    The line's stored energy is that of its waves in flight at a communication point: both
+    ends' ``E_wave`` under Jacobi, the joint's alone under Gauss-Seidel (the master's wave has
+    been taken by the joint in the same step)."""
     from cosim.teleop.metrics import scenario_metrics
     m = scenario_metrics(r["out"], r["summary"]) if r["summary"] else {}
     c = columns(r["out"], ("time", "joint.q2") + LINE_OUTPUTS)
-    created = [sum(v) for v in zip(*(c[n] for n in LINE_OUTPUTS))]
+    books = [n for n in LINE_OUTPUTS if not (algorithm == "gauss-seidel" and n == "master.E_wave")]
+    created = [sum(v) for v in zip(*(c[n] for n in books))]
     # a run that ends with exit 0 on positions of no physical size (> 1 m) diverged too
     rc = 3 if r["rc"] == 0 and max(map(abs, c["joint.q2"]), default=0.0) > 1.0 else r["rc"]
     return {"rc": rc, "t_end": c["time"][-1] if c["time"] else math.nan,
@@ -184,11 +195,14 @@ def case(path: Path, tmp: Path, steps, stop, algorithm: str, exe: str | None = N
     K = float(topo["components"]["controller"].get("parameters", {}).get("K", 10000.0))
     for h in steps:
         tlm = tmp / f"{path.stem}_tlm_{h}.json"
-        tlm.write_text(json.dumps(tlm_topology(topo, h)))
+        tlm.write_text(json.dumps(tlm_topology(topo, h, algorithm)))
         for label, topology in (("spring", path), ("line", tlm)):
-            mass = K * h * h if label == "line" else math.nan
+            # Z times the one-way delay: K h^2 (Jacobi), K h^2 / 4 (Gauss-Seidel)
+            mass = (K * h * h * (0.25 if algorithm == "gauss-seidel" else 1.0) if label == "line"
+                    else math.nan)
             r = run(topology, tmp / f"{path.stem}_{label}_{h}", algorithm, h, "plain", "held", stop)
-            print(row(f"{algorithm} {1e3 * h:g} ms {label}", measure(r), ref, mass=mass), flush=True)
+            print(row(f"{algorithm} {1e3 * h:g} ms {label}", measure(r, algorithm), ref, mass=mass),
+                  flush=True)
             if exe:
                 e = ecos(topology, tmp, h, stop, exe)
                 x = run(e["out"] / "system.ssp", e["out"] / "ssp_run", "jacobi", h, "plain", "held",
