@@ -122,3 +122,20 @@ def test_held_out_teleoperator_with_the_line_under_plain_jacobi(tmp_path):
     assert abs(tlm["mean"] / ref["mean"] - 1.0) < 0.02
     assert abs(tlm["peak"] / ref["peak"] - 1.0) < 0.002
     assert tlm["created"] <= 1e-12
+
+
+@pytest.mark.fmu
+def test_line_ports_of_the_fmus_hold_where_the_spring_diverges(tmp_path):
+    """sine (K = 7000 N/m, B = 2 N s/m) under plain Jacobi at 1 ms, 0.8 s: the spring exchanged
+    as forces diverges (measured at 0.644 s, exit 3); with the FMUs' line ports it runs to the
+    end and the line never created energy (its books from the FMUs' E_line and E_wave)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_tlm import measure, run, tlm_topology
+    path = ROOT / "benchmarks" / "heldout" / "sine.json"
+    spring = run(path, tmp_path / "spring", "jacobi", 1e-3, "plain", "held", 0.8)
+    tlm_path = tmp_path / "tlm.json"
+    tlm_path.write_text(json.dumps(tlm_topology(json.loads(path.read_text()), 1e-3)))
+    tlm = measure(run(tlm_path, tmp_path / "tlm", "jacobi", 1e-3, "plain", "held", 0.8))
+    assert spring["rc"] == 3, spring["stderr"][-300:]
+    assert tlm["rc"] == 0 and tlm["t_end"] == pytest.approx(0.8)
+    assert tlm["created"] <= 1e-12 and tlm["dissipated"] > 0.0
