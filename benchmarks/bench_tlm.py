@@ -99,6 +99,53 @@ def tlm_topology(topo: dict, h: float, algorithm: str = "jacobi", controller: st
     return t
 
 
+def hand_damping_in_master(topo: dict, operator: str = "operator", master: str = "master") -> float:
+    """Move the hand's damping ``b_h`` into the master's own (implicit) damping, in place.
+
+    ``f_u = k_h (x_ref - x) + b_h (v_ref - v)`` on a master ``m a = f_u - c v + ...`` is the same
+    continuous system as ``f_u' = k_h (x_ref - x) + b_h v_ref`` (the operator's ``v`` input left
+    unconnected, 0) on a master of damping ``c + b_h``: the ``- b_h v`` term is then applied inside
+    the master's implicit sub-steps instead of one step late through the host. The operator's
+    recorded ``f_u`` is ``f_u'``; :func:`_hand_force` gives the hand's force back. Returns ``b_h``.
+    """
+    b_h = float(topo["components"][operator].get("parameters", {}).get("b_h", 30.0))
+    gains = topo["components"][master].setdefault("parameters", {})
+    gains["c"] = float(gains.get("c", 0.2)) + b_h
+    topo["connections"] = [c for c in topo["connections"] if c["to"] != f"{operator}.v"]
+    if f"{master}.v" not in topo["outputs"]["variables"]:
+        topo["outputs"]["variables"].append(f"{master}.v")
+    topo["name"] = f"{topo['name']}_hand"
+    return b_h
+
+
+def _hand_force(out: Path, b_h: float) -> None:
+    """Rewrite ``operator.f_u`` of ``out/results.csv`` as the hand's force ``f_u' - b_h master.v``."""
+    path = out / "results.csv"
+    if not path.is_file():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+    for r in rows:
+        if r.get("operator.f_u") not in (None, "") and r.get("master.v") not in (None, ""):
+            r["operator.f_u"] = repr(float(r["operator.f_u"]) - b_h * float(r["master.v"]))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _fixer(b_h):
+    """A function of a ``run`` result that gives its ``operator.f_u`` the hand's damping back
+    (``b_h`` N s/m, :func:`hand_damping_in_master`); the identity for ``None``."""
+    def fix(r: dict) -> dict:
+        if b_h is not None:
+            _hand_force(r["out"], b_h)
+        return r
+    return fix
+
+
 def _remove(t: dict, name: str) -> None:
     """Remove component ``name`` of topology ``t`` with its connections, bonds and outputs."""
     mine = (lambda v: isinstance(v, str) and v.startswith(f"{name}."))
@@ -145,14 +192,14 @@ def measure(r: dict, algorithm: str = "jacobi") -> dict:
             "dissipated": -created[-1] if created else math.nan, "wall": r["wall"]}
 
 
-HEADER = (f"{'run':28s} {'exit':>4s} {'t_end':>6s} {'mean N':>8s} {'/ref-1':>8s} {'peak N':>7s} "
+HEADER = (f"{'run':36s} {'exit':>4s} {'t_end':>6s} {'mean N':>8s} {'/ref-1':>8s} {'peak N':>7s} "
           f"{'/ref-1':>8s} {'Z h kg':>7s} {'max created J':>13s} {'dissip. J':>10s} {'wall s':>7s}")
 
 
 def row(label: str, d: dict, ref: dict, mass: float = math.nan) -> str:
     if d["rc"] not in (0, 1):
-        return f"{label:28s} {d['rc']:4d} {d['t_end']:6.3f} {'diverged' if d['rc'] == 3 else 'failed':>8s}"
-    return (f"{label:28s} {d['rc']:4d} {d['t_end']:6.3f} {d['mean']:8.4f} "
+        return f"{label:36s} {d['rc']:4d} {d['t_end']:6.3f} {'diverged' if d['rc'] == 3 else 'failed':>8s}"
+    return (f"{label:36s} {d['rc']:4d} {d['t_end']:6.3f} {d['mean']:8.4f} "
             f"{d['mean'] / ref['mean'] - 1:+8.4f} {d['peak']:7.4f} {d['peak'] / ref['peak'] - 1:+8.4f} "
             f"{mass:7.3g} {d['created']:13.3g} {d['dissipated']:10.3g} {d['wall']:7.2f}")
 
@@ -160,7 +207,7 @@ def row(label: str, d: dict, ref: dict, mass: float = math.nan) -> str:
 def ecos(topology: Path, tmp: Path, h: float, stop: float, exe: str) -> dict:
     """Export ``topology`` as SSP and run it in ecos at ``h``; a ``run``-like result whose
     ``out`` holds the ecos CSV rewritten as ``results.csv`` (``COMP.VAR`` columns)."""
-    out = tmp / f"{topology.stem}_ecos_{h}"
+    out = tmp / f"{topology.stem}_ecos_{h}"   # (the spring's path is the case's own)
     out.mkdir(parents=True, exist_ok=True)
     ssp = out / "system.ssp"
     subprocess.run([sys.executable, "-m", "cosim", "export", str(topology), "--format", "ssp",
@@ -194,22 +241,27 @@ def case(path: Path, tmp: Path, steps, stop, algorithm: str, exe: str | None = N
     print(row("gauss-seidel 0.1 ms (ref)", ref, ref), flush=True)
     K = float(topo["components"]["controller"].get("parameters", {}).get("K", 10000.0))
     for h in steps:
-        tlm = tmp / f"{path.stem}_tlm_{h}.json"
+        tlm, hand = tmp / f"{path.stem}_tlm_{h}.json", tmp / f"{path.stem}_tlm_hand_{h}.json"
         tlm.write_text(json.dumps(tlm_topology(topo, h, algorithm)))
-        for label, topology in (("spring", path), ("line", tlm)):
+        with_hand = tlm_topology(topo, h, algorithm)
+        b_h = hand_damping_in_master(with_hand)
+        hand.write_text(json.dumps(with_hand))
+        for label, topology in (("spring", path), ("line", tlm), ("line, b_h in master", hand)):
+            fix = _fixer(b_h if topology is hand else None)
             # Z times the one-way delay: K h^2 (Jacobi), K h^2 / 4 (Gauss-Seidel)
-            mass = (K * h * h * (0.25 if algorithm == "gauss-seidel" else 1.0) if label == "line"
-                    else math.nan)
-            r = run(topology, tmp / f"{path.stem}_{label}_{h}", algorithm, h, "plain", "held", stop)
+            mass = (K * h * h * (0.25 if algorithm == "gauss-seidel" else 1.0)
+                    if label.startswith("line") else math.nan)
+            r = fix(run(topology, tmp / f"{path.stem}_{topology.stem}_{h}", algorithm, h, "plain",
+                        "held", stop))
             print(row(f"{algorithm} {1e3 * h:g} ms {label}", measure(r, algorithm), ref, mass=mass),
                   flush=True)
             if exe:
                 e = ecos(topology, tmp, h, stop, exe)
-                x = run(e["out"] / "system.ssp", e["out"] / "ssp_run", "jacobi", h, "plain", "held",
-                        stop)
-                print(row(f"{'exported ' + f'{1e3 * h:g} ms ' + label:28s}", measure(x), ref,
+                x = fix(run(e["out"] / "system.ssp", e["out"] / "ssp_run", "jacobi", h, "plain",
+                            "held", stop))
+                print(row(f"{'exported ' + f'{1e3 * h:g} ms ' + label:36s}", measure(x), ref,
                           mass=mass), flush=True)
-                print(f"{'ecos ' + f'{1e3 * h:g} ms ' + label:28s} {e['rc']:4d} "
+                print(f"{'ecos ' + f'{1e3 * h:g} ms ' + label:36s} {e['rc']:4d} "
                       f"{'diverged' if e['rc'] == 3 else 'stable' if e['rc'] == 0 else 'failed'}"
                       f"   positions - exported's: {_position_gap(e['out'], x['out']):.2g} m",
                       flush=True)
