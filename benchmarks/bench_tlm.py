@@ -10,7 +10,9 @@ Gauss-Seidel at 0.1 ms with the controller's spring (``plain``). Then, per step 
 host's algorithm (``--algorithm``, default Jacobi; ``--coupling plain``, outputs held) with the spring, and with the spring as a line
 (:func:`tlm_topology`: the controller's ``K`` set to 0, its ``B`` kept; ``Z_line = K h`` on the
 master and the joint; ``master.w_line -> joint.c_line`` and ``joint.w_line -> master.c_line``;
-``teleop_models.line``). Per run: exit code and end time, the in-contact transparency error
+``teleop_models.line``), and the line with the hand's damping ``b_h`` applied inside the master
+(:func:`hand_damping_in_master`; the recorded hand force is given its ``- b_h v`` back before the
+metrics). Per run: exit code and end time, the in-contact transparency error
 (mean ``|f_u - f_e|``, N, :func:`cosim.teleop.metrics.scenario_metrics`) against the
 reference's, the peak foam force against the reference's, and for the line its parasitic mass
 (``Z`` times the line's delay, kg; with ``--algorithm gauss-seidel`` the line is ``Z = K h / 2``,
