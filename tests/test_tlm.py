@@ -139,3 +139,24 @@ def test_line_ports_of_the_fmus_hold_where_the_spring_diverges(tmp_path):
     assert spring["rc"] == 3, spring["stderr"][-300:]
     assert tlm["rc"] == 0 and tlm["t_end"] == pytest.approx(0.8)
     assert tlm["created"] <= 1e-12 and tlm["dissipated"] > 0.0
+
+
+@pytest.mark.fmu
+def test_line_with_the_hand_damping_in_the_master_holds_teleop_foam_at_2_ms(tmp_path):
+    """teleop_foam under plain Jacobi at 2 ms, 1.5 s: with the line alone it diverges (measured
+    at 1.18 s: the hand's damping b_h = 30 N s/m one step late); with b_h applied inside the
+    master as well it runs to the end, the line creating no energy."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_tlm import SHIPPED, hand_damping_in_master, measure, run, tlm_topology
+    topo = json.loads((SHIPPED / "teleop_foam.json").read_text())
+    results = {}
+    for name, hand in (("line", False), ("hand", True)):
+        t = tlm_topology(topo, 2e-3)
+        if hand:
+            assert hand_damping_in_master(t) == 30.0
+        (tmp_path / f"{name}.json").write_text(json.dumps(t))
+        results[name] = measure(run(tmp_path / f"{name}.json", tmp_path / name, "jacobi", 2e-3,
+                                    "plain", "held", 1.5))
+    assert results["line"]["rc"] == 3
+    assert results["hand"]["rc"] == 0 and results["hand"]["t_end"] == pytest.approx(1.5)
+    assert results["hand"]["created"] <= 1e-12
