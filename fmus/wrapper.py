@@ -65,7 +65,7 @@ import pickle
 import sys
 from dataclasses import MISSING, dataclass, fields
 from operator import itemgetter
-from typing import Any, Callable, ClassVar, Mapping
+from typing import Any, Callable, ClassVar, Mapping, Sequence
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
@@ -181,7 +181,7 @@ class ParamSpec:
         are declared in modelDescription.xml twice, for people and for tools:
         the description ends in ``(one of: a, b, c)``, and the
         ``VendorAnnotations`` entry of the tool ``cosim`` lists them
-        (:func:`_allowed_values`; docs/fmus.md).
+        (:func:`_annotations`; docs/fmus.md).
     """
 
     name: str
@@ -267,16 +267,20 @@ def _unit_definitions(units: set[str]) -> Element:
 ANNOTATION_TOOL = "cosim"
 
 
-def _allowed_values(root: Element, specs) -> None:
-    """Declare each String parameter's allowed values in ``VendorAnnotations`` (before
-    ``ModelVariables``, where FMI 2.0 puts it)::
+def _annotations(root: Element, specs, optional: Sequence[str]) -> None:
+    """Declare each String parameter's allowed values and the model's optional inputs in
+    ``VendorAnnotations`` (before ``ModelVariables``, where FMI 2.0 puts it)::
 
         <VendorAnnotations><Tool name="cosim">
           <AllowedValues variable="model"><Value>free</Value>...</AllowedValues>
+          <OptionalInput variable="c_line"/>
         </Tool></VendorAnnotations>
+
+    An optional input (``Block.optional_inputs``) left at its start value leaves the
+    model's law as without the port, so a master need not warn that it is unconnected.
     """
     chosen = [s for s in specs if s.is_string and s.choices]
-    if not chosen:
+    if not chosen and not optional:
         return
     node = Element("VendorAnnotations")
     tool = SubElement(node, "Tool", {"name": ANNOTATION_TOOL})
@@ -284,6 +288,8 @@ def _allowed_values(root: Element, specs) -> None:
         entry = SubElement(tool, "AllowedValues", {"variable": spec.name})
         for value in spec.choices:
             SubElement(entry, "Value").text = value
+    for name in optional:
+        SubElement(tool, "OptionalInput", {"variable": name})
     root.insert(list(root).index(root.find("ModelVariables")), node)
 
 
@@ -572,7 +578,7 @@ class BlockSlave(Fmi2Slave):
             index = list(root).index(root.find("CoSimulation")) + 1
             root.insert(index, _unit_definitions(units))
         _declare_dependencies(root, self.model_class.feedthrough)
-        _allowed_values(root, self.parameters)
+        _annotations(root, self.parameters, getattr(self.model_class, "optional_inputs", ()))
         return root
 
     get_integer = _fails_safe(_filled(0))(Fmi2Slave.get_integer)

@@ -219,7 +219,8 @@ def test_unconnected_input_warns_and_strict_refuses(tmp_path, capsys, builtin_di
     assert cosim.check(doc, stop=0.2).warnings[0].startswith("input joint.f_e (N)")
     with pytest.raises(cosim.ConfigurationError, match="joint.f_e"):
         cosim.check(doc, stop=0.2, strict=True)
-    assert cosim.check("figure5", stop=0.2).warnings == ()          # shipped: nothing forgotten
+    for name in ("figure5", "teleop_foam"):                      # shipped: nothing forgotten
+        assert cosim.check(name, stop=0.2).warnings == (), name
 
 
 def test_bond_without_energy_output_hint_names_the_outputs_in_joules(tmp_path, capsys, builtin_dir):

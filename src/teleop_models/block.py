@@ -52,6 +52,10 @@ class Block:
     #: ``None``: not declared (a master must assume every output depends on
     #: every input).
     feedthrough: ClassVar[dict[str, tuple[str, ...]] | None] = None
+    #: Inputs whose default value leaves the model's law as if the port did not
+    #: exist (an unused transmission-line end): left unconnected, they change
+    #: nothing, so a master need not warn of them.
+    optional_inputs: ClassVar[tuple[str, ...]] = ()
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

@@ -95,6 +95,7 @@ class Manipulator(Block):
     """
 
     input_names: ClassVar[tuple[str, ...]] = ("f", "c_line")
+    optional_inputs: ClassVar[tuple[str, ...]] = ("c_line",)   # 0 with Z_line = 0: no line
     output_names: ClassVar[tuple[str, ...]] = (
         "x", "v", "E", "E_kin", "E_stored", "E_diss", "E_damp", "E_fric", "E_num",
         "w_line", "E_line", "E_wave")

@@ -446,6 +446,7 @@ class TendonJoint(Block):
     """
 
     input_names: ClassVar[tuple[str, ...]] = ("f_a", "f_e", "c_line")
+    optional_inputs: ClassVar[tuple[str, ...]] = ("c_line",)   # 0 with Z_line = 0: no line
     output_names: ClassVar[tuple[str, ...]] = tuple(_OUTPUTS)
     feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {}   # outputs are state only
     port_info: ClassVar[dict[str, tuple[str, str]]] = {

@@ -1,4 +1,4 @@
-"""Allowed values of an FMU's String variables, as the FMU declares them.
+"""Allowed values of an FMU's String variables and its optional inputs, as the FMU declares them.
 
 FMI 2.0 has no enumeration of String values, so an FMU states a String
 parameter's fixed set of values (e.g. a choice of method) in one of two forms,
@@ -20,6 +20,10 @@ both read here from ``modelDescription.xml`` (docs/fmus.md):
 
 The topology loader refuses a start value outside the set before any FMU is
 instantiated (:mod:`cosim.engine.structure.topology`).
+
+The same tool's ``<OptionalInput variable="c_line"/>`` entries name inputs whose
+start value leaves the model as without the port (:func:`optional_inputs`): left
+unconnected they change nothing, so ``cosim check`` does not warn of them.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from functools import lru_cache
 from pathlib import Path
 from xml.etree import ElementTree
 
-__all__ = ["TOOL", "allowed_values", "parse_description"]
+__all__ = ["TOOL", "allowed_values", "optional_inputs", "parse_description"]
 
 #: The ``VendorAnnotations`` tool name whose ``AllowedValues`` entries are read.
 TOOL = "cosim"
@@ -84,3 +88,18 @@ def allowed_values(fmu: str | Path) -> dict[str, tuple[str, ...]]:
     p = Path(fmu).resolve()
     st = p.stat()
     return dict(_read(str(p), st.st_mtime_ns, st.st_size))
+
+
+@lru_cache(maxsize=64)
+def _read_optional(path: str, mtime_ns: int, size: int) -> frozenset[str]:
+    root = ElementTree.fromstring(_xml(Path(path)))
+    return frozenset(entry.get("variable", "") for tool in root.iterfind("VendorAnnotations/Tool")
+                     if tool.get("name") == TOOL for entry in tool.iterfind("OptionalInput"))
+
+
+def optional_inputs(fmu: str | Path) -> frozenset[str]:
+    """The inputs an ``.fmu`` (or extracted folder) declares optional in its ``cosim``
+    annotations: at their start value the model behaves as without the port."""
+    path = Path(fmu)
+    st = path.stat()
+    return _read_optional(str(path.resolve()), st.st_mtime_ns, st.st_size)

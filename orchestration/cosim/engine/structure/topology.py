@@ -1359,7 +1359,8 @@ def unconnected_inputs(system: System) -> list[str]:
     """One line per Real input declared with a physical unit that no connection feeds and the
     topology does not set: it holds its start value over the whole run (a forgotten
     connection changes the physics). An input the FMU's ModelStructure declares a direct
-    dependency only of outputs the system does not use is left out. ``cosim check`` warns
+    dependency only of outputs the system does not use, or that the FMU declares optional
+    (:func:`cosim.engine.fmi.choices.optional_inputs`), is left out. ``cosim check`` warns
     of each; ``--strict`` refuses them."""
     fed, used = {c.target for c in system.connections}, _used_outputs(system)
     out = []
@@ -1368,9 +1369,9 @@ def unconnected_inputs(system: System) -> list[str]:
             md = model_description(comp.fmu)
         except Exception:   # noqa: BLE001 - the loader read it; a warning is not worth a failure
             continue
-        variables = engine_variables(md)
+        variables, optional = engine_variables(md), choices.optional_inputs(comp.fmu)
         for var in dimensions.physical_inputs(variables, dimensions.definitions(md)):
-            if (VarRef(name, var) in fed or var in comp.parameters
+            if (VarRef(name, var) in fed or var in comp.parameters or var in optional
                     or _feeds_only_unused(md, var, name, used)):
                 continue
             v = variables[var]
