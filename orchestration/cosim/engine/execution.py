@@ -9,12 +9,13 @@ algorithm (:mod:`cosim.engine.algorithm.algorithms`) moves values and steps, the
 Hot path
 --------
 Per macro step the loop makes three Python calls: the algorithm's
-:meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step` (one generated function
-with every FMI call inlined, :func:`~cosim.engine.algorithm.algorithms.compile_gauss_seidel`
-or :func:`~cosim.engine.algorithm.algorithms.compile_jacobi`; a variable macro step calls
-:meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step_at`, the same lines
-generated as ``step_at(t, h)``), the bond and passivity books
-(:class:`~cosim.engine.observer.books.EnergyBooks`, one generated function, whose numbers
+:meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step` (a loop over the
+algorithm's actions, each FMI call an untyped ctypes call with its arguments bound once,
+:func:`~cosim.engine.algorithm.algorithms.gauss_seidel_steps`
+or :func:`~cosim.engine.algorithm.algorithms.jacobi_steps`; a variable macro step calls
+:meth:`~cosim.engine.algorithm.algorithms.MasterAlgorithm.fast_step_at`, the same actions
+as ``step_at(t, h)``), the bond and passivity books
+(:class:`~cosim.engine.observer.books.EnergyBooks`, whose numbers
 ``summary.json`` reports up to the last finished step, normally or not), and
 the recording (:class:`~cosim.engine.observer.observers.BlockRecording`: one raw row copied
 as bytes). Each is the one implementation of what it does.

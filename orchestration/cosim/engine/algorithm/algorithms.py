@@ -11,14 +11,14 @@ The parts, one module each (libcosim style):
   and the Gauss-Seidel order;
 * :mod:`~cosim.engine.algorithm.units` -- one unit per component, loop blocks
   solved by fixed-point iteration;
-* :mod:`~cosim.engine.algorithm.codegen` -- the coupling rules of a macro step
-  (a connection's value, feed and step, publish) as source templates;
+* :mod:`~cosim.engine.algorithm.steps` -- the coupling rules of a macro step
+  (a connection's value, feed and step, publish) as plain objects over index plans;
 * :mod:`~cosim.engine.algorithm.coupling` -- ``experiment.coupling``: the
-  energy-aware corrections at the bonds (passive, nepce), generated into the step;
+  energy-aware corrections at the bonds (passive, nepce), acting before and after the step;
 * :mod:`~cosim.engine.algorithm.master` -- planning and initialisation shared
   by the algorithms;
 * :mod:`~cosim.engine.algorithm.gauss_seidel`, :mod:`~cosim.engine.algorithm.jacobi`
-  -- the two algorithms, each one generated ``step(n)`` per system;
+  -- the two algorithms, each arranging one ``step(n)`` per system;
 * :mod:`~cosim.engine.algorithm.ecco` -- ECCO: either exchange with the macro
   step adapted to the bonds' residual energy.
 
@@ -33,8 +33,8 @@ from typing import Mapping
 
 from cosim.engine.algorithm.bus import Bus
 from cosim.engine.algorithm.ecco import Ecco, EccoSettings
-from cosim.engine.algorithm.gauss_seidel import GaussSeidel, compile_gauss_seidel
-from cosim.engine.algorithm.jacobi import Jacobi, compile_jacobi
+from cosim.engine.algorithm.gauss_seidel import GaussSeidel, gauss_seidel_steps
+from cosim.engine.algorithm.jacobi import Jacobi, jacobi_steps
 from cosim.engine.algorithm.loops import (AlgebraicLoopWarning, LoopInfo, component_order,
                                           find_algebraic_loops)
 from cosim.engine.algorithm.master import MasterAlgorithm
@@ -46,7 +46,7 @@ from cosim.engine.structure.timegrid import step_multiples, time_grid
 __all__ = ["Bus", "Unit", "LoopBlock", "MasterAlgorithm", "Jacobi", "GaussSeidel",
            "AlgebraicLoopWarning", "LoopInfo", "make_algorithm", "ALGORITHMS",
            "step_multiples", "time_grid", "find_algebraic_loops", "component_order",
-           "compile_gauss_seidel", "compile_jacobi", "Ecco", "EccoSettings"]
+           "gauss_seidel_steps", "jacobi_steps", "Ecco", "EccoSettings"]
 
 #: The master algorithms by the name ``experiment.algorithm`` gives (the first is the default).
 ALGORITHMS: dict[str, type[MasterAlgorithm]] = {cls.name: cls for cls in (GaussSeidel, Jacobi, Ecco)}

@@ -4,8 +4,8 @@
 recorded variables), ``U`` every connected input. A connection is
 ``U[target] = gain * sum(Y[sources]) + offset`` (an OSP Sum plus a linear
 transformation); a plain one (one source, gain 1, offset 0) is a copy. The
-index plans (:attr:`Bus.transfers`) are made here once; the code that moves
-the values is generated from them (:mod:`cosim.engine.algorithm.codegen`), so
+index plans (:attr:`Bus.transfers`) are made here once; the loops that move
+the values run over them (:mod:`cosim.engine.algorithm.steps`), so
 a macro step does no dictionary look-up and no allocation beyond Python floats.
 
 A String variable's slot holds the number of its text in the run's

@@ -17,7 +17,7 @@ The books value the correction like every exchanged signal, by the energy
 rule (held values, left Riemann sum): the correction energy removed from the
 bond in the step is ``sign * C * x_n * h`` (J), summed into ``D``; the smaller and the
 larger of it and ``sign * C * x_{n+1} * h`` are summed into ``D_min`` and ``D_max``, the
-bounds of the true correction energy the verdict uses (:func:`_booking`). A side with an
+bounds of the true correction energy the verdict uses (:func:`_booker`). A side with an
 energy output sees the correction in its own books; for a side without one the
 books subtract ``D`` from the measured residual. So, with ``s = -sign x_n h``,
 a bond's residual at ``t_{n+1}`` is ``R = Rt + s C``, ``Rt`` what the step makes
@@ -56,10 +56,9 @@ of it otherwise.
     master puts into the bond). It cuts the one-step delay of Jacobi coupling
     at the bonds (docs/coupling.md, measurements).
 
-The corrections are generated into the algorithm's ``step(n)`` from the same
-templates as the rest of the macro step (:mod:`cosim.engine.algorithm.codegen`:
-the correction is one more term of an input's connection value); ``"plain"``
-adds nothing, so its step's source is the same as without this module.
+The corrections are objects of the algorithm's macro step (:func:`coupling_actions`:
+``pre`` at ``t_n``, ``post`` at ``t_{n+1}``; the correction is one more term of an input's
+connection value, :func:`cosim.engine.algorithm.steps.transfer`); ``"plain"`` adds nothing.
 
 Every coupling but ``"plain"`` reports its transparency cost, the energy its correction took
 against the energy through the corrected ports (:func:`transparency_cost`).
@@ -81,7 +80,7 @@ from dataclasses import dataclass
 
 from cosim.engine.errors import ConfigurationError, ConvergenceError
 
-__all__ = ["COUPLINGS", "BondCorrection", "plan_corrections", "coupling_lines", "PassiveControl",
+__all__ = ["COUPLINGS", "BondCorrection", "plan_corrections", "coupling_actions", "PassiveControl",
            "DamperError", "transparency_cost", "cost_text", "COST_LIMIT", "candidate_bonds"]
 
 #: The names ``experiment.coupling`` accepts (the first is the default).
@@ -283,26 +282,54 @@ def hold_increment(d: float, d_prev: float) -> float:
     return d + (q if abs(q) < abs(d) else d)
 
 
-def _prediction(k: int, c: BondCorrection, residual: str, foh: bool) -> list[str]:
-    """``"nepce"``'s source lines at ``t_n``: the correction ``CS[3k]`` of bond ``k`` from the
-    residual now (module docstring); ``foh``: plus the source's linear extrapolation.
+class _Nepce:
+    """``"nepce"``'s correction at ``t_n`` (:meth:`pre`) and its booking at ``t_{n+1}``
+    (:meth:`post`), over the coupling's state ``CS`` (module docstring).
 
-    ``C = sign g R x / ((x^2 + eps^2) h)``, ``eps^2`` = :data:`NEPCE_FLOW_SCALE` times the
-    exponential mean of ``x^2`` (``XS[k]``, memory :data:`NEPCE_MEMORY` steps); ``GP[k]`` sums
-    the port energy ``|e_n f_n| h`` for :func:`transparency_cost`."""
-    i = 3 * k
-    return [f"GP[{k}] += abs(Y[{c.e}] * Y[{c.f}]) * h",
-            f"y = Y[{c.y}]", f"xp = y - CS[{i + 2}]" if foh else "xp = 0.0", f"CS[{i + 2}] = y",
-            f"r = {residual}", f"x = Y[{c.x}]", f"CS[{i + 1}] = x",
-            f"XS[{k}] += LAM * (x * x - XS[{k}])", f"q = x * x + EPS2 * XS[{k}]",
-            "if q > 0.0:", f"    c = {c.sign!r} * GAIN * r * x / (q * h)", "    b = abs(y)",
-            "    if c > b:", "        c = b", "    elif c < -b:", "        c = -b",
-            f"    CS[{i}] = xp + c", "else:", f"    CS[{i}] = xp"]
+    Per bond ``j``: ``C = sign g R x / ((x^2 + eps^2) h)`` into ``CS[3j]`` (``foh``: plus the
+    source's linear extrapolation), ``x_n`` into ``CS[3j+1]``, the source ``y_n`` into
+    ``CS[3j+2]``; ``eps^2`` = :data:`NEPCE_FLOW_SCALE` times the exponential mean of ``x^2``
+    (``XS[j]``, memory :data:`NEPCE_MEMORY` steps); ``GP[j]`` sums the port energy
+    ``|e_n f_n| h`` for :func:`transparency_cost`.
+    """
+    redoes = False
+
+    def __init__(self, plans, books, Y, CS, GP, foh: bool):
+        self.XS = XS = array("d", bytes(8 * len(plans)))
+        gain, eps2, lam = NEPCE_GAIN[foh], NEPCE_FLOW_SCALE, 1.0 / NEPCE_MEMORY
+        rows = tuple((j, 3 * j, c.e, c.f, c.y, c.x, c.sign, books.residual_function(c.k))
+                     for j, c in enumerate(plans))
+        for j, c in enumerate(plans):
+            CS[3 * j + 2] = Y[c.y]       # the source's value at t_0
+
+        def pre(n, t, h):
+            for j, i, e, f, iy, ix, sign, residual in rows:
+                GP[j] += abs(Y[e] * Y[f]) * h
+                y = Y[iy]
+                xp = y - CS[i + 2] if foh else 0.0
+                CS[i + 2] = y
+                r = residual()
+                x = Y[ix]
+                CS[i + 1] = x
+                XS[j] += lam * (x * x - XS[j])
+                q = x * x + eps2 * XS[j]
+                if q > 0.0:
+                    c = sign * gain * r * x / (q * h)
+                    b = abs(y)
+                    if c > b:
+                        c = b
+                    elif c < -b:
+                        c = -b
+                    CS[i] = xp + c
+                else:
+                    CS[i] = xp
+        book = _booker(plans, books, Y, CS)
+        self.pre = pre
+        self.post = lambda n, t, h: book(h)
 
 
-def _booking(k: int, c: BondCorrection, env: dict, base: tuple[str, str, str] | None = None
-             ) -> list[str]:
-    """Source lines at ``t_{n+1}``, after the step's outputs are on the bus: the correction
+def _booker(plans, books, Y, CS, base=None):
+    """``book(h)`` at ``t_{n+1}``, after the step's outputs are on the bus: the correction
     energy of the step into the books (J, removed > 0).
 
     ``D`` grows by the energy rule's value ``dL = sign C_n x_n h`` (the held correction times
@@ -311,19 +338,30 @@ def _booking(k: int, c: BondCorrection, env: dict, base: tuple[str, str, str] | 
     the step's true correction energy ``sign C_n int x dt`` when ``x`` is monotone within the
     step (module docstring of :mod:`cosim.engine.observer.books`).
 
-    ``base``: source text of the three values the step adds to (``D``, ``D_min``, ``D_max`` at
-    ``t_n``; default the books' own, so the lines accumulate); a redone step adds to the values
-    saved at ``t_n`` (:class:`PassiveControl`).
+    ``base``: the array of the three values per bond the step adds to (``D``, ``D_min``,
+    ``D_max`` at ``t_n``, at ``3j``; default the books' own, so the book accumulates); a redone
+    step adds to the values saved at ``t_n`` (:class:`PassiveControl`).
     """
-    i = 3 * k
-    books = [f"W[{env[key] + c.k}]" for key in ("_i_corr", "_i_corr_min", "_i_corr_max")]
-    d, lo, hi = base or books
-    iD, iLo, iHi = books
-    return [f"dL = {c.sign!r} * CS[{i}] * CS[{i + 1}] * h",
-            f"dR = {c.sign!r} * CS[{i}] * Y[{c.x}] * h",
-            f"{iD} = {d} + dL",
-            "if dL < dR:", f"    {iLo} = {lo} + dL", f"    {iHi} = {hi} + dR",
-            "else:", f"    {iLo} = {lo} + dR", f"    {iHi} = {hi} + dL"]
+    W = books.W
+    rows = tuple((3 * j, c.x, c.sign, books.i_corr + c.k, books.i_corr_min + c.k,
+                  books.i_corr_max + c.k) for j, c in enumerate(plans))
+
+    def book(h):
+        for i, x, sign, iD, iLo, iHi in rows:
+            dL = sign * CS[i] * CS[i + 1] * h
+            dR = sign * CS[i] * Y[x] * h
+            if base is None:
+                d, lo, hi = W[iD], W[iLo], W[iHi]
+            else:
+                d, lo, hi = base[i], base[i + 1], base[i + 2]
+            W[iD] = d + dL
+            if dL < dR:
+                W[iLo] = lo + dL
+                W[iHi] = hi + dR
+            else:
+                W[iLo] = lo + dR
+                W[iHi] = hi + dL
+    return book
 
 
 class DamperError(ConvergenceError):
@@ -365,8 +403,10 @@ class PassiveControl:
         Redone step evaluations in total.
     """
 
-    def __init__(self, alg, plans, books, env: dict, extrapolate: bool = False):
-        self.alg, self.plans, self.books, self.env = alg, plans, books, env
+    redoes = True
+
+    def __init__(self, alg, plans, books, CS, GP, extrapolate: bool = False):
+        self.alg, self.plans, self.books = alg, plans, books
         self.extrapolate = extrapolate
         self.units = list(alg.units.values())
         self.slaves = [u.slave for u in self.units]
@@ -375,13 +415,13 @@ class PassiveControl:
         self.states = [None] * len(self.slaves)
         self.times = [0.0] * len(self.slaves)
         self.ends = [0] * len(self.units)
-        self.Y, self.W, self.CS = alg.bus.Y, books.W, env["CS"]
+        self.Y, self.W, self.CS = alg.bus.Y, books.W, CS
         self.Y0 = (ctypes.c_double * len(self.Y))()
         self._nbytes = ctypes.sizeof(self.Y0)
         self.WN = array("d", self.W)
         self.D0 = array("d", bytes(8 * 3 * len(plans)))    # D, D_min, D_max at t_n, per plan
         self.P = [0.0] * len(plans)
-        self.gross = env["GP"]                  # sum |e_n f_n| h per plan (J, transparency_cost)
+        self.gross = GP                         # sum |e_n f_n| h per plan (J, transparency_cost)
         self.h = alg.h
         self.redone_steps = 0
         self.redos = 0
@@ -392,19 +432,21 @@ class PassiveControl:
         for j, c in enumerate(plans):
             keys.setdefault((c.u, c.x, c.sign), []).append(j)
         self.groups = list(keys.values())
-        ny = len(self.Y)
-        exprs = [books.residual_source(c.k, "Y", "WN") for c in plans]
-        src = "def residuals():\n    return (" + "".join(f"{e}, " for e in exprs) + ")\n"
-        scope = {"Y": self.Y, "WN": self.WN}
-        exec(compile(src, "<cosim passive residuals>", "exec"), scope)  # noqa: S102 - own plans
-        self._residuals = scope["residuals"]
-        self._ny = ny
-        lines = [f"    {line}" for j, c in enumerate(plans) for line in _booking(
-            j, c, env, tuple(f"D0[{3 * j + m}]" for m in range(3)))]
-        scope = {"Y": self.Y, "W": self.W, "CS": self.CS, "D0": self.D0, "h": self.h}
-        exec(compile("def book():\n" + "\n".join(lines or ["    pass"]) + "\n",  # noqa: S102
-                     "<cosim passive booking>", "exec"), scope)
-        self._book = scope["book"]
+        self._bond_residuals = tuple(books.residual_function(c.k, self.WN) for c in plans)
+        self._book_redo = _booker(plans, books, self.Y, CS, self.D0)
+        self._book = _booker(plans, books, self.Y, CS)
+        #: ``redo_step(n)``: the macro step without this coupling (set by
+        #: :func:`cosim.engine.algorithm.steps.assemble`), what :meth:`redo` repeats.
+        self.redo_step = None
+
+    def pre(self, n: int, t: float, h: float) -> None:
+        """At ``t_n``: :meth:`save`."""
+        self.save()
+
+    def post(self, n: int, t: float, h: float) -> None:
+        """At ``t_{n+1}``: the step's correction energy into the books, then :meth:`check`."""
+        self._book(h)
+        self.check(n)
 
     def save(self) -> None:
         """At ``t_n``: save what a redo restores; the dampers off; ``x_n`` and the bond powers."""
@@ -439,7 +481,7 @@ class PassiveControl:
         ie = self.books.i_energy
         for j, c in enumerate(self.plans):
             WN[ie + c.k] = W[ie + c.k] + self.P[j] * self.h
-        return self._residuals()
+        return tuple(f() for f in self._bond_residuals)
 
     def check(self, n: int) -> None:
         """After the step: redo it (:meth:`redo`) when a bond's residual would be positive."""
@@ -481,7 +523,7 @@ class PassiveControl:
         """
         import numpy as np
         CS, Y, h, plans, X = self.CS, self.Y, self.h, self.plans, self.X
-        body = self.env["body"]
+        body = self.redo_step
         self.redone_steps += 1
         groups = self.groups
         delta = [max(1e-15, 1e-6 * v) if v > 0.0 else 1e-15 for v in r]
@@ -537,7 +579,7 @@ class PassiveControl:
                         CS[3 * j] = X[j]
             self._restore()
             body(n)
-            self._book()
+            self._book_redo(self.h)
             self.redos += 1
             r = self.residuals()
             if all(v <= 0.0 for v in r):
@@ -570,44 +612,36 @@ class PassiveControl:
                     self.states[j] = None
 
 
-def coupling_lines(alg, env: dict) -> tuple[list[str], list[str]] | tuple[list[str], list[str], bool]:
-    """``(at t_n, at t_{n+1})`` source lines of ``alg``'s coupling, and for ``"passive"`` a third
-    item True (the step also needs its body as ``body(n)``, for the redo); sets each unit's
-    correction terms (:attr:`cosim.engine.algorithm.units.Unit.terms`) and, for ``"passive"``,
-    ``alg.passive`` (:class:`PassiveControl`).
+def coupling_actions(alg):
+    """The coupling of ``alg``'s macro step: an object with ``pre(n, t, h)`` at ``t_n``,
+    ``post(n, t, h)`` at ``t_{n+1}`` and ``redoes`` (:class:`PassiveControl`, which redoes
+    the step, also as ``alg.passive``); None for ``"plain"``. Sets each unit's correction
+    terms (:attr:`cosim.engine.algorithm.units.Unit.terms`, indices into the returned
+    object's ``CS``).
 
     Needs the energy books (:meth:`MasterAlgorithm.attach_books`) unless the coupling is ``"plain"``.
     """
     plans = alg.corrections
     if not plans:
-        return [], []
+        return None
     books = alg.books
     if books is None or books.seen != tuple(c.seen for c in plans):
         raise ConfigurationError(f"coupling {alg.system.experiment.coupling!r} needs energy books "
                                  f"that record the correction energy")
-    alg.port_gross = env["GP"] = array("d", bytes(8 * len(plans)))
-    env.update({"CS": array("d", bytes(8 * 3 * len(plans))), "W": books.W, "_i_corr": books.i_corr,
-                "_i_corr_min": books.i_corr_min, "_i_corr_max": books.i_corr_max})
-    terms: dict[int, str] = {}
-    pre, post = [], []
+    alg.port_gross = GP = array("d", bytes(8 * len(plans)))
+    CS = array("d", bytes(8 * 3 * len(plans)))
+    terms: dict[int, tuple] = {}
     for j, c in enumerate(plans):
-        terms[c.u] = terms.get(c.u, "") + f" + CS[{3 * j}]"
+        terms[c.u] = terms.get(c.u, ()) + (3 * j,)
     for u in alg.units.values():
         u.terms = {s: t for s, t in terms.items() if s in _slots(u)}
     base, foh = method(alg.system.experiment.coupling)
     if base == "passive":
-        control = alg.passive = PassiveControl(alg, plans, books, env, foh)
-        env.update({"save": control.save, "check": control.check})
-        return ["save()"], [line for j, c in enumerate(plans) for line in _booking(j, c, env)] \
-            + ["check(n)"], True
-    env["GAIN"] = NEPCE_GAIN[foh]
-    env.update({"EPS2": NEPCE_FLOW_SCALE, "LAM": 1.0 / NEPCE_MEMORY,
-                "XS": array("d", bytes(8 * len(plans)))})
-    for j, c in enumerate(plans):
-        env["CS"][3 * j + 2] = alg.bus.Y[c.y]       # the source's value at t_0
-        pre += _prediction(j, c, books.residual_source(c.k), foh)
-        post += _booking(j, c, env)
-    return pre, post
+        coupling = alg.passive = PassiveControl(alg, plans, books, CS, GP, foh)
+    else:
+        coupling = _Nepce(plans, books, alg.bus.Y, CS, GP, foh)
+    coupling.CS = CS
+    return coupling
 
 
 #: The share of the port energy a correction may take before the run is flagged

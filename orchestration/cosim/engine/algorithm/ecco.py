@@ -5,9 +5,9 @@ Pedersen, "Energy conservation and power bonds in co-simulations:
 non-iterative adaptive step size control and error estimation", Engineering
 with Computers 33, 2017; in libcosim as ``ecco_algorithm``). Each macro step
 ``t_n -> t_{n+1} = t_n + h_n`` exchanges values exactly as Gauss-Seidel or
-Jacobi does (the same generated lines, :mod:`~cosim.engine.algorithm.gauss_seidel`,
-:mod:`~cosim.engine.algorithm.jacobi`; ``experiment.ecco.exchange``, compiled as
-``step_at(t, h)`` beside the fixed ``step(n)``, :func:`~cosim.engine.algorithm.codegen.generate`);
+Jacobi does (the same actions, :mod:`~cosim.engine.algorithm.gauss_seidel`,
+:mod:`~cosim.engine.algorithm.jacobi`; ``experiment.ecco.exchange``, run as
+``step_at(t, h)`` beside the fixed ``step(n)``, :func:`~cosim.engine.algorithm.steps.assemble`);
 only ``h_n`` changes from step to step. Non-iterative: a step is never repeated.
 
 Error estimate
@@ -15,7 +15,7 @@ Error estimate
 Per declared bond ``k`` with a residual (a side energy output), the residual
 energy of the step is ``dR_k = R_k(t_{n+1}) - R_k(t_n)`` (J), ``R_k`` the
 ``residual`` column of ``energy.csv`` (the same expression,
-:meth:`EnergyBooks.residual_source <cosim.engine.observer.books.EnergyBooks.residual_source>`),
+:meth:`EnergyBooks.residual_function <cosim.engine.observer.books.EnergyBooks.residual_function>`),
 and the energy it is measured against is ``dE_k`` (J), the largest of the
 step's changes of the bond energy and of the side energy outputs. The
 step's error is the root mean square over the bonds (libcosim sums the
@@ -56,8 +56,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cosim.engine.algorithm.gauss_seidel import compile_gauss_seidel
-from cosim.engine.algorithm.jacobi import compile_jacobi
+from cosim.engine.algorithm.gauss_seidel import gauss_seidel_steps
+from cosim.engine.algorithm.jacobi import jacobi_steps
 from cosim.engine.algorithm.master import MasterAlgorithm
 from cosim.engine.errors import ConfigurationError
 
@@ -69,7 +69,7 @@ P_GAIN, I_GAIN = 0.2, 0.15
 MIN_CHANGE_RATE, MAX_CHANGE_RATE = 0.2, 1.5
 
 #: The exchanges a step can use, by ``experiment.ecco.exchange`` (the first is the default).
-EXCHANGES = {"gauss-seidel": compile_gauss_seidel, "jacobi": compile_jacobi}
+EXCHANGES = {"gauss-seidel": gauss_seidel_steps, "jacobi": jacobi_steps}
 
 
 @dataclass(frozen=True)
@@ -196,13 +196,13 @@ class Ecco(MasterAlgorithm):
         self.n_cut = 0              # steps the output times cut below the controller's proposal
         self._reset = self._error = None
 
-    def _generate(self):
+    def _arrange(self):
         return EXCHANGES[self.settings.exchange](self)
 
     def attach_books(self, books) -> None:
         """The books the error estimate reads (the ``residual`` column's expressions)."""
         super().attach_books(books)
-        ks = [k for k in range(len(books.bonds)) if books.residual_source(k) is not None]
+        ks = [k for k in range(len(books.bonds)) if books.residual_function(k) is not None]
         if not ks:
             raise ConfigurationError("ecco: no bond has a side energy output, so no residual "
                                      "drives the step; declare effort_energy or flow_energy "
@@ -290,27 +290,25 @@ def _error_function(books, bus, ks, settings: EccoSettings):
     parts = []
     for k in ks:
         b = books.bonds[k]
-        sides = [bus.y_slot[r] for r in (b.effort_energy, b.flow_energy) if r is not None]
-        energy = [f"W[{books.i_energy + k}]"] + [f"Y[{i}]" for i in sides]
-        parts.append((books.residual_source(k), energy))
-    values = ", ".join([r for r, _ in parts] + [e for _, es in parts for e in es])
-    lines = ["def make(Y, W, atol, rtol, inv):",
-             "    prev = []",
-             "    def reset():",
-             f"        prev[:] = [{values}]",
-             "    def error():",
-             f"        now = [{values}]",
-             "        s = 0.0"]
-    j = len(parts)
-    for i, (_, es) in enumerate(parts):
-        level = ", ".join(f"abs(now[{j + m}] - prev[{j + m}])" for m in range(len(es)))
-        j += len(es)
-        lines += [f"        e = abs(now[{i}] - prev[{i}]) / max(atol + rtol * max({level}), 1e-300)",
-                  "        s += e * e"]
-    lines += ["        prev[:] = now", "        return (s * inv) ** 0.5", "    return reset, error"]
-    env: dict = {}
-    source = "\n".join(lines) + "\n"
-    exec(compile(source, "<cosim ecco error>", "exec"), env)  # noqa: S102 - the engine's own plan
-    reset, error = env["make"](Y, W, float(settings.atol), float(settings.rtol), 1.0 / len(ks))
-    error.source = source
+        sides = [(Y, bus.y_slot[r]) for r in (b.effort_energy, b.flow_energy) if r is not None]
+        parts.append((books.residual_function(k), ((W, books.i_energy + k), *sides)))
+    parts = tuple(parts)
+    atol, rtol, inv = float(settings.atol), float(settings.rtol), 1.0 / len(ks)
+
+    def values():
+        return [(r(), tuple(a[i] for a, i in energy)) for r, energy in parts]
+    prev = []
+
+    def reset():
+        prev[:] = values()
+
+    def error():
+        now = values()
+        s = 0.0
+        for (r, es), (r0, es0) in zip(now, prev):
+            level = max([abs(x - x0) for x, x0 in zip(es, es0)])
+            e = abs(r - r0) / max(atol + rtol * level, 1e-300)
+            s += e * e
+        prev[:] = now
+        return (s * inv) ** 0.5
     return reset, error

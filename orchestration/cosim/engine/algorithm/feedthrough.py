@@ -33,17 +33,16 @@ are computed from the inputs it stepped with, those of ``t_n``:
     inputs changed after their own step.
 
 The cost per resolved component and step is one ``fmi2GetReal`` more under
-Jacobi, one ``fmi2SetReal`` and one ``fmi2GetReal`` under Gauss-Seidel. The
-lines are generated into the master's ``step(n)`` from the same templates as
-the rest of the step (:mod:`cosim.engine.algorithm.codegen`): ``"held"`` adds
-none, so its step's source is unchanged.
+Jacobi, one ``fmi2SetReal`` and one ``fmi2GetReal`` under Gauss-Seidel. They are
+actions of the master's ``step(n)`` made of the same parts as the rest of the step
+(:class:`cosim.engine.algorithm.steps.UnitCalls`): ``"held"`` adds none.
 """
 
 from __future__ import annotations
 
-from cosim.engine.algorithm.codegen import input_lines, publish_lines, when_ended
+from cosim.engine.algorithm.steps import UnitCalls, when_ended
 
-__all__ = ["FEEDTHROUGHS", "resolved_units", "resolve_lines"]
+__all__ = ["FEEDTHROUGHS", "resolved_units", "resolve_actions"]
 
 #: The values ``experiment.feedthrough`` accepts (the first is the default).
 FEEDTHROUGHS = ("held", "resolved")
@@ -63,17 +62,14 @@ def resolved_units(alg) -> list[str]:
             if not u.block and alg.bus.inputs[u.name] and _has_feedthrough(u, alg.bus.inputs[u.name])]
 
 
-def resolve_lines(alg, env: dict) -> list[str]:
-    """Source lines at the end of a macro step: every resolved component's inputs from ``Y``
-    and its outputs into ``Y`` (module docstring); none for ``"held"``.
+def resolve_actions(alg, clock) -> list:
+    """Actions ``act(n, t, h)`` at the end of a macro step: every resolved component's inputs
+    from ``Y`` and its outputs into ``Y`` (module docstring); none for ``"held"``.
 
     The inputs are the connection values alone: a coupling's correction
     (:mod:`cosim.engine.algorithm.coupling`) belongs to the next step's feed.
     """
     names = set(resolved_units(alg))
-    lines: list[str] = []
-    for k, u in enumerate(alg.entries):
-        if u.block or u.name not in names:
-            continue
-        lines += when_ended(u, k, input_lines(u, k, env, corrected=False) + publish_lines(u, k, env))
-    return lines
+    Y, U = alg.bus.Y, alg.bus.U
+    return [when_ended(u, UnitCalls(u, Y, U, clock.values(), corrected=False).feed_publish())
+            for u in alg.entries if not u.block and u.name in names]

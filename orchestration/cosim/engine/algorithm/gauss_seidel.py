@@ -11,44 +11,46 @@ first). A loop block is solved in its place in the order.
 
 from __future__ import annotations
 
-from cosim.engine.algorithm.codegen import feed_lines, generate, publish_lines, solve_lines, when_due
-from cosim.engine.algorithm.coupling import coupling_lines
-from cosim.engine.algorithm.feedthrough import resolve_lines
+from cosim.engine.algorithm.coupling import coupling_actions
+from cosim.engine.algorithm.feedthrough import resolve_actions
 from cosim.engine.algorithm.master import MasterAlgorithm
+from cosim.engine.algorithm.steps import Clock, UnitCalls, assemble, solve_act, when_due
 
-__all__ = ["GaussSeidel", "compile_gauss_seidel"]
+__all__ = ["GaussSeidel", "gauss_seidel_steps"]
 
 
 class GaussSeidel(MasterAlgorithm):
     """Sequential stepping in :attr:`order`; inputs taken just before each step.
 
-    Its one implementation is the step :func:`compile_gauss_seidel` generates.
+    Its one implementation is the step :func:`gauss_seidel_steps` arranges.
     """
     name = "gauss-seidel"
 
-    def _generate(self):
-        return compile_gauss_seidel(self)
+    def _arrange(self):
+        return gauss_seidel_steps(self)
 
 
-def compile_gauss_seidel(alg: MasterAlgorithm):
+def gauss_seidel_steps(alg: MasterAlgorithm):
     """The Gauss-Seidel ``step(n)`` of ``alg``'s system (module docstring), and for an
     algorithm of variable step its ``step_at(t, h)``
-    (:class:`~cosim.engine.algorithm.codegen.Steps`).
+    (:class:`~cosim.engine.algorithm.steps.Steps`).
 
     Per entry in order: a loop block is solved; a unit due at ``n`` is fed,
-    stepped and published (:mod:`cosim.engine.algorithm.codegen`), every index,
-    value-reference array, bus pointer, ctypes function and FMU handle bound
-    at generation time, so a macro step makes no attribute look-up and no
-    call beyond the FMI calls themselves. The coupling's corrections
-    (:func:`~cosim.engine.algorithm.coupling.coupling_lines`) come first and last, the
-    ``"resolved"`` feed-through after the last entry (:mod:`cosim.engine.algorithm.feedthrough`).
+    stepped and published (:class:`~cosim.engine.algorithm.steps.UnitCalls`), every
+    index, value-reference array, bus pointer, ctypes function and FMU handle bound
+    once, so a macro step makes no attribute look-up beyond the FMI calls themselves.
+    The coupling (:func:`~cosim.engine.algorithm.coupling.coupling_actions`) acts first
+    and last, the ``"resolved"`` feed-through after the last entry
+    (:mod:`cosim.engine.algorithm.feedthrough`).
     """
-    env: dict = {}
-    coupling = coupling_lines(alg, env)
-    body: list[str] = []
-    for k, u in enumerate(alg.entries):
+    coupling = coupling_actions(alg)
+    CS = coupling.CS if coupling is not None else None
+    Y, U = alg.bus.Y, alg.bus.U
+    clock = Clock(alg.n_steps)
+    body = []
+    for u in alg.entries:
         if u.block:
-            body += solve_lines(u, k, env)
+            body.append(solve_act(u, Y, U))
         else:
-            body += when_due(u, feed_lines(u, k, env) + publish_lines(u, k, env))
-    return generate(alg, body + resolve_lines(alg, env), env, coupling)
+            body.append(when_due(u, UnitCalls(u, Y, U, clock.values(), CS=CS).feed_step_publish()))
+    return assemble(alg, clock, body + resolve_actions(alg, clock), coupling)

@@ -10,45 +10,44 @@ value at ``t_n`` (zero-order hold in between).
 
 from __future__ import annotations
 
-from cosim.engine.algorithm.codegen import (feed_lines, generate, publish_lines, solve_lines,
-                                            step_lines, when_due, when_ended)
-from cosim.engine.algorithm.coupling import coupling_lines
-from cosim.engine.algorithm.feedthrough import resolve_lines, resolved_units
+from cosim.engine.algorithm.coupling import coupling_actions
+from cosim.engine.algorithm.feedthrough import resolve_actions, resolved_units
 from cosim.engine.algorithm.master import MasterAlgorithm
+from cosim.engine.algorithm.steps import Clock, UnitCalls, assemble, solve_act, when_due, when_ended
 
-__all__ = ["Jacobi", "compile_jacobi"]
+__all__ = ["Jacobi", "jacobi_steps"]
 
 
 class Jacobi(MasterAlgorithm):
     """All components step from ``t_n`` values, then all publish (one-step delay).
 
-    Its one implementation is the step :func:`compile_jacobi` generates.
+    Its one implementation is the step :func:`jacobi_steps` arranges.
     """
     name = "jacobi"
     jacobi = True
 
-    def _generate(self):
-        return compile_jacobi(self)
+    def _arrange(self):
+        return jacobi_steps(self)
 
 
-def compile_jacobi(alg: MasterAlgorithm):
+def jacobi_steps(alg: MasterAlgorithm):
     """The Jacobi ``step(n)`` (and ``step_at(t, h)``) of ``alg``'s system (module docstring),
-    as :class:`~cosim.engine.algorithm.codegen.Steps`: the three phases with the units' calls
-    inlined as in :func:`~cosim.engine.algorithm.gauss_seidel.compile_gauss_seidel`, the
-    coupling's corrections first and last, the ``"resolved"`` feed-through after the publish
+    as :class:`~cosim.engine.algorithm.steps.Steps`: the three phases of the units' calls
+    as in :func:`~cosim.engine.algorithm.gauss_seidel.gauss_seidel_steps`, the coupling
+    first and last, the ``"resolved"`` feed-through after the publish
     (:mod:`cosim.engine.algorithm.feedthrough`)."""
-    env: dict = {}
-    coupling = coupling_lines(alg, env)
+    coupling = coupling_actions(alg)
+    CS = coupling.CS if coupling is not None else None
+    Y, U = alg.bus.Y, alg.bus.U
+    clock = Clock(alg.n_steps)
     step, solve, publish = [], [], []
     # a resolved unit's inputs were set from these values at the end of the last step
     preset = {n for n in resolved_units(alg) if not getattr(alg.units[n], "terms", None)}
-    for k, u in enumerate(alg.entries):
+    for u in alg.entries:
         if u.block:
-            solve += solve_lines(u, k, env)
+            solve.append(solve_act(u, Y, U))
             continue
-        lines = feed_lines(u, k, env)               # binds the unit's calls
-        if u.name in preset:
-            lines = step_lines(u, k, env)
-        step += when_due(u, lines)
-        publish += when_ended(u, k, publish_lines(u, k, env))
-    return generate(alg, step + solve + publish + resolve_lines(alg, env), env, coupling)
+        calls = UnitCalls(u, Y, U, clock.values(), CS=CS)
+        step.append(when_due(u, calls.step if u.name in preset else calls.feed_step()))
+        publish.append(when_ended(u, calls.publish_act()))
+    return assemble(alg, clock, step + solve + publish + resolve_actions(alg, clock), coupling)

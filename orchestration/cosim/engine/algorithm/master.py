@@ -6,9 +6,9 @@ its slaves and the bus into entries to step: one
 order (:func:`~cosim.engine.algorithm.loops.component_order`), with the
 components of each iterated algebraic loop in one
 :class:`~cosim.engine.algorithm.units.LoopBlock`. A subclass says how a macro
-step arranges them by generating its ``step(n)`` from the templates of
-:mod:`cosim.engine.algorithm.codegen` (and, for an algorithm of variable step,
-``step_at(t, h)`` from the same lines).
+step arranges them into its ``step(n)`` from the parts of
+:mod:`cosim.engine.algorithm.steps` (and, for an algorithm of variable step,
+``step_at(t, h)`` from the same actions).
 
 Algebraic loops
 ---------------
@@ -33,8 +33,8 @@ import warnings
 from typing import Mapping
 
 from cosim.engine.algorithm.bus import Bus
-from cosim.engine.algorithm.codegen import compile_sweep
 from cosim.engine.algorithm.coupling import plan_corrections
+from cosim.engine.algorithm.steps import sweep
 from cosim.engine.algorithm.loops import AlgebraicLoopWarning, component_order, find_algebraic_loops
 from cosim.engine.algorithm.units import LoopBlock, Unit
 from cosim.engine.errors import AlgebraicLoopError
@@ -209,7 +209,7 @@ class MasterAlgorithm(abc.ABC):
             if e.block:
                 e.solve(Y, U, self.start, None)
             else:
-                compile_sweep([e], False, False, f"initial feed of {e.name}")(Y, U, self.start, None)
+                sweep([e], False, False, Y, U)(self.start, None)
 
     def after_initialization(self) -> None:
         """Read every slave once more after ``fmi2ExitInitializationMode``."""
@@ -222,26 +222,26 @@ class MasterAlgorithm(abc.ABC):
         self.books = books
 
     @abc.abstractmethod
-    def _generate(self):
-        """This algorithm's generated steps (:class:`~cosim.engine.algorithm.codegen.Steps`,
-        :func:`~cosim.engine.algorithm.codegen.generate`)."""
+    def _arrange(self):
+        """This algorithm's macro steps (:class:`~cosim.engine.algorithm.steps.Steps`,
+        :func:`~cosim.engine.algorithm.steps.assemble`)."""
 
-    def _generated(self):
-        """The generated steps, made once per system on first use (after the slaves are
+    def _arranged(self):
+        """The macro steps, made once per system on first use (after the slaves are
         instantiated)."""
         if self._steps is None:
-            self._steps = self._generate()
+            self._steps = self._arrange()
         return self._steps
 
     def fast_step(self):
         """The callable ``step(n)`` the fixed-step time loop uses: the algorithm's one
         implementation, from ``t_n = start + n * h`` to ``t_{n+1}``."""
-        return self._generated().step
+        return self._arranged().step
 
     def fast_step_at(self):
-        """The callable ``step_at(t, h)`` the variable-step time loop uses: the same generated
-        lines from ``t`` over ``h`` (s); only for an algorithm with :attr:`variable_step`."""
-        step_at = self._generated().step_at
+        """The callable ``step_at(t, h)`` the variable-step time loop uses: the same
+        actions from ``t`` over ``h`` (s); only for an algorithm with :attr:`variable_step`."""
+        step_at = self._arranged().step_at
         if step_at is None:
             raise TypeError(f"{self.name}: the macro step is fixed; step(n) only")
         return step_at

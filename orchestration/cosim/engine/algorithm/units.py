@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cosim.engine.algorithm.codegen import compile_residual, compile_sweep
+from cosim.engine.algorithm.steps import residual, sweep
 from cosim.engine.errors import ConvergenceError
 
 __all__ = ["Unit", "LoopBlock"]
@@ -21,9 +21,9 @@ class Unit:
         Its inputs' connections (:attr:`cosim.engine.algorithm.bus.Bus.transfers`).
     end : int
         Base step at which its last step ends (units of ``m > 1`` base steps).
-    terms : dict of int to str
-        Per ``U`` slot, source text added to the input's connection value in the
-        macro step (the coupling's corrections, :mod:`cosim.engine.algorithm.coupling`);
+    terms : dict of int to tuple of int
+        Per ``U`` slot, the indices ``i`` of the coupling's corrections ``CS[i]`` added to the
+        input's connection value in the macro step (:mod:`cosim.engine.algorithm.coupling`);
         empty for the plain coupling.
     """
     __slots__ = ("name", "slave", "m", "copies", "general", "set_inputs", "do_step",
@@ -37,7 +37,7 @@ class Unit:
         self.get_outputs = slave.get_outputs
         self.end = 0
         self.block = False
-        self.terms: dict[int, str] = {}
+        self.terms: dict[int, tuple] = {}
 
 
 class LoopBlock:
@@ -60,7 +60,7 @@ class LoopBlock:
     ----------
     residual : callable
         ``residual(Y, U)``: largest scaled change of an internal input if it were
-        updated from ``Y`` now (:func:`cosim.engine.algorithm.codegen.compile_residual`).
+        updated from ``Y`` now (:func:`cosim.engine.algorithm.steps.residual`).
     """
     block = True
 
@@ -68,7 +68,7 @@ class LoopBlock:
         self.units = list(units)
         self.name = "+".join(u.name for u in self.units)
         self.internal = tuple(internal)
-        self.residual = compile_residual(*self.internal, f"residual of {self.name}")
+        self.residual = residual(*self.internal)
         self.max_iterations = max_iterations
         self.tolerance = tolerance
         self.jacobi = jacobi
@@ -78,13 +78,12 @@ class LoopBlock:
         for u in self.units:
             u.slave.enable_rollback(True)
 
-    def _sweep(self, stepping: bool):
-        """The generated sweep (:func:`cosim.engine.algorithm.codegen.compile_sweep`), made on
+    def _sweep(self, stepping: bool, Y, U):
+        """The sweep ``sweep(t, h)`` (:func:`cosim.engine.algorithm.steps.sweep`), made on
         first use (the slaves are instantiated by then)."""
         fn = self._sweeps.get(stepping)
         if fn is None:
-            fn = self._sweeps[stepping] = compile_sweep(
-                self.units, self.jacobi, stepping, f"{'step' if stepping else 'initial'} sweep of {self.name}")
+            fn = self._sweeps[stepping] = sweep(self.units, self.jacobi, stepping, Y, U)
         return fn
 
     def solve(self, Y, U, t: float, h: float | None) -> int:
@@ -95,10 +94,10 @@ class LoopBlock:
         if h is not None:
             for k, u in enumerate(self.units):
                 self.states[k] = u.slave.get_state(self.states[k])
-        sweep = self._sweep(h is not None)
+        run = self._sweep(h is not None, Y, U)
         r = float("inf")
         for it in range(1, self.max_iterations + 1):
-            sweep(Y, U, t, h)
+            run(t, h)
             self.iterations += 1
             r = self.residual(Y, U)
             if r <= self.tolerance:

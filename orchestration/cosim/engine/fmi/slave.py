@@ -106,7 +106,7 @@ class SlaveLike(Protocol):
         The slave's current communication point (s).
 
     A slave may also offer ``raw_real_calls()`` (:meth:`FMUSlave.raw_real_calls`);
-    the generated macro step (:mod:`cosim.engine.algorithm.codegen`) then makes
+    the macro step (:class:`cosim.engine.algorithm.steps.UnitCalls`) then makes
     its FMI calls directly instead of calling the three hot-path methods.
     """
     name: str
