@@ -69,8 +69,8 @@ margin is never taken as the minimum (docs/passivity.md, "Non-finite numbers").
 One source each
 ---------------
 The per-step laws (the two Riemann sums, the powers, the margin and its
-minimum) are the source templates of :meth:`EnergyBooks._laws`, generated
-into one function per system. The side-energy changes and the residual are
+minimum) are written once, in :meth:`EnergyBooks.start`'s ``observe(n, t)``, a loop
+over the bonds' and checks' index plans. The side-energy changes and the residual are
 the column expressions of :func:`bond_columns`: ``energy.csv``'s formatter
 evaluates them (:mod:`cosim.engine.observer._csvformat`), and so does
 :meth:`EnergyBooks.bonds_summary`, with the same compiled plan.
@@ -82,7 +82,7 @@ import math
 from array import array
 from typing import Callable, Sequence
 
-from cosim.engine.observer._csvformat import compile_plan, expression
+from cosim.engine.observer._csvformat import compile_plan
 from cosim.engine.structure.system import Bond, PassivitySpec
 
 __all__ = ["EnergyBooks", "bond_columns"]
@@ -122,14 +122,6 @@ def bond_columns(energy: list, effort_side: tuple | None, flow_side: tuple | Non
     return [energy, d_effort, d_flow, residual]
 
 
-def number(x: float, env: dict, name: str) -> str:
-    """Source text of the float ``x``: its repr when that reads back exactly, else a name."""
-    if math.isfinite(x):
-        return repr(float(x))
-    env[name] = x
-    return name
-
-
 def plan_function(op, at) -> Callable[[], float]:
     """``value()`` of the column-plan expression ``op`` (:mod:`._csvformat`: ``v``, ``+``,
     ``-``, ``nan``), the IEEE operations it spells in their order; ``at(i)`` is the
@@ -149,7 +141,7 @@ def plan_function(op, at) -> Callable[[], float]:
 
 
 class EnergyBooks:
-    """Bond energies and passivity checks on one bus, stepped by one generated call.
+    """Bond energies and passivity checks on one bus, stepped by one call per observation.
 
     Parameters
     ----------
@@ -194,7 +186,6 @@ class EnergyBooks:
                              f"{len(self.e0)} e0 values")
         self.h, self.atol = float(h), float(atol)
         self.variable_step = bool(variable_step)
-        self._env: dict = {}
         self._Y = bus.Y
         slot = bus.y_slot
         self._ef = tuple((slot[b.effort], slot[b.flow]) for b in self.bonds)
@@ -221,61 +212,21 @@ class EnergyBooks:
         self.i_corr_max = self.i_corr + 2 * nb  # W[i_corr_max + k]: bond k's D_max (J)
         self.n_recorded = self.i_corr + (3 * nb if self.corrected else 0)
         self.W = array("d", bytes(8 * self.n_recorded))
-        self._state = None
+        self._C = None
+        self._hb = [self.h]
         self._summary_plan = None
 
     # -- the laws
-    def _laws(self, env: dict) -> tuple[list[str], list[str], list[str]]:
-        """Source lines: ``(cells, at t_0, at t_n for n >= 1)`` of the books (module docstring).
-
-        Each bus slot is read once per observation (``y<slot>``); the state
-        lives in closure cells (``E``/``P`` per bond, ``PE``/``PP``/``MIN``/``TMIN``
-        per check), the recorded part is stored into ``W``.
-        """
-        cells = [f"E{k}" for k in range(len(self.bonds))] + [f"P{k}" for k in range(len(self.bonds))]
-        slots = sorted({i for e, f in self._ef for i in (e, f)}
-                       | {i for ports in self._ports for e, f, _ in ports for i in (e, f)})
-        read = [f"y{i} = Y[{i}]" for i in slots]
-        first = [f"W[{self.i_e0 + i}] = Y[{self._side[k][side]}]"
-                 for i, (k, side) in enumerate(self._present)]      # side outputs at t_0
-        step = []
-        if self.variable_step:
-            env["hb"], hb = self.h, "hb"
-        else:
-            hb = number(self.h, env, "hb")
-        for k, (e, f) in enumerate(self._ef):
-            power = [f"P{k} = y{e} * y{f}"]
-            step += [f"E{k} = E{k} + P{k} * {hb}", f"W[{self.i_energy + k}] = E{k}"] + power
-            first += power
-        for j, ports in enumerate(self._ports):
-            cells += [f"PE{j}", f"PP{j}", f"MIN{j}", f"TMIN{j}"]
-            iE = self.i_pas + 2 * j
-            terms = "".join(f" + {number(sg, env, f's{j}_{i}')} * y{e} * y{f}"
-                            for i, (e, f, sg) in enumerate(ports))
-            power_and_margin = [f"PP{j} = 0.0{terms}",
-                                f"m = PE{j} + {number(self.e0[j], env, f'e0_{j}')}",
-                                f"W[{iE + 1}] = m",
-                                f"if m < MIN{j} and m - m == 0.0:",
-                                f"    MIN{j} = m",
-                                f"    TMIN{j} = t"]
-            step += [f"PE{j} = PE{j} + PP{j} * {hb}", f"W[{iE}] = PE{j}"] + power_and_margin
-            first += power_and_margin
-        guard = self._guard(env)
-        return cells, read + first + guard, read + step + guard
-
-    def _guard(self, env: dict) -> list[str]:
-        """Source lines: one sum of every energy, power and margin the books hold, and of the
-        correction energies; a non-finite sum (an overflowing product ``e * f`` of finite
-        values, a NaN) calls :meth:`_non_finite_at`. ``x - x`` is 0 for a finite ``x`` and NaN
-        for an infinite or NaN one."""
+    def _guard_terms(self) -> tuple:
+        """What the non-finite guard sums, in order: ``(cell indices, W indices)``: every bond's
+        energy and power, every check's energy and power, then every margin and (with a
+        correction) every correction energy in ``W``."""
         nb, npas = len(self.bonds), len(self.passivity)
-        terms = ([f"E{k} + P{k}" for k in range(nb)] + [f"PE{j} + PP{j}" for j in range(npas)]
-                 + [f"W[{self.i_pas + 2 * j + 1}]" for j in range(npas)]
-                 + ([f"W[{i}]" for i in range(self.i_corr, self.n_recorded)] if self.corrected else []))
-        if not terms:
-            return []
-        env["books_non_finite"] = self._non_finite_at
-        return [f"s = {' + '.join(terms)}", "if s - s != 0.0:", "    books_non_finite(t)"]
+        cells = tuple(i for k in range(nb) for i in (k, nb + k)) + tuple(
+            i for j in range(npas) for i in (2 * nb + 4 * j, 2 * nb + 4 * j + 1))
+        w = tuple(self.i_pas + 2 * j + 1 for j in range(npas)) + (
+            tuple(range(self.i_corr, self.n_recorded)) if self.corrected else ())
+        return cells, w
 
     def _non_finite_at(self, t: float) -> None:
         """Record, for each bond and check not recorded yet, the first time (s) its energy,
@@ -326,33 +277,80 @@ class EnergyBooks:
         """Observe ``t_0`` (s); returns ``observe(n, t)``, the observation at ``t_n``, ``n >= 1``.
 
         The books start anew: energies 0, side outputs at ``t_0`` taken from the bus.
+
+        Per bond ``k`` (module docstring) ``E_k += P_k h`` with the power of the last
+        observation, then ``P_k = e f`` now; per check ``j`` the same with the port power
+        ``PP_j = 0.0 + sum s_i e_i f_i`` (ports in order), the margin ``m = PE_j + e0_j`` and
+        its minimum (a non-finite margin is never the minimum). The state lives in one list
+        of cells (:meth:`_initial`'s layout), the recorded part is stored into :attr:`W`.
         """
-        env = self._env = {"Y": self._Y, "W": self.W}
-        cells, first, step = self._laws(env)
-        names = ", ".join(cells)
-        tup = f"({names},)" if cells else "()"
-        nonlocal_ = [f"        nonlocal {names}"] if cells else []
-        lines = (["def make(init):", f"    {tup} = init",
-                  "    def begin(t):"] + nonlocal_ + [f"        {x}" for x in first or ["pass"]]
-                 + ["    def observe(n, t):"] + nonlocal_ + [f"        {x}" for x in step or ["pass"]]
-                 + ["    def state():", f"        return {tup}",
-                    "    return begin, observe, state"])
-        source = "\n".join(lines) + "\n"
-        for i in range(len(self.W)):
-            self.W[i] = 0.0
+        Y, W = self._Y, self.W
+        for i in range(len(W)):
+            W[i] = 0.0
         self.non_finite = {}
-        exec(compile(source, "<cosim energy books>", "exec"), env)  # noqa: S102 - own plans
-        begin, observe, self._state = env["make"](self._initial())
+        C = self._C = list(self._initial())
+        nb = len(self.bonds)
+        hb = self._hb = [self.h]
+        bonds = tuple((k, nb + k, e, f, self.i_energy + k) for k, (e, f) in enumerate(self._ef))
+        checks = tuple((2 * nb + 4 * j, self.i_pas + 2 * j, ports, self.e0[j])
+                       for j, ports in enumerate(self._ports))
+        sides = tuple((self.i_e0 + i, self._side[k][side]) for i, (k, side) in enumerate(self._present))
+        g_cells, g_w = self._guard_terms()
+        guard = g_cells[0] if g_cells else None
+        g_cells = g_cells[1:]
+        non_finite = self._non_finite_at
+
+        def margins(t):
+            for c, iE, ports, e0 in checks:
+                pp = 0.0
+                for e, f, sg in ports:
+                    pp = pp + sg * Y[e] * Y[f]
+                C[c + 1] = pp
+                m = C[c] + e0
+                W[iE + 1] = m
+                if m < C[c + 2] and m - m == 0.0:
+                    C[c + 2] = m
+                    C[c + 3] = t
+
+        def check(t):
+            if guard is None:
+                return
+            s = C[guard]
+            for i in g_cells:
+                s = s + C[i]
+            for i in g_w:
+                s = s + W[i]
+            if s - s != 0.0:
+                non_finite(t)
+
+        def begin(t):
+            for i, y in sides:                   # side outputs at t_0
+                W[i] = Y[y]
+            for k, p, e, f, iE in bonds:
+                C[p] = Y[e] * Y[f]
+            margins(t)
+            check(t)
+
+        def observe(n, t):
+            h = hb[0]
+            for k, p, e, f, iE in bonds:
+                E = C[k] = C[k] + C[p] * h
+                W[iE] = E
+                C[p] = Y[e] * Y[f]
+            for c, iE, ports, e0 in checks:
+                PE = C[c] = C[c] + C[c + 1] * h
+                W[iE] = PE
+            margins(t)
+            check(t)
         begin(t0)
-        observe.source = source
         return observe
 
     def set_step(self, h: float) -> None:
         """The step (s) the next observation closes (books made with ``variable_step``)."""
-        self._env["hb"] = h
+        self._hb[0] = h
 
     def _cells(self) -> tuple:
-        return self._state() if self._state is not None else self._initial()
+        return tuple(self._C) if self._C is not None else self._initial()
 
     # -- the columns
     def columns(self) -> list[str]:
@@ -402,16 +400,6 @@ class EnergyBooks:
         if self.corrected and not self.seen[k] and cols[3] != NAN:
             cols[3] = ["-", cols[3], ["v", w_base + self.i_corr + k]]
         return cols
-
-    def residual_source(self, k: int, y: str = "Y", w: str = "W") -> str | None:
-        """Python text of bond ``k``'s residual (J) now, read from the bus ``y`` and the
-        books' state ``w`` (the ``residual`` column's own expression); None when the bond
-        has no side energy output (the residual is undefined)."""
-        if self._side[k] == (None, None):
-            return None
-        ny = len(self._Y)
-        return expression(self._bond_plan(k, 0, ny)[3],
-                          lambda i: f"{y}[{i}]" if i < ny else f"{w}[{i - ny}]")
 
     def residual_function(self, k: int, W=None):
         """``residual()``: bond ``k``'s residual (J) now, read from the bus and the books' state

@@ -441,35 +441,35 @@ class RowBlock:
             self.rows += k // width
 
         self._hand_on = hand_on
-        # one generated function: the spans are constants (module docstring of _csvformat:
-        # raw rows are plain doubles; here they are copied, never converted)
-        self._env = {"D": D, "B": B, "state": state, "perf_counter": perf_counter,
-                     "hand_on": hand_on}
-        body = ["    k = state['k']", "    D[k] = t", "    b = 8 * k"]
-        for j, (a, z, v) in enumerate(spans):
-            self._env[f"v{j}"] = v
-            body.append(f"    B[b + {a}:b + {z}] = v{j}")
-        body += [f"    k += {width}",
-                 "    now = perf_counter()",
-                 f"    if k == {cap} or now - state['t'] >= {interval!r}:",
-                 "        state['t'] = now",
-                 "        hand_on(k)",
-                 "    else:",
-                 "        state['k'] = k"]
-        self._body = body
-        self.write = self._generate("write", "t", [])
+        # raw rows are plain doubles (module docstring of _csvformat): copied, never converted
+        spans = tuple(spans)
 
-    def _generate(self, name: str, args: str, head: list):
-        # the spans and sizes are constants of the generated code (no look-up per row)
-        source = "\n".join([f"def {name}({args}):"] + head + self._body) + "\n"
-        env = dict(self._env)
-        exec(compile(source, "<cosim row block>", "exec"), env)  # noqa: S102 - own layout
-        return env[name]
+        def write(t: float) -> None:
+            k = state["k"]
+            D[k] = t
+            b = 8 * k
+            for a, z, v in spans:
+                B[b + a:b + z] = v
+            k += width
+            now = perf_counter()
+            if k == cap or now - state["t"] >= interval:
+                state["t"] = now
+                hand_on(k)
+            else:
+                state["k"] = k
+        self.write = write
 
     def observer(self, every: int = 1):
         """``observe(n, t)``: :meth:`write` at every ``every``-th step ``n`` (one call)."""
-        head = [f"    if n % {int(every)}:", "        return"] if every != 1 else []
-        return self._generate("observe", "n, t", head)
+        write, every = self.write, int(every)
+        if every == 1:
+            return lambda n, t: write(t)
+
+        def observe(n: int, t: float) -> None:
+            if n % every:
+                return
+            write(t)
+        return observe
 
     def _blame(self, stream: CSVStream, exc: OSError) -> OSError:
         """The error to raise: streams sharing one formatter child fail together when it

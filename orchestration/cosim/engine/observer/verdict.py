@@ -79,7 +79,7 @@ Too coarse
     (docs/passivity.md: the rule and the shipped topologies measured).
 
 :class:`CouplingErrorObserver` tracks ``L``, ``U`` and ``max b`` at every
-communication point (one generated call per step, like
+communication point (one call per step, like
 :class:`~cosim.engine.observer.observers.EnergyBooks`); :func:`decide` is a
 pure function from those numbers to a :class:`Verdict`.
 """
@@ -413,13 +413,16 @@ def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
 
 
 # --------------------------------------------------------------------------- the observer
-def _num(x: float) -> str:
-    """Source text of a finite float that reads back to the same double."""
-    return repr(float(x))
+def _sum(xs):
+    """``xs[0] + xs[1] + ...``, left to right."""
+    s = xs[0]
+    for x in xs[1:]:
+        s = s + x
+    return s
 
 
-def _damper_sides(k: int, d_min: str, d_max: str) -> list[str]:
-    """Source lines: how bond ``k``'s correction energy (J, removed > 0), known to lie in
+def _damper_sides(d_min: float, d_max: float) -> tuple[float, float]:
+    """``(dl, du)``: how a bond's correction energy (J, removed > 0), known to lie in
     ``[d_min, d_max]``, widens the margin's interval when the corrected side has no energy
     output of its own (module docstring).
 
@@ -428,13 +431,12 @@ def _damper_sides(k: int, d_min: str, d_max: str) -> list[str]:
     ``dl = max(d_max, 0)`` widens the lower end, ``du = max(-d_min, 0)`` the upper one
     (docs/passivity.md, the derivation).
     """
-    return [f"        d = {d_max}", f"        dl{k} = d if d > 0.0 else 0.0",
-            f"        d = {d_min}", f"        du{k} = -d if d < 0.0 else 0.0"]
+    return (d_max if d_max > 0.0 else 0.0), (-d_min if d_min < 0.0 else 0.0)
 
 
-def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], k: int) -> list[str]:
-    """Source texts of the shifts (J) the accounts of bond ``k`` can make to the margin of
-    ``spec`` (module docstring), from the deviations ``e<k>`` / ``f<k>`` = ``dE_s - E_k`` of
+def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], k: int) -> tuple:
+    """The shifts (J) the accounts of bond ``k`` can make to the margin of ``spec`` (module
+    docstring), each a function of the deviations ``{"effort": dE_s - E_k, "flow": ...}`` of
     its declared sides.
 
     On a port of the entry (power into the set ``sign * e * f``): taking a side's account for
@@ -446,13 +448,16 @@ def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], k: int) -> li
     """
     port = [p.sign for p in spec.ports if (p.effort, p.flow) == (bond.effort, bond.flow)]
     if port:
-        sg = _num(port[0])
-        return [f"{sg} * {kind[0]}{k}" for kind in kinds]
-    made = [f"f{k}" if "flow" in kinds else None, f"-e{k}" if "effort" in kinds else None]
-    made = [m for m in made if m is not None]
+        sg = float(port[0])
+        return tuple((lambda d, kind=kind: sg * d[kind]) for kind in kinds)
+    made = []
+    if "flow" in kinds:
+        made.append(lambda d: d["flow"])
+    if "effort" in kinds:
+        made.append(lambda d: -d["effort"])
     if len(kinds) == 2:
-        made.append(f"f{k} - e{k}")
-    return made
+        made.append(lambda d: d["flow"] - d["effort"])
+    return tuple(made)
 
 
 class CouplingErrorObserver(Observer):
@@ -496,7 +501,7 @@ class CouplingErrorObserver(Observer):
 
     def observe(self, n: int, t: float) -> None:
         """At ``n = 0``: read the side outputs' values at ``t_0`` and start ``L = U = e0``;
-        after that, :meth:`start`'s generated call (the engine calls that one directly)."""
+        after that, :meth:`start`'s call (the engine calls that one directly)."""
         if n:
             if self._fn is None:
                 self._fn = self.start() or (lambda n, t: None)
@@ -511,73 +516,80 @@ class CouplingErrorObserver(Observer):
             self._values[j] = [m, t, m, t, 0.0, t, zeros, zeros]
 
     def start(self):
-        """The per-step call ``observe(n, t)`` for ``n >= 1`` (None when no entry is bounded)."""
+        """The per-step call ``observe(n, t)`` for ``n >= 1`` (None when no entry is bounded).
+
+        Per touched bond ``k``: the deviations ``dE_s - E_k`` of its declared sides, their
+        magnitudes' sum ``c_k`` (widened by the damper's correction energy when the corrected
+        side has no energy output, :func:`_damper_sides`) and its running maximum; per entry
+        ``j``: each bond's shifts of the margin (:func:`_shifts`), ``b = max(bl, bu)`` and the
+        running ``L``, ``U`` and ``max b`` with their times and the ``c_k`` there.
+        """
         if not self.entries:
             return None
-        W, books = self.books.W, self.books
-        env = {"Y": self._Y, "W": W}
+        W, books, Y = self.books.W, self.books, self._Y
         used = sorted(self._sides)
-        cells = [f"M{k}" for k in used]
-        init = [self._bond_max[k] for k in used]
-        for j in self.entries:
-            cells += [f"L{j}", f"TL{j}", f"U{j}", f"TU{j}", f"B{j}", f"TB{j}", f"CL{j}", f"CU{j}"]
-            init += self._values[j]
-        body = []
-        damped = set()
-        for k in used:
-            E = f"W[{books.i_energy + k}]"
-            body += [f"        e = {E}"]
-            body += [f"        {kind[0]}{k} = Y[{s}] - {_num(self._e0[s])} - e"
-                     for kind, s in zip(self._kinds[k], self._sides[k])]
-            body += [f"        c{k} = {' + '.join(f'abs({kind[0]}{k})' for kind in self._kinds[k])}"]
-            if books.corrected and not books.seen[k]:
-                damped.add(k)
-                body += _damper_sides(k, f"W[{books.i_corr_min + k}]", f"W[{books.i_corr_max + k}]")
-                body += [f"        a = c{k} + dl{k} + du{k}", f"        if a > M{k} and a - a == 0.0:",
-                         f"            M{k} = a"]
-            else:
-                body += [f"        if c{k} > M{k} and c{k} - c{k} == 0.0:", f"            M{k} = c{k}"]
+        M = [self._bond_max[k] for k in used]
+        V = [list(self._values[j]) for j in self.entries]
+        at = {k: i for i, k in enumerate(used)}
+        bonds = []
+        for i, k in enumerate(used):
+            sides = tuple((kind, s, float(self._e0[s])) for kind, s in zip(self._kinds[k], self._sides[k]))
+            damped = books.corrected and not books.seen[k]
+            bonds.append((i, books.i_energy + k, sides, damped,
+                          books.i_corr_min + k if damped else None, books.i_corr_max + k if damped else None))
+        bonds = tuple(bonds)
+        entries = tuple(
+            (j, V[v], books.i_pas + 2 * j + 1,
+             tuple((at[k], _shifts(self.specs[j], self.bonds[k], self._kinds[k], k)) for k in self.covers[j].bonds))
+            for v, j in enumerate(self.entries))
+        non_finite = self._non_finite_at
+        dev = [None] * len(used)          # per bond: {kind: dE_s - E_k}
+        widen = [(0.0, 0.0, False)] * len(used)
 
-        def side(j: int, k: int, d: str) -> str:
-            return f"{d}{j}_{k} + d{d}{k}" if k in damped else f"{d}{j}_{k}"
+        def observe(n, t):
+            for i, iE, sides, damped, i_min, i_max in bonds:
+                e = W[iE]
+                d = {kind: Y[s] - e0 - e for kind, s, e0 in sides}
+                dev[i] = d
+                c = None
+                for x in d.values():
+                    c = abs(x) if c is None else c + abs(x)
+                if damped:
+                    dl, du = _damper_sides(W[i_min], W[i_max])
+                    widen[i] = (dl, du, True)
+                    a = c + dl + du
+                    if a > M[i] and a - a == 0.0:
+                        M[i] = a
+                elif c > M[i] and c - c == 0.0:
+                    M[i] = c
+            for j, cell, i_margin, parts in entries:
+                lo, up = [], []
+                for i, shifts in parts:
+                    x = [shift(dev[i]) for shift in shifts]
+                    lk = max(0.0, *[-v for v in x])
+                    uk = max(0.0, *x)
+                    dl, du, damped = widen[i]
+                    lo.append(lk + dl if damped else lk)
+                    up.append(uk + du if damped else uk)
+                bl, bu = _sum(lo), _sum(up)
+                b = bl if bl > bu else bu
+                m = W[i_margin]
+                s = m + bl + bu
+                if s - s != 0.0:        # not finite: not booked, recorded
+                    non_finite(j, t, tuple(lo), tuple(up))
+                    continue
+                x = m - bl
+                if x < cell[0]:
+                    cell[0], cell[1], cell[6] = x, t, tuple(lo)
+                x = m + bu
+                if x < cell[2]:
+                    cell[2], cell[3], cell[7] = x, t, tuple(up)
+                if b > cell[4]:
+                    cell[4], cell[5] = b, t
 
-        for j in self.entries:
-            ks = self.covers[j].bonds
-            for k in ks:
-                shifts = _shifts(self.specs[j], self.bonds[k], self._kinds[k], k)
-                body += [f"        l{j}_{k} = max(0.0, {', '.join(f'-({x})' for x in shifts)})",
-                         f"        u{j}_{k} = max(0.0, {', '.join(shifts)})"]
-            lo, up = [side(j, k, "l") for k in ks], [side(j, k, "u") for k in ks]
-            comma = "," if len(ks) == 1 else ""
-            body += [f"        bl = {' + '.join(lo)}", f"        bu = {' + '.join(up)}",
-                     "        b = bl if bl > bu else bu"]
-            body += [f"        m = W[{books.i_pas + 2 * j + 1}]",
-                     "        s = m + bl + bu",
-                     "        if s - s != 0.0:",        # not finite: not booked, recorded
-                     f"            coupling_non_finite({j}, t, ({', '.join(lo)}{comma}), "
-                     f"({', '.join(up)}{comma}))",
-                     "        else:",
-                     "            x = m - bl",
-                     f"            if x < L{j}:",
-                     f"                L{j} = x", f"                TL{j} = t",
-                     f"                CL{j} = ({', '.join(lo)}{comma})",
-                     "            x = m + bu",
-                     f"            if x < U{j}:",
-                     f"                U{j} = x", f"                TU{j} = t",
-                     f"                CU{j} = ({', '.join(up)}{comma})",
-                     f"            if b > B{j}:",
-                     f"                B{j} = b", f"                TB{j} = t"]
-        env["coupling_non_finite"] = self._non_finite_at
-        names = ", ".join(cells)
-        source = "\n".join([f"def make(init):", f"    ({names},) = init",
-                            "    def observe(n, t):", f"        nonlocal {names}", *body,
-                            "    def state():", f"        return ({names},)",
-                            "    return observe, state"]) + "\n"
-        exec(compile(source, "<cosim coupling error>", "exec"), env)  # noqa: S102 - own plans
-        fn, self._state = env["make"](tuple(init))
-        fn.source = source
-        self._fn = fn
-        return fn
+        self._state = lambda: (*M, *(x for cell in V for x in cell))
+        self._fn = observe
+        return observe
 
     def _non_finite_at(self, j: int, t: float, lo: tuple, up: tuple) -> None:
         """Record the first time (s) entry ``j``'s margin or bound is not finite, naming the
@@ -599,7 +611,7 @@ class CouplingErrorObserver(Observer):
                                       f"finite at t = {t:.6g} s"}
 
     def sync(self) -> None:
-        """Read the generated call's state back (after the last step, or a failure)."""
+        """Read the per-step call's state back (after the last step, or a failure)."""
         if self._state is None:
             return
         v = list(self._state())
