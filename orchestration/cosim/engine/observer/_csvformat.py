@@ -62,8 +62,9 @@ import struct
 import sys
 import weakref
 from array import array
+from operator import itemgetter
 
-__all__ = ["format_rows", "compile_plan", "expression", "StringTable", "register_strings"]
+__all__ = ["format_rows", "compile_plan", "column", "StringTable", "register_strings"]
 
 
 class _CSVText(str):
@@ -110,24 +111,38 @@ def register_strings(table: StringTable) -> int:
 
 
 
-def _expr(op, at) -> str:
-    """Python text of the plan expression ``op``; ``at(i)`` is the text of raw index ``i``."""
+def column(op, at=itemgetter):
+    """``value(row)`` of the plan expression ``op`` (module docstring) on a raw row: the IEEE
+    operations it spells, in the order it spells them. ``at(k)`` makes the function
+    ``row -> value`` of raw index ``k`` (default ``row[k]``)."""
     if isinstance(op, (list, tuple)) and op:
         name, *args = op
         if name == "v" and len(args) == 1 and type(args[0]) is int and args[0] >= 0:
             return at(args[0])
         if name in ("-", "+") and len(args) == 2:
-            return f"({_expr(args[0], at)} {name} {_expr(args[1], at)})"
+            x, y = column(args[0], at), column(args[1], at)
+            if name == "-":
+                return lambda r: x(r) - y(r)
+            return lambda r: x(r) + y(r)
         if name == "nan" and not args:
-            return "NAN"
+            return lambda r: _NAN
         if name == "i" and len(args) == 1:
-            return f"int({_expr(args[0], at)})"
+            x = column(args[0], at)
+            return lambda r: int(x(r))
         if name == "s" and len(args) == 2 and args[0] in _TABLES:
-            return f"S{args[0]}.csv[int({_expr(args[1], at)})]"
+            texts, x = _TABLES[args[0]].csv, column(args[1], at)   # the plan holds the table
+            return lambda r: texts[int(x(r))]
     raise ValueError(f"bad column plan operation {op!r}")
 
 
-expression = _expr
+_NAN = float("nan")
+
+
+def _reach(op) -> int:
+    """One more than the largest raw index the (checked) plan expression ``op`` reads."""
+    if op[0] == "v":
+        return op[1] + 1
+    return max([_reach(a) for a in op[1:] if isinstance(a, (list, tuple))], default=0)
 
 
 def compile_plan(plan):
@@ -137,15 +152,23 @@ def compile_plan(plan):
     """
     if plan is None:
         return None
-    exprs = [_expr(op, lambda i: f"r[{i}]") for op in plan]
-    body = "(" + ", ".join(exprs) + ",)" if exprs else "()"
-    env = {"NAN": float("nan"), "FMT": _row_format(len(exprs)),
-           **{f"S{key}": table for key, table in _TABLES.items()}}
-    fn = eval("lambda r: " + body, env)  # noqa: S307 - built from checked ops
-    fn.ncols = len(exprs)
-    # the same expressions on row i of a flat list, straight into the row's text
-    at = [_expr(op, lambda k: f"r[i + {k}]") for op in plan]
-    fn.row = eval("lambda r, i: FMT % (" + ", ".join(["r[i]"] + at) + ",)", env)  # noqa: S307
+    cols = tuple(column(op) for op in plan)
+    fmt = _row_format(len(cols))
+    reach = max([1, *(_reach(op) for op in plan)])
+    if cols and all(op[0] == "v" for op in plan):        # copies only: one C call per row
+        pick = itemgetter(0, *(op[1] for op in plan))
+
+        def row(r, i):
+            return fmt % pick(r[i:i + reach])
+    else:
+        def row(r, i):
+            v = r[i:i + reach]
+            return fmt % (v[0], *[f(v) for f in cols])
+
+    def fn(r):
+        return tuple(f(r) for f in cols)
+    fn.ncols = len(cols)
+    fn.row = row
     return fn
 
 

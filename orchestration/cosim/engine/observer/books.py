@@ -80,9 +80,9 @@ from __future__ import annotations
 
 import math
 from array import array
-from typing import Callable, Sequence
+from typing import Sequence
 
-from cosim.engine.observer._csvformat import compile_plan
+from cosim.engine.observer._csvformat import column, compile_plan
 from cosim.engine.structure.system import Bond, PassivitySpec
 
 __all__ = ["EnergyBooks", "bond_columns"]
@@ -120,24 +120,6 @@ def bond_columns(energy: list, effort_side: tuple | None, flow_side: tuple | Non
     else:
         residual = NAN
     return [energy, d_effort, d_flow, residual]
-
-
-def plan_function(op, at) -> Callable[[], float]:
-    """``value()`` of the column-plan expression ``op`` (:mod:`._csvformat`: ``v``, ``+``,
-    ``-``, ``nan``), the IEEE operations it spells in their order; ``at(i)`` is the
-    ``(array, index)`` raw index ``i`` is read from."""
-    name, *args = op
-    if name == "v":
-        a, i = at(args[0])
-        return lambda: a[i]
-    if name == "nan":
-        return lambda: math.nan
-    x, y = (plan_function(arg, at) for arg in args)
-    if name == "-":
-        return lambda: x() - y()
-    if name == "+":
-        return lambda: x() + y()
-    raise ValueError(f"bad column plan operation {op!r}")
 
 
 class EnergyBooks:
@@ -404,14 +386,19 @@ class EnergyBooks:
     def residual_function(self, k: int, W=None):
         """``residual()``: bond ``k``'s residual (J) now, read from the bus and the books' state
         ``W`` (default :attr:`W`), the ``residual`` column's own operations
-        (:func:`plan_function`); None when the bond has no side energy output (the residual
-        is undefined)."""
+        (:func:`cosim.engine.observer._csvformat.column`); None when the bond has no side
+        energy output (the residual is undefined)."""
         if self._side[k] == (None, None):
             return None
         Y, ny = self._Y, len(self._Y)
         W = self.W if W is None else W
-        return plan_function(self._bond_plan(k, 0, ny)[3],
-                             lambda i: (Y, i) if i < ny else (W, i - ny))
+
+        def at(i):
+            if i < ny:
+                return lambda r: Y[i]
+            return lambda r: W[i - ny]
+        value = column(self._bond_plan(k, 0, ny)[3], at)
+        return lambda: value(None)
 
     # -- the numbers
     def bonds_summary(self) -> dict:
