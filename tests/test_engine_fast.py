@@ -1,6 +1,6 @@
 """The engine's hot path through its public entry points, exact to the bit.
 
-* The generated macro step calls a Real-only FMU through its raw ctypes
+* The macro step calls a Real-only FMU through its raw ctypes
   functions and any other slave through ``set_inputs`` / ``do_step`` /
   ``get_outputs``: :func:`cosim.engine.execution.simulate` with the FMUs seen
   through the slave protocol alone (``slave_factory``) writes the same
@@ -77,7 +77,7 @@ def multirate_system(cfmus, fail_time=-1.0, record_integer=True, algorithm="gaus
 class ProtocolSlave:
     """An :class:`FMUSlave` seen through :class:`SlaveLike` alone, its ``do_step`` calls logged.
 
-    ``raw=False`` hides ``raw_real_calls``, so the generated step must call the
+    ``raw=False`` hides ``raw_real_calls``, so the macro step must call the
     slave's methods; ``raw=True`` keeps it (then ``do_step`` is called only
     for a slave exchanging Integer or Boolean values).
     """
@@ -369,3 +369,31 @@ def test_block_recording_with_time_only_files(tmp_path):
     assert (tmp_path / "results.csv").read_text() == "time\n0\n0.5\n1\n1.5\n"
     assert (tmp_path / "energy.csv").read_text() == "time\n0\n0.5\n1\n1.5\n"
     assert books.bonds_summary() == {} and books.passivity_summary() == {}
+
+
+class _Broken(ProtocolSlave):
+    """A slave whose ``do_step`` raises a Python error at ``t >= 0.05`` s (a bug in a component)."""
+
+    def do_step(self, t, h):
+        if t >= 0.05:
+            raise ZeroDivisionError("component bug")
+        super().do_step(t, h)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_failing_component_traceback_shows_source_lines(cfmus, tmp_path, algorithm):
+    """A Python error inside a component propagates out of the macro step with every frame a
+    real file and line of source: the engine's step is plain code, nothing generated."""
+    import traceback
+    system = multirate_system(cfmus, record_integer=False, algorithm=algorithm)
+
+    def factory(name, comp):
+        return _Broken(open_slave(name, comp.fmu), False)
+
+    with pytest.raises(ZeroDivisionError) as info:
+        simulate(system, RunOptions(out_dir=tmp_path, format_child=False), slave_factory=factory)
+    frames = traceback.extract_tb(info.value.__traceback__)
+    assert any(Path(f.filename).name == "steps.py" for f in frames)
+    for f in frames:
+        assert Path(f.filename).is_file(), f.filename
+        assert f.line, (f.filename, f.lineno)

@@ -55,6 +55,15 @@ def _value(Y, ys, g, o, scaled):
     return g * s + o if scaled else s
 
 
+def _plans(copies, general, terms) -> tuple:
+    """``(plain copies, corrected copies, general)`` index plans of :func:`transfer`."""
+    terms = terms or {}
+    plain = tuple((u, y) for u, y in copies if u not in terms)
+    corrected = tuple((u, y, tuple(terms[u])) for u, y in copies if u in terms)
+    gen = tuple(_general(c) + (tuple(terms.get(c[0], ())),) for c in general)
+    return plain, corrected, gen
+
+
 def transfer(copies, general, Y, U, terms=None, CS=None) -> Callable[[], None]:
     """``feed()``: ``U[u] = <connection value>`` for every input of a unit (module docstring).
 
@@ -62,10 +71,7 @@ def transfer(copies, general, Y, U, terms=None, CS=None) -> Callable[[], None]:
     :attr:`cosim.engine.algorithm.bus.Bus.transfers`; ``terms`` (``{u: (i, ...)}``) adds the
     coupling's corrections ``CS[i]`` to an input's value, in order.
     """
-    terms = terms or {}
-    plain = tuple((u, y) for u, y in copies if u not in terms)
-    corrected = tuple((u, y, tuple(terms[u])) for u, y in copies if u in terms)
-    gen = tuple(_general(c) + (tuple(terms.get(c[0], ())),) for c in general)
+    plain, corrected, gen = _plans(copies, general, terms)
 
     def feed():
         for u, y in plain:
@@ -136,6 +142,9 @@ class UnitCalls:
         move = transfer(unit.copies, unit.general, Y, U, terms, CS)
         raw = _raw_calls(unit)
         slave, m = unit.slave, unit.m
+        # the one-closure form of a raw unit at the base step (:meth:`_flat`)
+        self._flat_args = None if raw is None or m != 1 else (
+            _plans(unit.copies, unit.general, terms), Y, U, CS, raw, slave, tv, hv)
         if raw is None:
             set_inputs, do_step = unit.set_inputs, unit.do_step
 
@@ -182,8 +191,44 @@ class UnitCalls:
                 unit.end = n + kk
             self.step = step
 
+    def _flat(self, publishing: bool) -> Callable:
+        """``act(n, t, h)`` of a raw unit at the base step: feed, step and (``publishing``)
+        publish in one function, the calls of :attr:`feed`, :attr:`step`, :attr:`publish`."""
+        (plain, corrected, gen), Y, U, CS, raw, slave, tv, hv = self._flat_args
+        c, fset, n_in, vin, pin, fstep, noset, fget, n_out, vout, pout, fail = raw
+        setting, getting = bool(n_in.value), publishing and bool(n_out.value)
+
+        def act(n, t, h):
+            for u, y in plain:
+                U[u] = Y[y]
+            for u, y, cs in corrected:
+                v = Y[y]
+                for i in cs:
+                    v = v + CS[i]
+                U[u] = v
+            for u, ys, g, o, scaled, cs in gen:
+                v = _value(Y, ys, g, o, scaled)
+                for i in cs:
+                    v = v + CS[i]
+                U[u] = v
+            if setting:
+                st = fset(c, vin, n_in, pin)
+                if st > 1:
+                    raise fail("fmi2SetReal", st, slave.time)
+            st = fstep(c, tv, hv, noset)
+            if st > 1:      # a refused step: step_refused raises, or notes a completed stop
+                slave.step_refused(st, t, h)
+            slave.time = t + h
+            if getting:
+                st = fget(c, vout, n_out, pout)
+                if st > 1:
+                    raise fail("fmi2GetReal", st, slave.time)
+        return act
+
     def feed_step(self) -> Callable:
         """``act(n, t, h)``: feed, step."""
+        if self._flat_args is not None:
+            return self._flat(False)
         feed, step = self.feed, self.step
 
         def act(n, t, h):
@@ -194,6 +239,8 @@ class UnitCalls:
     def feed_step_publish(self) -> Callable:
         """``act(n, t, h)``: feed, step, publish."""
         feed, step, publish = self.feed, self.step, self.publish
+        if self._flat_args is not None:
+            return self._flat(True)
         if publish is None:
             return self.feed_step()
 

@@ -413,12 +413,8 @@ def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
 
 
 # --------------------------------------------------------------------------- the observer
-def _sum(xs):
-    """``xs[0] + xs[1] + ...``, left to right."""
-    s = xs[0]
-    for x in xs[1:]:
-        s = s + x
-    return s
+#: A side's place among a bond's deviations (:meth:`CouplingErrorObserver.start`).
+_KIND = {"effort": 0, "flow": 1}
 
 
 def _damper_sides(d_min: float, d_max: float) -> tuple[float, float]:
@@ -434,10 +430,11 @@ def _damper_sides(d_min: float, d_max: float) -> tuple[float, float]:
     return (d_max if d_max > 0.0 else 0.0), (-d_min if d_min < 0.0 else 0.0)
 
 
-def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], k: int) -> tuple:
-    """The shifts (J) the accounts of bond ``k`` can make to the margin of ``spec`` (module
-    docstring), each a function of the deviations ``{"effort": dE_s - E_k, "flow": ...}`` of
-    its declared sides.
+def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], at: int) -> tuple:
+    """The shifts (J) the accounts of a bond can make to the margin of ``spec`` (module
+    docstring), from the deviations ``d[at]`` (effort side) and ``d[at + 1]`` (flow side),
+    ``dE_s - E_k`` of its declared sides: each ``(a, sign, b)`` is ``sign * d[a]`` (``b < 0``)
+    or ``d[a] - d[b]``.
 
     On a port of the entry (power into the set ``sign * e * f``): taking a side's account for
     the bus's moves the port's energy by ``sign * (dE_s - E_k)``. Inside the entry (a touched
@@ -447,16 +444,17 @@ def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], k: int) -> tu
     the network that did not make it (made energy > 0 may have left through the ports).
     """
     port = [p.sign for p in spec.ports if (p.effort, p.flow) == (bond.effort, bond.flow)]
+    e, f = at + _KIND["effort"], at + _KIND["flow"]
     if port:
         sg = float(port[0])
-        return tuple((lambda d, kind=kind: sg * d[kind]) for kind in kinds)
+        return tuple((at + _KIND[kind], sg, -1) for kind in kinds)
     made = []
     if "flow" in kinds:
-        made.append(lambda d: d["flow"])
+        made.append((f, 1.0, -1))
     if "effort" in kinds:
-        made.append(lambda d: -d["effort"])
+        made.append((e, -1.0, -1))
     if len(kinds) == 2:
-        made.append(lambda d: d["flow"] - d["effort"])
+        made.append((f, 0.0, e))
     return tuple(made)
 
 
@@ -531,47 +529,55 @@ class CouplingErrorObserver(Observer):
         M = [self._bond_max[k] for k in used]
         V = [list(self._values[j]) for j in self.entries]
         at = {k: i for i, k in enumerate(used)}
+        D = [0.0] * (2 * len(used))        # per bond i: dE_s - E_k of its effort (2i), flow (2i+1) side
+        widen = [(0.0, 0.0)] * len(used)   # per bond: (dl, du) of an unseen correction
         bonds = []
         for i, k in enumerate(used):
-            sides = tuple((kind, s, float(self._e0[s])) for kind, s in zip(self._kinds[k], self._sides[k]))
+            sides = tuple((2 * i + _KIND[kind], s, float(self._e0[s]))
+                          for kind, s in zip(self._kinds[k], self._sides[k]))
             damped = books.corrected and not books.seen[k]
-            bonds.append((i, books.i_energy + k, sides, damped,
-                          books.i_corr_min + k if damped else None, books.i_corr_max + k if damped else None))
+            bonds.append((i, books.i_energy + k, sides, damped, books.i_corr_min + k,
+                          books.i_corr_max + k))
         bonds = tuple(bonds)
         entries = tuple(
             (j, V[v], books.i_pas + 2 * j + 1,
-             tuple((at[k], _shifts(self.specs[j], self.bonds[k], self._kinds[k], k)) for k in self.covers[j].bonds))
+             tuple((at[k], bonds[at[k]][3], _shifts(self.specs[j], self.bonds[k], self._kinds[k], 2 * at[k]))
+                   for k in self.covers[j].bonds))
             for v, j in enumerate(self.entries))
         non_finite = self._non_finite_at
-        dev = [None] * len(used)          # per bond: {kind: dE_s - E_k}
-        widen = [(0.0, 0.0, False)] * len(used)
 
         def observe(n, t):
             for i, iE, sides, damped, i_min, i_max in bonds:
                 e = W[iE]
-                d = {kind: Y[s] - e0 - e for kind, s, e0 in sides}
-                dev[i] = d
-                c = None
-                for x in d.values():
-                    c = abs(x) if c is None else c + abs(x)
+                c = 0.0
+                for slot, s, e0 in sides:
+                    x = D[slot] = Y[s] - e0 - e
+                    c = c + abs(x)
                 if damped:
-                    dl, du = _damper_sides(W[i_min], W[i_max])
-                    widen[i] = (dl, du, True)
-                    a = c + dl + du
-                    if a > M[i] and a - a == 0.0:
-                        M[i] = a
-                elif c > M[i] and c - c == 0.0:
+                    dl, du = widen[i] = _damper_sides(W[i_min], W[i_max])
+                    c = c + dl + du
+                if c > M[i] and c - c == 0.0:
                     M[i] = c
             for j, cell, i_margin, parts in entries:
                 lo, up = [], []
-                for i, shifts in parts:
-                    x = [shift(dev[i]) for shift in shifts]
-                    lk = max(0.0, *[-v for v in x])
-                    uk = max(0.0, *x)
-                    dl, du, damped = widen[i]
-                    lo.append(lk + dl if damped else lk)
-                    up.append(uk + du if damped else uk)
-                bl, bu = _sum(lo), _sum(up)
+                for i, damped, shifts in parts:
+                    lk = uk = 0.0                  # max(0.0, ...) of the shifts, as max() takes it
+                    for ka, sa, kb in shifts:
+                        v = sa * D[ka] if kb < 0 else D[ka] - D[kb]
+                        if -v > lk:
+                            lk = -v
+                        if v > uk:
+                            uk = v
+                    if damped:
+                        dl, du = widen[i]
+                        lk, uk = lk + dl, uk + du
+                    lo.append(lk)
+                    up.append(uk)
+                bl, bu = lo[0], up[0]
+                for x in lo[1:]:
+                    bl = bl + x
+                for x in up[1:]:
+                    bu = bu + x
                 b = bl if bl > bu else bu
                 m = W[i_margin]
                 s = m + bl + bu
