@@ -55,15 +55,6 @@ def _value(Y, ys, g, o, scaled):
     return g * s + o if scaled else s
 
 
-def _plans(copies, general, terms) -> tuple:
-    """``(plain copies, corrected copies, general)`` index plans of :func:`transfer`."""
-    terms = terms or {}
-    plain = tuple((u, y) for u, y in copies if u not in terms)
-    corrected = tuple((u, y, tuple(terms[u])) for u, y in copies if u in terms)
-    gen = tuple(_general(c) + (tuple(terms.get(c[0], ())),) for c in general)
-    return plain, corrected, gen
-
-
 def transfer(copies, general, Y, U, terms=None, CS=None) -> Callable[[], None]:
     """``feed()``: ``U[u] = <connection value>`` for every input of a unit (module docstring).
 
@@ -71,7 +62,10 @@ def transfer(copies, general, Y, U, terms=None, CS=None) -> Callable[[], None]:
     :attr:`cosim.engine.algorithm.bus.Bus.transfers`; ``terms`` (``{u: (i, ...)}``) adds the
     coupling's corrections ``CS[i]`` to an input's value, in order.
     """
-    plain, corrected, gen = _plans(copies, general, terms)
+    terms = terms or {}
+    plain = tuple((u, y) for u, y in copies if u not in terms)
+    corrected = tuple((u, y, tuple(terms[u])) for u, y in copies if u in terms)
+    gen = tuple(_general(c) + (tuple(terms.get(c[0], ())),) for c in general)
 
     def feed():
         for u, y in plain:
@@ -143,8 +137,17 @@ class UnitCalls:
         raw = _raw_calls(unit)
         slave, m = unit.slave, unit.m
         # the one-closure form of a raw unit at the base step (:meth:`_flat`)
-        self._flat_args = None if raw is None or m != 1 else (
-            _plans(unit.copies, unit.general, terms), Y, U, CS, raw, slave, tv, hv)
+        if raw is None or m != 1:
+            self._flat_args = None
+        else:
+            terms = terms or {}
+            plain = tuple((u, y) for u, y in unit.copies if u not in terms)
+            sums = tuple((g[0], g[1]) for g in map(_general, unit.general)
+                         if not g[4] and g[0] not in terms)       # 0.0 + Y[y1] + Y[y2] ...
+            rest = (tuple(c for c in unit.copies if c[0] in terms),
+                    tuple(c for c in unit.general if (c[0], tuple(c[1])) not in sums))
+            self._flat_args = (plain, sums, transfer(*rest, Y, U, terms, CS) if any(rest) else None,
+                               Y, U, raw, slave, tv, hv)
         if raw is None:
             set_inputs, do_step = unit.set_inputs, unit.do_step
 
@@ -194,23 +197,20 @@ class UnitCalls:
     def _flat(self, publishing: bool) -> Callable:
         """``act(n, t, h)`` of a raw unit at the base step: feed, step and (``publishing``)
         publish in one function, the calls of :attr:`feed`, :attr:`step`, :attr:`publish`."""
-        (plain, corrected, gen), Y, U, CS, raw, slave, tv, hv = self._flat_args
+        plain, sums, rest, Y, U, raw, slave, tv, hv = self._flat_args
         c, fset, n_in, vin, pin, fstep, noset, fget, n_out, vout, pout, fail = raw
         setting, getting = bool(n_in.value), publishing and bool(n_out.value)
 
         def act(n, t, h):
             for u, y in plain:
                 U[u] = Y[y]
-            for u, y, cs in corrected:
-                v = Y[y]
-                for i in cs:
-                    v = v + CS[i]
+            for u, ys in sums:
+                v = 0.0
+                for y in ys:
+                    v = v + Y[y]
                 U[u] = v
-            for u, ys, g, o, scaled, cs in gen:
-                v = _value(Y, ys, g, o, scaled)
-                for i in cs:
-                    v = v + CS[i]
-                U[u] = v
+            if rest is not None:      # corrected or scaled connections
+                rest()
             if setting:
                 st = fset(c, vin, n_in, pin)
                 if st > 1:

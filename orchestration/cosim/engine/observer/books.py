@@ -199,16 +199,12 @@ class EnergyBooks:
         self._summary_plan = None
 
     # -- the laws
-    def _guard_terms(self) -> tuple:
-        """What the non-finite guard sums, in order: ``(cell indices, W indices)``: every bond's
-        energy and power, every check's energy and power, then every margin and (with a
-        correction) every correction energy in ``W``."""
-        nb, npas = len(self.bonds), len(self.passivity)
-        cells = tuple(i for k in range(nb) for i in (k, nb + k)) + tuple(
-            i for j in range(npas) for i in (2 * nb + 4 * j, 2 * nb + 4 * j + 1))
-        w = tuple(self.i_pas + 2 * j + 1 for j in range(npas)) + (
+    def _guard_w(self) -> tuple:
+        """The ``W`` indices the non-finite guard sums after every bond's energy and power and
+        every check's energy and power (:meth:`start`'s ``observe``): every margin, then (with
+        a correction) every correction energy."""
+        return tuple(self.i_pas + 2 * j + 1 for j in range(len(self.passivity))) + (
             tuple(range(self.i_corr, self.n_recorded)) if self.corrected else ())
-        return cells, w
 
     def _non_finite_at(self, t: float) -> None:
         """Record, for each bond and check not recorded yet, the first time (s) its energy,
@@ -277,54 +273,42 @@ class EnergyBooks:
         checks = tuple((2 * nb + 4 * j, self.i_pas + 2 * j, ports, self.e0[j])
                        for j, ports in enumerate(self._ports))
         sides = tuple((self.i_e0 + i, self._side[k][side]) for i, (k, side) in enumerate(self._present))
-        g_cells, g_w = self._guard_terms()
-        guard = g_cells[0] if g_cells else None
-        g_cells = g_cells[1:]
+        g_w = self._guard_w()
         non_finite = self._non_finite_at
 
-        def margins(t):
+        def observe(n, t, first=False):
+            # s: the non-finite guard's sum, in the order of the cells and then _guard_w; 0.0 + x is x but for the
+            # sign of a zero, which changes no sum's finiteness
+            s = 0.0
+            h = hb[0]
+            for k, p, e, f, iE in bonds:
+                if not first:
+                    E = C[k] = C[k] + C[p] * h
+                    W[iE] = E
+                P = C[p] = Y[e] * Y[f]
+                s = s + C[k] + P
             for c, iE, ports, e0 in checks:
+                if not first:
+                    PE = C[c] = C[c] + C[c + 1] * h
+                    W[iE] = PE
                 pp = 0.0
                 for e, f, sg in ports:
                     pp = pp + sg * Y[e] * Y[f]
                 C[c + 1] = pp
+                s = s + C[c] + pp
                 m = C[c] + e0
                 W[iE + 1] = m
                 if m < C[c + 2] and m - m == 0.0:
                     C[c + 2] = m
                     C[c + 3] = t
-
-        def check(t):
-            if guard is None:
-                return
-            s = C[guard]
-            for i in g_cells:
-                s = s + C[i]
             for i in g_w:
                 s = s + W[i]
             if s - s != 0.0:
                 non_finite(t)
 
-        def begin(t):
-            for i, y in sides:                   # side outputs at t_0
-                W[i] = Y[y]
-            for k, p, e, f, iE in bonds:
-                C[p] = Y[e] * Y[f]
-            margins(t)
-            check(t)
-
-        def observe(n, t):
-            h = hb[0]
-            for k, p, e, f, iE in bonds:
-                E = C[k] = C[k] + C[p] * h
-                W[iE] = E
-                C[p] = Y[e] * Y[f]
-            for c, iE, ports, e0 in checks:
-                PE = C[c] = C[c] + C[c + 1] * h
-                W[iE] = PE
-            margins(t)
-            check(t)
-        begin(t0)
+        for i, y in sides:                       # side outputs at t_0
+            W[i] = Y[y]
+        observe(0, t0, True)
         return observe
 
     def set_step(self, h: float) -> None:

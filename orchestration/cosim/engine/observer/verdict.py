@@ -542,7 +542,8 @@ class CouplingErrorObserver(Observer):
         entries = tuple(
             (j, V[v], books.i_pas + 2 * j + 1,
              tuple((at[k], bonds[at[k]][3], _shifts(self.specs[j], self.bonds[k], self._kinds[k], 2 * at[k]))
-                   for k in self.covers[j].bonds))
+                   for k in self.covers[j].bonds),
+             [0.0] * len(self.covers[j].bonds), [0.0] * len(self.covers[j].bonds))
             for v, j in enumerate(self.entries))
         non_finite = self._non_finite_at
 
@@ -558,8 +559,8 @@ class CouplingErrorObserver(Observer):
                     c = c + dl + du
                 if c > M[i] and c - c == 0.0:
                     M[i] = c
-            for j, cell, i_margin, parts in entries:
-                lo, up = [], []
+            for j, cell, i_margin, parts, lo, up in entries:
+                q = 0
                 for i, damped, shifts in parts:
                     lk = uk = 0.0                  # max(0.0, ...) of the shifts, as max() takes it
                     for ka, sa, kb in shifts:
@@ -571,13 +572,12 @@ class CouplingErrorObserver(Observer):
                     if damped:
                         dl, du = widen[i]
                         lk, uk = lk + dl, uk + du
-                    lo.append(lk)
-                    up.append(uk)
-                bl, bu = lo[0], up[0]
-                for x in lo[1:]:
-                    bl = bl + x
-                for x in up[1:]:
-                    bu = bu + x
+                    if q:
+                        bl, bu = bl + lk, bu + uk
+                    else:
+                        bl, bu = lk, uk
+                    lo[q], up[q] = lk, uk
+                    q += 1
                 b = bl if bl > bu else bu
                 m = W[i_margin]
                 s = m + bl + bu
