@@ -7,11 +7,11 @@ Usage::
 Runs ``cosim.engine.execution.simulate`` (recording on, as ``cosim run``) under
 ``py-spy record --format raw`` (py-spy is a development tool, not a
 dependency: ``pip install py-spy``), keeps the samples taken inside the
-engine's generated Gauss-Seidel ``step`` (the stepping loop; setup, FMU
+engine's Gauss-Seidel ``step`` (the stepping loop; setup, FMU
 loading and the final flush are left out) and prints each leaf function's
 share of them. The FMUs run in this process, so their Python (wrapper and
 model) appears by name; time in C (pythonfmu's C++ layer, ctypes) is
-charged to the Python frame that called it, mostly the generated ``step``
+charged to the Python frame that called it, mostly the unit's ``act`` in the ``step``
 itself. The line ``any frame of <name>`` (``--focus``, default
 ``TendonJoint``) is the share of samples with that class anywhere on the
 stack; the tendon joint's internal integration is its ``TendonJoint._advance``
@@ -37,13 +37,13 @@ simulate(load_topology({topology!r}, stop={stop!r}), RunOptions(out_dir=Path({ou
 
 
 def shares(raw: Path, focus: str) -> tuple[int, collections.Counter]:
-    """Samples inside the generated step, and a counter of leaf functions (plus the focus line)."""
+    """Samples inside the macro step (``steps.py``'s ``step``), and a counter of leaf functions (plus the focus line)."""
     counts: collections.Counter = collections.Counter()
     inside = 0
     for line in raw.read_text().splitlines():
         stack, _, n = line.rpartition(" ")
         frames = stack.split(";")
-        if not any(f.startswith("step (<cosim gauss-seidel") for f in frames):
+        if not any(f.startswith("step (") and "algorithm/steps.py" in f for f in frames):
             continue
         k = int(n)
         inside += k
