@@ -297,6 +297,7 @@ def _args(*argv: str) -> argparse.Namespace:
     return parser.parse_args(["analyze", *argv])
 
 
+@pytest.mark.slow
 @pytest.mark.fmu
 def test_cli_writes_table_plots_and_summary(tmp_path, capsys):
     """Exit 0; CSV header and rows; the low-frequency stiffness equals the series closed form (1 %)."""

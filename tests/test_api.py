@@ -285,6 +285,7 @@ def test_import_cosim_stays_light():
     assert out.stdout.split() == ["[]", "True"]
 
 
+@pytest.mark.slow
 def test_the_worked_study_in_docs_api_md_runs(builtin_dir, tmp_path, monkeypatch):
     """Every python block of docs/api.md, in order, with a short stop time; the sweep serial
     (a LocalCluster's start-up is tests/test_sweep.py's; the points are the same)."""

@@ -157,6 +157,7 @@ def test_uniform_topology_with_and_without_linear_transformation(tmp_path, gain)
     assert ref["master.x"].max() > 1e-3           # the hand moves the master: 5 mm by 0.5 s
 
 
+@pytest.mark.slow
 def test_network_fmu_runs_as_one_libcosim_component(teleop):
     """libcosim (libcosimpy) loads the network FMU as a single slave and matches cosim."""
     pytest.importorskip("libcosimpy")
@@ -247,6 +248,7 @@ def test_gauss_seidel_topology_warns_naming_the_algorithm(tmp_path):
         export_fmu(system, tmp_path / "F5.fmu")
 
 
+@pytest.mark.slow
 def test_cli_exports_and_reports_bad_output_name(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     add_export_parser(parser.add_subparsers(dest="command"))

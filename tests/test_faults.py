@@ -228,6 +228,7 @@ def test_ctrl_c_to_a_sweep_on_a_local_cluster(env, tmp_path):
         assert word not in err, err
 
 
+@pytest.mark.slow
 def test_stop_signal_during_setup(env, tmp_path, slow_topology):
     """SIGINT while the FMUs initialise (an FMU that takes 2 s to leave initialisation):
     exit 130 once it has, no traceback, no FMU failure, no results."""

@@ -29,6 +29,7 @@ def transparency(out: Path) -> float:
     return scenario_metrics(out, json.loads((out / "summary.json").read_text()))["force_error_mean"]
 
 
+@pytest.mark.slow
 def test_resolved_jacobi_exchanges_what_gauss_seidel_does_on_figure5(builtin_dir, tmp_path, capsys):
     """Figure 5's feed-through components (hand, controller, compensator, foam) are algebraic
     in the states of the master and the joint, which have no feed-through. Under Gauss-Seidel

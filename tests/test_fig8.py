@@ -22,6 +22,7 @@ def result(tmp_path_factory):
     return r
 
 
+@pytest.mark.slow
 def test_figure_written(result):
     png = result["_out"] / "fig8.png"
     assert result["figure"] == str(png)

@@ -21,6 +21,7 @@ def full(tmp_path_factory):
     return result, runs, base
 
 
+@pytest.mark.slow
 def test_compensation_cuts_the_contact_error_by_more_than_75_percent(full):
     """The claim: mean |f_u - f_e| in contact drops >= 75 %; the co-simulation tracks the monolithic
     reference (1.0052 N and 0.1720 N, -82.9 %; tests/test_system.py holds it to 10 %) to 2 %."""
@@ -82,6 +83,7 @@ def test_figure_is_written(full):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
 
 
+@pytest.mark.slow
 def test_quick_run_keeps_the_physics(tmp_path, full):
     """quick stops at 2.6 s: the first 2.6 s are the same co-simulation, so the reversal's zone is
     identical to the full run's and the contact error still drops by more than 75 %."""

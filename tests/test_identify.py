@@ -130,6 +130,7 @@ def identification_csv(tmp_path_factory):
     return result.results_csv
 
 
+@pytest.mark.slow
 def test_tendon_joint_loop(identification_csv):
     """The co-simulated tendon joint (f_c1 = 0.55 N actuator, f_c2 = 0.45 N joint through k_t =
     10000 N/m) is itself a two-element play: f_a = f_c1 sgn(v1) + play(k_t, Delta = 2 f_c2 / k_t =

@@ -105,6 +105,7 @@ def test_signal_sum_validates_and_feeds_through(builtin_fmus):
 
 
 # --------------------------------------------------------------------------- exported SSP with a sum
+@pytest.mark.slow
 def test_exported_ssp_with_summing_fmu_matches_libcosim_and_costs_one_step(tmp_path):
     """Must-show: the exported SSP (summed joint.f_a replaced by SignalSum) runs in
     libcosim like ``cosim run exported.ssp --algorithm jacobi`` (<= 1e-9 relative).

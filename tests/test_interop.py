@@ -150,6 +150,7 @@ def test_ecco_uses_the_exported_power_bond(tmp_path):
     assert abs(q2_ecco - q2_fixed) <= 0.02 * abs(q2_fixed)
 
 
+@pytest.mark.slow
 def test_export_cli_writes_a_loadable_folder(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     add_export_parser(parser.add_subparsers(dest="command"))

@@ -488,6 +488,7 @@ def test_exported_ssp_runs_in_libcosims_c_api_as_in_libcosimpy(hosts, tmp_path):
     assert np.array_equal(c, np.array(rows))
 
 
+@pytest.mark.slow
 @needs_cc
 def test_network_fmu_runs_in_the_c_host_as_in_fmpy(hosts, tmp_path):
     """fmpy's container binary with our FMUs inside loads in a process without Python."""

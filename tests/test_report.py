@@ -38,6 +38,7 @@ def _read(out):
     return json.loads((out / "report.json").read_text()), (out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_crashing_part_exits_3_and_the_others_are_still_written(tmp_path, monkeypatch):
     """The real Fig. 9 (quick) runs and passes; the crashed theorem part is named with its error."""
     _fake_part(monkeypatch, "theorem_map", _boom)

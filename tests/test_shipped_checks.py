@@ -28,6 +28,7 @@ def test_the_broken_network_is_active_by_2s_and_its_repair_passive(builtin_dir):
     assert repaired.verdicts == {"figure5": "passive"} and repaired.exit_code == 0
 
 
+@pytest.mark.slow
 def test_bond_residuals_are_first_order_in_the_step_over_1s(builtin_dir):
     """Cutting every step 4x cuts the energy each ZOH coupling makes at least 3x: at 1 s the
     residuals of hand, master, slave and compensator exceed 1e-5 J (measured: ratios 4.0, 4.0,

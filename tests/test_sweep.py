@@ -294,6 +294,7 @@ def _write_results(path: Path, columns: dict[str, np.ndarray]) -> None:
             w.writerow([0.0, *map(repr, map(float, row))])
 
 
+@pytest.mark.slow
 def test_metrics_equal_the_monolithic_definition_and_numbers(builtin_dir, tmp_path):
     """Fig. 9 transparency, with (eq. 28) and without compensation.
 
@@ -370,6 +371,7 @@ def test_default_metrics_apply_to_the_teleoperator_without_a_note(builtin_dir, t
     assert "metric.peak_foam_force" in result.rows[0]
 
 
+@pytest.mark.slow
 def test_one_worker_cluster_gives_the_rows_of_the_in_process_run(builtin_dir, tmp_path):
     """The Dask path (a 1-worker LocalCluster: version check, FMUs shipped, points as tasks)
     on two short points: the rows equal those run in this process, timing columns aside

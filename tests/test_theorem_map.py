@@ -44,6 +44,7 @@ def test_map_parameters_follow_eq10(plant):
     assert plant.K * (meta["amplitude"] - plant.lag / 2) + 1.25 * 0.45 == pytest.approx(0.45, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_inside_points_passive(quick):
     """Every point of Theorem I's region (f_CC <= f_cb2, Delta_comp >= Delta_tendon) is passive."""
     result, _ = quick

@@ -58,6 +58,7 @@ def test_api_begin_duration_interval(builtin_dir):
 
 
 # --------------------------------------------------------------------------- -b, -d
+@pytest.mark.slow
 def test_duration_equals_stop_and_begin_moves_t0(builtin_dir, tmp_path, capsys):
     s = checked(capsys, tmp_path / "s", "teleop_foam", "--stop", "0.03")
     d = checked(capsys, tmp_path / "d", "teleop_foam", "-d", "0.03")
@@ -108,6 +109,7 @@ def test_step_keeps_every_shipped_topology_runnable(builtin_dir, tmp_path, capsy
     assert t == [round(k * interval, 12) for k in range(len(t))] and t[-1] == 0.04
 
 
+@pytest.mark.slow
 def test_interval_sets_the_rows_of_results_only(builtin_dir, tmp_path, capsys):
     a = checked(capsys, tmp_path / "a", "figure5", "-b", "0.5", "-d", "0.05")
     b = checked(capsys, tmp_path / "b", "figure5", "-b", "0.5", "-d", "0.05", "--interval", "0.01")

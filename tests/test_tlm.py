@@ -124,6 +124,7 @@ def test_held_out_teleoperator_with_the_line_under_plain_jacobi(tmp_path):
     assert tlm["created"] <= 1e-12
 
 
+@pytest.mark.slow
 @pytest.mark.fmu
 def test_line_ports_of_the_fmus_hold_where_the_spring_diverges(tmp_path):
     """sine (K = 7000 N/m, B = 2 N s/m) under plain Jacobi at 1 ms, 0.8 s: the spring exchanged
@@ -141,6 +142,7 @@ def test_line_ports_of_the_fmus_hold_where_the_spring_diverges(tmp_path):
     assert tlm["created"] <= 1e-12 and tlm["dissipated"] > 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.fmu
 def test_line_with_the_hand_damping_in_the_master_holds_teleop_foam_at_2_ms(tmp_path):
     """teleop_foam under plain Jacobi at 2 ms, 1.5 s: with the line alone it diverges (measured

@@ -200,6 +200,7 @@ def test_nocomp_twins_are_decided_by_the_sign_of_the_coupling_error(tmp_path, ca
     assert p["e0"] == 0.0 and blind < -1e-9 <= p["margin_lower"]
 
 
+@pytest.mark.slow
 def test_refine_halves_the_step_until_the_bound_decides(tmp_path, capsys, builtin_dir):
     """A Theorem I map point (large stroke) under Jacobi at 1 ms, 2 s: the slave bond's coupling
     error exceeds the margin at t = 1.85 s (exit 4, inconclusive, the bond named and a step

@@ -135,6 +135,7 @@ def test_nothing_to_check_is_not_a_pass(tmp_path, capsys, overflow_fmu):
 
 
 # --------------------------------------------------------------------------- a run too coarse
+@pytest.mark.slow
 def test_theorem1_broken_at_a_four_second_step_is_not_passive(capsys, builtin_dir):
     code, out, err = run_cli(capsys, "check", "theorem1_broken", "--step", 4)
     assert code == EXIT_INCONCLUSIVE and "PASS" not in out and "too coarse" in out
@@ -207,6 +208,7 @@ def test_effort_times_flow_must_be_a_power(tmp_path, capsys, builtin_dir):
     assert "controller.f_s in N x flow joint.q1 in m is in kg.m2/s2, not a power" in err
 
 
+@pytest.mark.slow
 def test_unconnected_input_warns_and_strict_refuses(tmp_path, capsys, builtin_dir):
     """The foam's force left off the joint: a warning naming joint.f_e; --strict: exit 2."""
     doc = shipped("figure5")

@@ -79,7 +79,7 @@ Too coarse
     (docs/passivity.md: the rule and the shipped topologies measured).
 
 :class:`CouplingErrorObserver` tracks ``L``, ``U`` and ``max b`` at every
-communication point (one generated call per step, like
+communication point (one call per step, like
 :class:`~cosim.engine.observer.observers.EnergyBooks`); :func:`decide` is a
 pure function from those numbers to a :class:`Verdict`.
 """
@@ -413,13 +413,12 @@ def decide(min_margin: float, t_min: float, e0: float, cover: Coverage,
 
 
 # --------------------------------------------------------------------------- the observer
-def _num(x: float) -> str:
-    """Source text of a finite float that reads back to the same double."""
-    return repr(float(x))
+#: A side's place among a bond's deviations (:meth:`CouplingErrorObserver.start`).
+_KIND = {"effort": 0, "flow": 1}
 
 
-def _damper_sides(k: int, d_min: str, d_max: str) -> list[str]:
-    """Source lines: how bond ``k``'s correction energy (J, removed > 0), known to lie in
+def _damper_sides(d_min: float, d_max: float) -> tuple[float, float]:
+    """``(dl, du)``: how a bond's correction energy (J, removed > 0), known to lie in
     ``[d_min, d_max]``, widens the margin's interval when the corrected side has no energy
     output of its own (module docstring).
 
@@ -428,14 +427,14 @@ def _damper_sides(k: int, d_min: str, d_max: str) -> list[str]:
     ``dl = max(d_max, 0)`` widens the lower end, ``du = max(-d_min, 0)`` the upper one
     (docs/passivity.md, the derivation).
     """
-    return [f"        d = {d_max}", f"        dl{k} = d if d > 0.0 else 0.0",
-            f"        d = {d_min}", f"        du{k} = -d if d < 0.0 else 0.0"]
+    return (d_max if d_max > 0.0 else 0.0), (-d_min if d_min < 0.0 else 0.0)
 
 
-def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], k: int) -> list[str]:
-    """Source texts of the shifts (J) the accounts of bond ``k`` can make to the margin of
-    ``spec`` (module docstring), from the deviations ``e<k>`` / ``f<k>`` = ``dE_s - E_k`` of
-    its declared sides.
+def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], at: int) -> tuple:
+    """The shifts (J) the accounts of a bond can make to the margin of ``spec`` (module
+    docstring), from the deviations ``d[at]`` (effort side) and ``d[at + 1]`` (flow side),
+    ``dE_s - E_k`` of its declared sides: each ``(a, sign, b)`` is ``sign * d[a]`` (``b < 0``)
+    or ``d[a] - d[b]``.
 
     On a port of the entry (power into the set ``sign * e * f``): taking a side's account for
     the bus's moves the port's energy by ``sign * (dE_s - E_k)``. Inside the entry (a touched
@@ -445,14 +444,18 @@ def _shifts(spec: PassivitySpec, bond: Bond, kinds: Sequence[str], k: int) -> li
     the network that did not make it (made energy > 0 may have left through the ports).
     """
     port = [p.sign for p in spec.ports if (p.effort, p.flow) == (bond.effort, bond.flow)]
+    e, f = at + _KIND["effort"], at + _KIND["flow"]
     if port:
-        sg = _num(port[0])
-        return [f"{sg} * {kind[0]}{k}" for kind in kinds]
-    made = [f"f{k}" if "flow" in kinds else None, f"-e{k}" if "effort" in kinds else None]
-    made = [m for m in made if m is not None]
+        sg = float(port[0])
+        return tuple((at + _KIND[kind], sg, -1) for kind in kinds)
+    made = []
+    if "flow" in kinds:
+        made.append((f, 1.0, -1))
+    if "effort" in kinds:
+        made.append((e, -1.0, -1))
     if len(kinds) == 2:
-        made.append(f"f{k} - e{k}")
-    return made
+        made.append((f, 0.0, e))
+    return tuple(made)
 
 
 class CouplingErrorObserver(Observer):
@@ -496,7 +499,7 @@ class CouplingErrorObserver(Observer):
 
     def observe(self, n: int, t: float) -> None:
         """At ``n = 0``: read the side outputs' values at ``t_0`` and start ``L = U = e0``;
-        after that, :meth:`start`'s generated call (the engine calls that one directly)."""
+        after that, :meth:`start`'s call (the engine calls that one directly)."""
         if n:
             if self._fn is None:
                 self._fn = self.start() or (lambda n, t: None)
@@ -511,73 +514,88 @@ class CouplingErrorObserver(Observer):
             self._values[j] = [m, t, m, t, 0.0, t, zeros, zeros]
 
     def start(self):
-        """The per-step call ``observe(n, t)`` for ``n >= 1`` (None when no entry is bounded)."""
+        """The per-step call ``observe(n, t)`` for ``n >= 1`` (None when no entry is bounded).
+
+        Per touched bond ``k``: the deviations ``dE_s - E_k`` of its declared sides, their
+        magnitudes' sum ``c_k`` (widened by the damper's correction energy when the corrected
+        side has no energy output, :func:`_damper_sides`) and its running maximum; per entry
+        ``j``: each bond's shifts of the margin (:func:`_shifts`), ``b = max(bl, bu)`` and the
+        running ``L``, ``U`` and ``max b`` with their times and the ``c_k`` there.
+        """
         if not self.entries:
             return None
-        W, books = self.books.W, self.books
-        env = {"Y": self._Y, "W": W}
+        W, books, Y = self.books.W, self.books, self._Y
         used = sorted(self._sides)
-        cells = [f"M{k}" for k in used]
-        init = [self._bond_max[k] for k in used]
-        for j in self.entries:
-            cells += [f"L{j}", f"TL{j}", f"U{j}", f"TU{j}", f"B{j}", f"TB{j}", f"CL{j}", f"CU{j}"]
-            init += self._values[j]
-        body = []
-        damped = set()
-        for k in used:
-            E = f"W[{books.i_energy + k}]"
-            body += [f"        e = {E}"]
-            body += [f"        {kind[0]}{k} = Y[{s}] - {_num(self._e0[s])} - e"
-                     for kind, s in zip(self._kinds[k], self._sides[k])]
-            body += [f"        c{k} = {' + '.join(f'abs({kind[0]}{k})' for kind in self._kinds[k])}"]
-            if books.corrected and not books.seen[k]:
-                damped.add(k)
-                body += _damper_sides(k, f"W[{books.i_corr_min + k}]", f"W[{books.i_corr_max + k}]")
-                body += [f"        a = c{k} + dl{k} + du{k}", f"        if a > M{k} and a - a == 0.0:",
-                         f"            M{k} = a"]
-            else:
-                body += [f"        if c{k} > M{k} and c{k} - c{k} == 0.0:", f"            M{k} = c{k}"]
+        M = [self._bond_max[k] for k in used]
+        V = [list(self._values[j]) for j in self.entries]
+        at = {k: i for i, k in enumerate(used)}
+        D = [0.0] * (2 * len(used))        # per bond i: dE_s - E_k of its effort (2i), flow (2i+1) side
+        widen = [(0.0, 0.0)] * len(used)   # per bond: (dl, du) of an unseen correction
+        bonds = []
+        for i, k in enumerate(used):
+            sides = tuple((2 * i + _KIND[kind], s, float(self._e0[s]))
+                          for kind, s in zip(self._kinds[k], self._sides[k]))
+            damped = books.corrected and not books.seen[k]
+            bonds.append((i, books.i_energy + k, sides, damped, books.i_corr_min + k,
+                          books.i_corr_max + k))
+        bonds = tuple(bonds)
+        entries = tuple(
+            (j, V[v], books.i_pas + 2 * j + 1,
+             tuple((at[k], bonds[at[k]][3], _shifts(self.specs[j], self.bonds[k], self._kinds[k], 2 * at[k]))
+                   for k in self.covers[j].bonds),
+             [0.0] * len(self.covers[j].bonds), [0.0] * len(self.covers[j].bonds))
+            for v, j in enumerate(self.entries))
+        non_finite = self._non_finite_at
 
-        def side(j: int, k: int, d: str) -> str:
-            return f"{d}{j}_{k} + d{d}{k}" if k in damped else f"{d}{j}_{k}"
+        def observe(n, t):
+            for i, iE, sides, damped, i_min, i_max in bonds:
+                e = W[iE]
+                c = 0.0
+                for slot, s, e0 in sides:
+                    x = D[slot] = Y[s] - e0 - e
+                    c = c + abs(x)
+                if damped:
+                    dl, du = widen[i] = _damper_sides(W[i_min], W[i_max])
+                    c = c + dl + du
+                if c > M[i] and c - c == 0.0:
+                    M[i] = c
+            for j, cell, i_margin, parts, lo, up in entries:
+                q = 0
+                for i, damped, shifts in parts:
+                    lk = uk = 0.0                  # max(0.0, ...) of the shifts, as max() takes it
+                    for ka, sa, kb in shifts:
+                        v = sa * D[ka] if kb < 0 else D[ka] - D[kb]
+                        if -v > lk:
+                            lk = -v
+                        if v > uk:
+                            uk = v
+                    if damped:
+                        dl, du = widen[i]
+                        lk, uk = lk + dl, uk + du
+                    if q:
+                        bl, bu = bl + lk, bu + uk
+                    else:
+                        bl, bu = lk, uk
+                    lo[q], up[q] = lk, uk
+                    q += 1
+                b = bl if bl > bu else bu
+                m = W[i_margin]
+                s = m + bl + bu
+                if s - s != 0.0:        # not finite: not booked, recorded
+                    non_finite(j, t, tuple(lo), tuple(up))
+                    continue
+                x = m - bl
+                if x < cell[0]:
+                    cell[0], cell[1], cell[6] = x, t, tuple(lo)
+                x = m + bu
+                if x < cell[2]:
+                    cell[2], cell[3], cell[7] = x, t, tuple(up)
+                if b > cell[4]:
+                    cell[4], cell[5] = b, t
 
-        for j in self.entries:
-            ks = self.covers[j].bonds
-            for k in ks:
-                shifts = _shifts(self.specs[j], self.bonds[k], self._kinds[k], k)
-                body += [f"        l{j}_{k} = max(0.0, {', '.join(f'-({x})' for x in shifts)})",
-                         f"        u{j}_{k} = max(0.0, {', '.join(shifts)})"]
-            lo, up = [side(j, k, "l") for k in ks], [side(j, k, "u") for k in ks]
-            comma = "," if len(ks) == 1 else ""
-            body += [f"        bl = {' + '.join(lo)}", f"        bu = {' + '.join(up)}",
-                     "        b = bl if bl > bu else bu"]
-            body += [f"        m = W[{books.i_pas + 2 * j + 1}]",
-                     "        s = m + bl + bu",
-                     "        if s - s != 0.0:",        # not finite: not booked, recorded
-                     f"            coupling_non_finite({j}, t, ({', '.join(lo)}{comma}), "
-                     f"({', '.join(up)}{comma}))",
-                     "        else:",
-                     "            x = m - bl",
-                     f"            if x < L{j}:",
-                     f"                L{j} = x", f"                TL{j} = t",
-                     f"                CL{j} = ({', '.join(lo)}{comma})",
-                     "            x = m + bu",
-                     f"            if x < U{j}:",
-                     f"                U{j} = x", f"                TU{j} = t",
-                     f"                CU{j} = ({', '.join(up)}{comma})",
-                     f"            if b > B{j}:",
-                     f"                B{j} = b", f"                TB{j} = t"]
-        env["coupling_non_finite"] = self._non_finite_at
-        names = ", ".join(cells)
-        source = "\n".join([f"def make(init):", f"    ({names},) = init",
-                            "    def observe(n, t):", f"        nonlocal {names}", *body,
-                            "    def state():", f"        return ({names},)",
-                            "    return observe, state"]) + "\n"
-        exec(compile(source, "<cosim coupling error>", "exec"), env)  # noqa: S102 - own plans
-        fn, self._state = env["make"](tuple(init))
-        fn.source = source
-        self._fn = fn
-        return fn
+        self._state = lambda: (*M, *(x for cell in V for x in cell))
+        self._fn = observe
+        return observe
 
     def _non_finite_at(self, j: int, t: float, lo: tuple, up: tuple) -> None:
         """Record the first time (s) entry ``j``'s margin or bound is not finite, naming the
@@ -599,7 +617,7 @@ class CouplingErrorObserver(Observer):
                                       f"finite at t = {t:.6g} s"}
 
     def sync(self) -> None:
-        """Read the generated call's state back (after the last step, or a failure)."""
+        """Read the per-step call's state back (after the last step, or a failure)."""
         if self._state is None:
             return
         v = list(self._state())
