@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -137,6 +138,34 @@ class Failing(Fmi2Slave):
         self.x = current_time + step_size
         return True
 '''
+
+
+#: Source of a pythonfmu ``Real`` that declares its unit (for scripts of :func:`build_script_fmu`).
+UNIT_REAL = '''
+class Unit(Real):
+    def __init__(self, name, unit, **kwargs):
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self):
+        node = super().to_xml()
+        node.find("Real").set("unit", self.unit)
+        return node
+'''
+
+
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    """``cosim ARGV...`` in this process: the exit code, stdout and stderr."""
+    code = main([str(a) for a in argv])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def read_rows(path: Path) -> tuple[list[str], list[list[str]]]:
+    """A CSV file's header and its rows, as text."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
 
 
 def build_script_fmu(folder: Path, name: str, source: str) -> Path:

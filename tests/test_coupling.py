@@ -7,10 +7,7 @@ Short runs (stop <= 1 s) of the built-in FMUs; the stiff teleoperator is ``tests
 from __future__ import annotations
 
 import csv
-import functools
 import json
-import math
-import operator
 from pathlib import Path
 
 import pytest

@@ -8,7 +8,6 @@ every type), compiled with ``cc`` once per test session.
 
 from __future__ import annotations
 
-import csv
 import importlib.util
 import json
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.cli.main import main
+from helpers import read_rows, run_cli as run
 
 HERE = Path(__file__).parent
 
@@ -36,18 +35,6 @@ def foreign(tmp_path_factory) -> dict[str, Path]:
         pytest.skip("no C compiler 'cc' on PATH: the foreign test FMUs cannot be built")
     out = tmp_path_factory.mktemp("foreign_fmi2")
     return {name: build.build_fmu(name, out) for name in build.MODELS}
-
-
-def run(capsys, *argv) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def read_rows(path: Path) -> tuple[list[str], list[list[str]]]:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    return rows[0], rows[1:]
 
 
 def fmpy_rows(result) -> list[tuple]:

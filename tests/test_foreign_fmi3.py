@@ -8,7 +8,6 @@ Float32 input, and a parameter that makes it request the stop.
 
 from __future__ import annotations
 
-import csv
 import importlib.util
 import json
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.cli.main import main
+from helpers import read_rows, run_cli as run
 
 HERE = Path(__file__).parent
 
@@ -30,18 +29,6 @@ def types3(tmp_path_factory) -> Path:
     if build.compiler() is None:
         pytest.skip("no C compiler 'cc' on PATH: the foreign test FMUs cannot be built")
     return build.build_fmu(tmp_path_factory.mktemp("foreign_fmi3"), model="Types3")
-
-
-def run(capsys, *argv) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def read_rows(path: Path) -> tuple[list[str], list[list[str]]]:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    return rows[0], rows[1:]
 
 
 def fmpy_run(fmu: Path, **kwargs):

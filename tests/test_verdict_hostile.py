@@ -17,7 +17,7 @@ import cosim
 from cosim.cli import main
 from cosim.exit_codes import EXIT_ACTIVE, EXIT_BAD_INPUT, EXIT_INCONCLUSIVE, EXIT_OK
 
-from helpers import build_script_fmu
+from helpers import UNIT_REAL, build_script_fmu
 from helpers import write
 
 
@@ -31,17 +31,7 @@ def run_cli(capsys, *argv) -> tuple[int, str, str]:
 OVERFLOW = '''
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
-
-class Unit(Real):
-    def __init__(self, name, unit, **kwargs):
-        super().__init__(name, **kwargs)
-        self.unit = unit
-
-    def to_xml(self):
-        node = super().to_xml()
-        node.find("Real").set("unit", self.unit)
-        return node
-
+''' + UNIT_REAL + '''
 
 class Overflow(Fmi2Slave):
     """A port delivering 1 W: effort e = -1 N, flow f = 1 m/s, its own energy E = -t (J).

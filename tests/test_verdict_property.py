@@ -25,7 +25,7 @@ from cosim.cli import main
 from cosim.engine.structure.topology import TopologyError
 from cosim.exit_codes import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 
-from helpers import build_script_fmu
+from helpers import UNIT_REAL, build_script_fmu
 from helpers import write
 
 SOURCE = '''
@@ -33,17 +33,7 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, In
 
 UNITS = {"e": "N", "f": "m/s", "E": "ENERGY_UNIT"}
 
-
-class Unit(Real):
-    def __init__(self, name, unit, **kwargs):
-        super().__init__(name, **kwargs)
-        self.unit = unit
-
-    def to_xml(self):
-        node = super().to_xml()
-        node.find("Real").set("unit", self.unit)
-        return node
-
+''' + UNIT_REAL + '''
 
 class NAME(Fmi2Slave):
     """Effort p(t) (N), flow 1 (m/s), own energy int p dt (J); misbehaves from t_bad (s)."""

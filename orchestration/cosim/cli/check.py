@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.cli.common import (add_log_level, add_overrides, check_outputs, err, file_name, fmt, load_system,
+from cosim.cli.common import (add_log_level, add_overrides, check_outputs, err, file_name, load_system,
                               progress_wanted, report_problems)
 from cosim.cli.run import failure_text, interrupted_text
 from cosim.cli.verdicts import TAGS, flush_stdout, headline, hint_line, say, verdict_line

@@ -55,12 +55,9 @@ true initial state.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import itertools
-import json
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence

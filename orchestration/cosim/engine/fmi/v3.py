@@ -72,14 +72,15 @@ as ``component 'NAME' [fmi3Warning]: text``.
 from __future__ import annotations
 
 import ctypes
-from ctypes import byref, c_bool, c_char_p, c_double, c_uint, c_void_p
+from ctypes import byref, c_bool, c_double, c_uint, c_void_p
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Sequence
 
 from cosim.engine.errors import ConfigurationError, FMUError, StopRequested
-from cosim.engine.fmi.slave import (FMUSlave, fmpy_slave, log_record, quoted_log, read_model_description,
-                                    read_variables, register_log, unregister_log)
+from cosim.engine.fmi.slave import (FMUSlave, _StrGroup, fmpy_slave, log_record, quoted_log,
+                                    read_model_description, read_variables, register_log,
+                                    unregister_log)
 
 __all__ = ["ENGINE_TYPES", "engine_type", "start_value", "array_elements", "EngineVariable",
            "engine_view", "interface_problem",
@@ -281,18 +282,11 @@ class _ArrayGroup(_Group):
             Y[i] = float(buf[k])
 
 
-class _StrGroup3:
+class _StrGroup3(_StrGroup):
     """String variables: texts through ``fmi3String`` buffers, on the bus the numbers of a
     :class:`~cosim.engine.observer._csvformat.StringTable`."""
 
     set_name, get_name = "fmi3SetString", "fmi3GetString"
-
-    def __init__(self, vrs, index, table):
-        self.n = len(vrs)
-        self.vr = (c_uint * self.n)(*vrs)
-        self.buf = (c_char_p * self.n)()
-        self.index = tuple(index)
-        self.table = table
 
     def bind(self, f) -> "_StrGroup3":
         self.set_fn, self.get_fn = f[self.set_name], f[self.get_name]

@@ -34,7 +34,6 @@ Jacobi-type, multirate master).
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import warnings

@@ -560,7 +560,7 @@ class CouplingErrorObserver(Observer):
                 if c > M[i] and c - c == 0.0:
                     M[i] = c
             for j, cell, i_margin, parts, lo, up in entries:
-                q = 0
+                q, bl, bu = 0, 0.0, 0.0
                 for i, damped, shifts in parts:
                     lk = uk = 0.0                  # max(0.0, ...) of the shifts, as max() takes it
                     for ka, sa, kb in shifts:
