@@ -329,11 +329,17 @@ def _fails_safe(fallback: Callable[[tuple], Any] = lambda args: None):
             try:
                 return method(self, *args)
             except Exception as exc:  # noqa: BLE001 - the host must get a status, never a crash
-                self.log(f"{self.modelName} instance {self.instance_name!r}: {method.__name__} "
-                         f"failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
+                _log_failure(self, method.__name__, exc)
                 return fallback(args)
         return hook
     return wrap
+
+
+def _log_failure(slave, hook: str, exc: Exception) -> None:
+    """Log an exception a hook caught, with status fmi2Error (the instance, the hook, the
+    exception): what :func:`_fails_safe` does, for the hot hooks that catch inline."""
+    slave.log(f"{slave.modelName} instance {slave.instance_name!r}: {hook} failed: "
+              f"{type(exc).__name__}: {exc}", Fmi2Status.error)
 
 
 def _filled(value: Any) -> Callable[[tuple], list]:
@@ -530,38 +536,49 @@ class BlockSlave(Fmi2Slave):
                 setter(value)
         return write, None
 
-    @_fails_safe(_filled(math.nan))
     def get_real(self, vrs):
-        """Values of the Real variables ``vrs`` (pythonfmu's ``fmi2GetReal`` hook)."""
-        key = tuple(vrs)
-        pick, reader = self._readers.get(key) or self._cache(self._readers, key, self._compile_reader)
-        if reader is not None:
-            return reader()
-        return list(pick(self._out_cache or self._refresh_outputs()))
+        """Values of the Real variables ``vrs`` (pythonfmu's ``fmi2GetReal`` hook); NaN for
+        each after an exception, which is logged (as :func:`_fails_safe`, caught inline:
+        this hook is called every step)."""
+        try:
+            key = tuple(vrs)
+            pick, reader = (self._readers.get(key)
+                            or self._cache(self._readers, key, self._compile_reader))
+            if reader is not None:
+                return reader()
+            return list(pick(self._out_cache or self._refresh_outputs()))
+        except Exception as exc:  # noqa: BLE001 - the host must get a status, never a crash
+            _log_failure(self, "get_real", exc)
+            return [math.nan] * len(vrs)
 
-    @_fails_safe()
     def set_real(self, vrs, values) -> None:
         """Set the Real variables ``vrs`` (pythonfmu's ``fmi2SetReal`` hook).
 
         A non-finite input is held back from the model (the next
-        :meth:`do_step` refuses, naming it); the others are set.
+        :meth:`do_step` refuses, naming it); the others are set. Any other
+        exception is logged (as :func:`_fails_safe`, caught inline: this hook is
+        called every step).
         """
-        self._out_cache = None
-        key = tuple(vrs)
-        write, names = self._writers.get(key) or self._cache(self._writers, key, self._compile_writer)
-        if names is None:
-            write(values)
-            return
         try:
-            write(values)
-        except (ValueError, ArithmeticError):   # a non-finite value or an overflow: one by one
-            setters = self._input_setters
-            for name, value in zip(names, values):
-                setters[name](value)
-            return
-        if self._bad_inputs:
-            for name in names:
-                self._bad_inputs.pop(name, None)
+            self._out_cache = None
+            key = tuple(vrs)
+            write, names = (self._writers.get(key)
+                            or self._cache(self._writers, key, self._compile_writer))
+            if names is None:
+                write(values)
+                return
+            try:
+                write(values)
+            except (ValueError, ArithmeticError):   # a non-finite value or an overflow: one by one
+                setters = self._input_setters
+                for name, value in zip(names, values):
+                    setters[name](value)
+                return
+            if self._bad_inputs:
+                for name in names:
+                    self._bad_inputs.pop(name, None)
+        except Exception as exc:  # noqa: BLE001 - the host must get a status, never a crash
+            _log_failure(self, "set_real", exc)
 
     def _cache(self, cache: dict, key: tuple, compile_: Callable) -> Any:
         entry = compile_(key)
@@ -619,37 +636,43 @@ class BlockSlave(Fmi2Slave):
                 model.set_input(name, old.input(name))
         self._bind(model)
 
-    @_fails_safe(lambda args: False)
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._invalid:
-            self.log(f"{self.modelName} instance {self.instance_name!r}: step at t = {current_time} s "
-                     f"refused: {self._invalid}", Fmi2Status.error)
-            return False
-        if self._bad_inputs:
-            name, value = next(iter(self._bad_inputs.items()))
-            self.log(f"{self.modelName} instance {self.instance_name!r}: input {name} = {value} is not "
-                     f"finite at t = {current_time} s; step refused. Check the output connected to "
-                     f"{name}.", Fmi2Status.error)
-            return False
+        """One step (pythonfmu's ``fmi2DoStep`` hook): False, logged, when it is refused
+        or fails; an unexpected exception is logged as :func:`_fails_safe` does (caught
+        inline: this hook is called every step)."""
         try:
-            if not step_size > 0.0:
-                raise ValueError(f"the step size must be > 0, got {step_size}")
-            self._step(step_size)
-        except (ValueError, ArithmeticError) as exc:
-            self._out_cache = None
-            self.log(f"{self.modelName} instance {self.instance_name!r}: step at t = {current_time} s "
-                     f"failed: {exc}", Fmi2Status.error)
-            return False
-        self._out_cache = values = self._all_outputs()
-        total = sum(values)
-        if total - total == 0.0:   # all finite; nan/inf (or an overflow) -> check one by one
-            return True
-        for name, value in zip(self.model_class.output_names, values):
-            if not math.isfinite(value):
-                self.log(f"{self.modelName} instance {self.instance_name!r}: output {name} = {value} "
-                         f"after the step at t = {current_time} s", Fmi2Status.error)
+            if self._invalid:
+                self.log(f"{self.modelName} instance {self.instance_name!r}: step at t = "
+                         f"{current_time} s refused: {self._invalid}", Fmi2Status.error)
                 return False
-        return True
+            if self._bad_inputs:
+                name, value = next(iter(self._bad_inputs.items()))
+                self.log(f"{self.modelName} instance {self.instance_name!r}: input {name} = "
+                         f"{value} is not finite at t = {current_time} s; step refused. Check the "
+                         f"output connected to {name}.", Fmi2Status.error)
+                return False
+            try:
+                if not step_size > 0.0:
+                    raise ValueError(f"the step size must be > 0, got {step_size}")
+                self._step(step_size)
+            except (ValueError, ArithmeticError) as exc:
+                self._out_cache = None
+                self.log(f"{self.modelName} instance {self.instance_name!r}: step at t = "
+                         f"{current_time} s failed: {exc}", Fmi2Status.error)
+                return False
+            self._out_cache = values = self._all_outputs()
+            total = sum(values)
+            if total - total == 0.0:   # all finite; nan/inf (or an overflow) -> check one by one
+                return True
+            for name, value in zip(self.model_class.output_names, values):
+                if not math.isfinite(value):
+                    self.log(f"{self.modelName} instance {self.instance_name!r}: output {name} = "
+                             f"{value} after the step at t = {current_time} s", Fmi2Status.error)
+                    return False
+            return True
+        except Exception as exc:  # noqa: BLE001 - the host must get a status, never a crash
+            _log_failure(self, "do_step", exc)
+            return False
 
     # -- FMU state (fmi2GetFMUstate / fmi2SetFMUstate) ------------------------
     @_fails_safe()
