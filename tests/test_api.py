@@ -256,6 +256,7 @@ def test_one_spelling_per_keyword(builtin_dir):
 
 
 # --------------------------------------------------------------------------- sweep
+@pytest.mark.slow
 def test_sweep_rows_are_the_runs_of_their_points(builtin_dir, clean_dirs):
     grid = {"compensator.k_c2": [40000, 1000], "compensator.delta_c2": np.array([2e-5, 8e-4])}
     rows = cosim.sweep("theorem1_broken", grid, stop=0.5, workers=0, metrics=None)

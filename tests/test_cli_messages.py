@@ -187,6 +187,7 @@ def test_the_fmu_reference_shows_the_allowed_values():
     assert "(one of: free, kelvin_voigt, hunt_crossley)" in row
 
 
+@pytest.mark.slow
 def test_sweep_workers_show_fmu_messages_at_the_clients_level(tmp_path, capfd, builtin_dir):
     code = main(["sweep", "teleop_foam", "--grid", "foam.k=-1", "--stop", "0.01", "--workers", "1",
                  "-o", str(tmp_path / "sw"), "--log-level", "info"])

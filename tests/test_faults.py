@@ -246,6 +246,7 @@ def test_stop_signal_during_setup(env, tmp_path, slow_topology):
     assert_tmp_clean(env)
 
 
+@pytest.mark.slow
 def test_second_sigint_aborts_at_once(env, tmp_path, slow_topology):
     """The first SIGINT waits for the step in progress (20 s); the second exits at once: well
     before that step could end, whatever the machine's load."""
@@ -377,6 +378,7 @@ def test_relative_output_after_a_change_of_folder(builtin_fmus, tmp_path, monkey
 
 
 # --------------------------------------------------------------------------- one writer per folder
+@pytest.mark.slow
 def test_second_run_into_a_busy_folder_is_refused(env, tmp_path):
     out = tmp_path / "out"
     first = start(["run", "teleop_foam", "-o", out, "--stop", "600"], env)
@@ -393,6 +395,7 @@ def test_second_run_into_a_busy_folder_is_refused(env, tmp_path):
     assert state["results.csv"]["first_t"] == 0.0 and state["results.csv"]["rows"] > 100
 
 
+@pytest.mark.slow
 def test_stale_lock_of_a_killed_run_is_taken_over(env, tmp_path):
     out = tmp_path / "out"
     killed = start(["run", "teleop_foam", "-o", out, "--stop", "600"], env)

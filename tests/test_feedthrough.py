@@ -109,6 +109,7 @@ def test_stiff_case_resolved_jacobi_is_within_15_percent_of_the_reference(builti
     assert worst <= 0.0
 
 
+@pytest.mark.slow
 def test_unknown_feedthrough_and_export_are_refused(builtin_dir, tmp_path, capsys):
     code, err = cosim(capsys, "run", "teleop_foam", "--feedthrough", "resolve", "-o", tmp_path / "a")
     assert code == 2 and "--feedthrough" in err and "did you mean resolved" in err

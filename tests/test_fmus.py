@@ -211,6 +211,7 @@ def test_cache_rebuilds_only_missing_or_stale(builtin_fmus, tmp_path, monkeypatc
         builtin.fmu_path("Enviroment")
 
 
+@pytest.mark.slow
 def test_concurrent_builds_are_safe(tmp_path):
     errors: list[BaseException] = []
 

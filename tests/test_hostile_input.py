@@ -628,6 +628,7 @@ def test_a_binary_that_cannot_load_leaves_no_lock_and_no_folders(capsys, tmp_pat
     assert "took over the lock" not in err
 
 
+@pytest.mark.slow
 def test_the_next_build_removes_what_a_killed_build_left(tmp_path):
     """SIGKILL during an FMU build leaves its ``.NAME-xxxx`` folder; the next build into the
     same cache (under the cache's lock) removes it."""

@@ -264,6 +264,7 @@ def test_missing_step_asks_for_step_and_energy_file_is_checked(builtin_fmus, tmp
                                               "did you mean Foam.f_e?")
 
 
+@pytest.mark.slow
 def test_exported_ssp_runs_here_exactly_like_its_topology(tmp_path):
     """`cosim export --format ssp` then `cosim run x.ssp`: the org.teleop-cosim annotation keeps the
     topology's Gauss-Seidel coupling, the SignalSum adds no delay under it, and the energy side file

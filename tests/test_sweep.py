@@ -222,6 +222,7 @@ def test_another_grid_in_the_same_folder_widens_the_header(builtin_dir, tmp_path
 TIME_OPTIONS = ["-b", "0.5", "-d", "0.05", "--interval", "0.01"]
 
 
+@pytest.mark.slow
 def test_time_options_run_each_point_as_cosim_run(builtin_dir, tmp_path, capsys):
     """``-b/-d/--interval`` reach every point: its files are those of ``cosim run`` with the
     same options and ``--set``, byte for byte; sweep.json keeps them for the resume check."""
