@@ -57,8 +57,12 @@ BY_COMMAND: dict[str, tuple[tuple[int, str], ...]] = {
     "check": ((0, "every passivity entry of every topology passive"),
               (1, "a passivity entry is active"),
               (4, "a passivity entry is inconclusive (its margin's sign is within the coupling "
-                  "error bound, or no bond bounds it) and none is active"),
-              _BAD, (3, "a run failed"), *_SIGNALS),
+                  "error bound, no bond bounds it, a number of its books is not finite, or the "
+                  "run is too coarse to carry a verdict) and none is active"),
+              (2, "bad input: every problem (file, JSON path or argument, a did-you-mean) on "
+                  "stderr, nothing run; or nothing to check (no passivity entry) without "
+                  "--allow-empty"),
+              (3, "a run failed"), *_SIGNALS),
     "sweep": ((0, "every point ran (whatever its verdicts: they are in sweep.csv)"), _BAD,
               (3, "a point failed or was bad input (its row says why; a rerun into the same "
                   "folder runs it again)"), *_SIGNALS),
