@@ -11,7 +11,7 @@ stepping loop only (``RunResult.wall_time``), recording on:
 * ``engine``: :func:`cosim.engine.execution.simulate` as shipped: per step the
   :class:`~cosim.engine.observer.finite.FiniteGuard` (one sum over the bus) and
   the :class:`~cosim.engine.observer.verdict.CouplingErrorObserver` (one
-  generated call) next to the FMU step, the energy books and the recording;
+  closure call) next to the FMU step, the energy books and the recording;
 * ``engine without the checks``: the same with the guard's per-step call
   replaced by the C builtin ``max`` on ``(n, t)`` (a call that does no Python
   work) and the coupling error observer not called at all.

@@ -19,8 +19,9 @@ Life cycle (FMI 2.0 co-simulation, as pythonfmu 0.7 drives it):
 * parameters are final at ``fmi2ExitInitializationMode``: the model is then
   rebuilt, and invalid parameters (``ValueError`` from the model's parameter
   dataclass, naming the parameter) are logged with status fmi2Error (the
-  FMU's loader then returns fmi2Error) and every later ``fmi2DoStep`` is
-  refused (fmi2Discard), for hosts that read no status;
+  FMU's loader then returns fmi2Error and refuses every later ``fmi2DoStep``
+  with fmi2Error); without the loader, every later ``fmi2DoStep`` is refused
+  (fmi2Discard), for hosts that read no status;
 * no exception ever leaves a hook pythonfmu calls (:func:`_fails_safe`): an
   exception that escapes makes pythonfmu 0.7 release the instance's Python
   objects while keeping their pointers, and the next call crashes the host.

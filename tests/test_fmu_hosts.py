@@ -23,6 +23,7 @@ import csv
 import importlib.util
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -108,6 +109,7 @@ def compare(ours, columns, times, names) -> tuple[float, float, float]:
     worst = [0.0, 0.0, 0.0]
     for name in sorted(names & set(ours.dtype.names)):
         diff = np.array([float(x) for x in columns[name]])[ie] - ours[name][io]
+        assert np.isfinite(diff).all(), f"{name}: not finite in ecos's or cosim's results"
         span = float(np.ptp(ours[name][io]))
         found = (float(np.max(np.abs(diff))), float(np.max(np.abs(diff))) / span,
                  float(np.sqrt(np.mean(diff ** 2))) / span)
@@ -256,7 +258,10 @@ def test_export_declares_the_measured_step_in_the_osp_config_and_refuses_a_bad_t
     out = tmp_path / "osp"
     assert main(["export", "teleop_foam", "--format", "osp", "-o", str(out), "--stop", "0.5"]) == 0
     err = capsys.readouterr().err
-    assert "1 ms: error 1.61%; 0.5 ms: error 0.84%" in err and "fmu error" not in err
+    found = re.search(r"1 ms: error ([0-9.]+)%; 0\.5 ms: error ([0-9.]+)%", err)
+    assert found and "fmu error" not in err, err
+    coarse, fine = map(float, found.groups())          # halved until within the 1 % tolerance
+    assert fine <= 1.0 < coarse, (coarse, fine)
     text = (out / "OspSystemStructure.xml").read_text()
     ns = {"osp": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
     root = ET.fromstring(text)

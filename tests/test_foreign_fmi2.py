@@ -331,7 +331,8 @@ def test_the_fmus_step_is_doubled_to_at_most_1000_steps_as_fmpy(foreign, tmp_pat
     assert code == 0, err
     assert "base step 0.16 s" in out                       # 0.01 doubled four times: 625 steps
     header, rows = read_rows(tmp_path / "o" / "results.csv")
-    assert rows[-1] == ["9.12", "9.120000000000001", "10"]  # the stop request's row
+    # the stop request's row: t_57 = 57 h on fmpy's grid, x = t, counter = 1 + floor(t)
+    assert rows[-1] == [format(57 * 0.16, ".15g"), repr(57 * 0.16), "10"]
     assert_columns_equal(header, rows, simulate_fmu(str(long)), "Counter")
     code, out, err = run(capsys, "run", long, "--step", "0.01", "-o", tmp_path / "p",
                          "--no-progress")                  # a step given is kept, as in fmpy

@@ -71,7 +71,8 @@ def test_every_fmi3_type_recorded_as_fmpy(types3, tmp_path, capsys):
                       "Types3.e"]
     result, texts = fmpy_run(types3)
     assert_as_fmpy(header, rows, result)
-    assert rows[1][5] == "0.4333333373069763"           # the Float32 value, exactly as a double
+    # the Float32 value after step 1, (float)(f32_in + 1/3) with f32_in's start 0.1, as a double
+    assert rows[1][5] == repr(float(np.float32(np.float32(0.1) + 1 / 3.0)))
     # fmpy records no String; its slave's texts after each step are ours
     assert [r[1] for r in rows[1:]] == texts and rows[0][1] == '"hi", n=0'
 

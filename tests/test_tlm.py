@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
@@ -104,11 +103,11 @@ def test_negative_impedance_is_refused(cls, params):
 
 @pytest.mark.slow
 @pytest.mark.fmu
-def test_held_out_teleoperator_with_the_line_under_plain_jacobi(tmp_path):
+def test_held_out_teleoperator_with_the_line_under_plain_jacobi(tmp_path, monkeypatch):
     """stiff_hand (K = 10000 N/m, B = 0), 1.5 s: plain Jacobi at 1 ms with the spring is 7x off
     the reference's in-contact error; with the line within 2 % (measured -0.11 %), and the line
     created no energy."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     from bench_tlm import measure, run, tlm_topology
     path = ROOT / "benchmarks" / "heldout" / "stiff_hand.json"
     ref = measure(run(path, tmp_path / "ref", "gauss-seidel", 1e-4, "plain", "held", 1.5))
@@ -125,11 +124,11 @@ def test_held_out_teleoperator_with_the_line_under_plain_jacobi(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.fmu
-def test_line_ports_of_the_fmus_hold_where_the_spring_diverges(tmp_path):
+def test_line_ports_of_the_fmus_hold_where_the_spring_diverges(tmp_path, monkeypatch):
     """sine (K = 7000 N/m, B = 2 N s/m) under plain Jacobi at 1 ms, 0.8 s: the spring exchanged
     as forces diverges (measured at 0.644 s, exit 3); with the FMUs' line ports it runs to the
     end and the line never created energy (its books from the FMUs' E_line and E_wave)."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     from bench_tlm import measure, run, tlm_topology
     path = ROOT / "benchmarks" / "heldout" / "sine.json"
     spring = run(path, tmp_path / "spring", "jacobi", 1e-3, "plain", "held", 0.8)
@@ -143,11 +142,11 @@ def test_line_ports_of_the_fmus_hold_where_the_spring_diverges(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.fmu
-def test_line_with_the_hand_damping_in_the_master_holds_teleop_foam_at_2_ms(tmp_path):
+def test_line_with_the_hand_damping_in_the_master_holds_teleop_foam_at_2_ms(tmp_path, monkeypatch):
     """teleop_foam under plain Jacobi at 2 ms, 1.5 s: with the line alone it diverges (measured
     at 1.18 s: the hand's damping b_h = 30 N s/m one step late); with b_h applied inside the
     master as well it runs to the end, the line creating no energy."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     from bench_tlm import SHIPPED, hand_damping_in_master, measure, run, tlm_topology
     topo = json.loads((SHIPPED / "teleop_foam.json").read_text())
     results = {}

@@ -117,7 +117,7 @@ class Block:
         values. Unknown names raise ``KeyError`` here, not per call.
 
         The writer is a closure over ``names``: for one, two or four names
-        (every model's whole input list) it unpacks the values, checks their
+        (what a host sets of every model in the shipped networks) it unpacks the values, checks their
         sum and stores each by name, with no loop (about 0.1 us a call for two
         inputs, against 0.4 us for ``dict.update(zip(names, values))``); for
         any other count it loops over the names.

@@ -40,7 +40,8 @@ emitted last): the coupling dissipates, by construction, whatever the step,
 for a fixed step (a step of another length than the one a wave was emitted
 over changes its energy by the ratio of the two).
 
-``Z = 0`` switches the line off: ``F_i = c_i`` (0 unless wired) and no wave.
+``Z = 0`` switches the line off: ``F_i = c_i`` (0 unless wired); the end then reflects
+the wave, ``w = -c``, and sends none (``w = 0``) once ``c = 0``.
 """
 
 from __future__ import annotations

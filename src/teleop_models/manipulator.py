@@ -236,5 +236,7 @@ class Manipulator(Block):
             self._E_line = E_line
             self._w = wave_out(cl, Z, x - x0, dt)
             self._E_wave = wave_energy(self._w, Z, dt)
+        else:                                     # no line this step: wave_out(0, 0, ...) = 0
+            self._w = self._E_wave = 0.0
         self._E, self._E_damp, self._E_fric, self._E_num = E, E_damp, E_fric, E_num
 

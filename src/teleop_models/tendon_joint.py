@@ -679,6 +679,8 @@ class TendonJoint(Block):
             self._E_line = E_line
             self._w = wave_out(cl, Z, q1 - q10, dt)
             self._E_wave = wave_energy(self._w, Z, dt)
+        else:                                     # no line this step: wave_out(0, 0, ...) = 0
+            self._w = self._E_wave = 0.0
         self._E_a, self._E_e, self._E_damp = E_a, E_e, E_damp
         self._E_fric1, self._E_fric2, self._E_num = E_fric1, E_fric2, E_num
 

@@ -1,4 +1,4 @@
-"""What every master algorithm shares: planning, initialisation, the generated step.
+"""What every master algorithm shares: planning, initialisation, the arranged step.
 
 A :class:`MasterAlgorithm` turns a :class:`~cosim.engine.structure.system.System`,
 its slaves and the bus into entries to step: one

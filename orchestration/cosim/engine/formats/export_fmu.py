@@ -89,6 +89,7 @@ from typing import Iterable, Mapping, Sequence
 
 from cosim.engine.algorithm.jacobi import Jacobi
 from cosim.engine.errors import ConfigurationError
+from cosim.engine.formats.export_starts import start_value_text
 from cosim.engine.structure.system import Component, System, VarRef
 
 __all__ = ["FmuExportError", "FmuExportWarning", "Member", "Layer", "NetworkPlan",
@@ -409,14 +410,7 @@ class _Var:
 
 
 def _text(var, value) -> str:
-    if var.type == "Real":
-        return repr(float(value))
-    if var.type in ("Integer", "Enumeration"):
-        return str(int(value))
-    if var.type == "Boolean":
-        on = value if isinstance(value, bool) else str(value).lower() in ("1", "true")
-        return "true" if on else "false"
-    return str(value)
+    return start_value_text(value, var.type)
 
 
 def _start_text(var) -> str | None:

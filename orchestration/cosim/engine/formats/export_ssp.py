@@ -51,7 +51,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from cosim.engine.errors import ConfigurationError
-from cosim.engine.formats.export_starts import PARAMETER_SET, copy_name, with_start_values
+from cosim.engine.formats.export_starts import (PARAMETER_SET, copy_name, start_value_text,
+                                              with_start_values)
 from cosim.engine.structure.system import Component, Connection, System, VarRef
 
 __all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_SSP_NS", "SUM_FMU", "SUM_INPUTS",
@@ -98,14 +99,7 @@ def _type_tag(var, prefix: str) -> str:
 
 
 def _value_text(var, value) -> str:
-    if var.type == "Real":
-        return _g(value)
-    if var.type in ("Integer", "Enumeration"):
-        return str(int(value))
-    if var.type == "Boolean":
-        return "true" if (value if isinstance(value, bool) else
-                          str(value).lower() in ("1", "true")) else "false"
-    return str(value)
+    return start_value_text(value, var.type)
 
 
 def _check_connections(system: System) -> None:

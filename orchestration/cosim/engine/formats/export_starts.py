@@ -28,14 +28,16 @@ PARAMETER_SET = "parameters"
 
 
 def start_value_text(value: Any, tag: str = "Real") -> str:
-    """A parameter value as the ``start`` of an FMI 2.0 ``tag`` variable (a Real: ``repr``,
-    exact)."""
-    if tag == "Boolean":
-        return "true" if value in (True, 1, "1", "true") else "false"
-    if tag == "Real" and not isinstance(value, str):
+    """A value as the text of an FMI 2.0 ``tag`` variable's start or an SSP/container
+    parameter: a Real as ``repr`` (exact), an Integer or Enumeration as an int, a Boolean
+    as ``true``/``false`` (from a bool, or the text ``1``/``true`` in any case), else the text."""
+    if tag == "Real":
         return repr(float(value))
-    if tag in ("Integer", "Enumeration") and not isinstance(value, str):
+    if tag in ("Integer", "Enumeration"):
         return str(int(value))
+    if tag == "Boolean":
+        on = value if isinstance(value, bool) else str(value).lower() in ("1", "true")
+        return "true" if on else "false"
     return str(value)
 
 

@@ -78,7 +78,7 @@ class MemoryRecording(Observer):
         sources = ([bus.Y] if ny else []) + ([w_rec] if books.n_recorded else [])
         self._width = 1 + ny + books.n_recorded
         self._block = RowBlock([_Sink(self._width, self._take)], sources, _NEVER)
-        self.observe = self._block.observer(self.every)   # the per-step call, generated
+        self.observe = self._block.observer(self.every)   # the per-step call, a closure
         self.results_header = ["time"] + [str(v) for v in variables]
         self.energy_header = ["time"] + books.columns()
         from cosim.engine.observer.observers import column_plan
@@ -116,7 +116,7 @@ class MemoryRecording(Observer):
 
     def observe(self, n: int, t: float) -> None:
         """Record step ``n`` at every ``every``-th step (replaced per instance by the
-        generated :meth:`cosim.engine.observer.csvstream.RowBlock.observer`)."""
+        closure of :meth:`cosim.engine.observer.csvstream.RowBlock.observer`)."""
         if n % self.every == 0:
             self._block.write(t)
 

@@ -6,7 +6,7 @@ communication point ``t_n = start + n*h`` -- once after initialisation
 calls an FMU. The engine has two:
 
 * :class:`~cosim.engine.observer.books.EnergyBooks` (re-exported here): the
-  bond energies and passivity checks, one generated call per step;
+  bond energies and passivity checks, one closure call per step;
 * :class:`BlockRecording`: ``results.csv`` and ``energy.csv`` from one raw row
   of bytes per recorded step, the columns made by the formatter with column
   plans (:mod:`cosim.engine.observer._csvformat`).
@@ -98,7 +98,7 @@ class BlockRecording(Observer):
                             plan=books.energy_plan(1, 1 + ny)))
         self._block = RowBlock(self._streams, sources, flush_interval)
         self.write = self._block.write
-        self.observe = self._block.observer(self.every)   # the per-step call, generated
+        self.observe = self._block.observer(self.every)   # the per-step call, a closure
         self._finished = False
 
     @property
@@ -108,7 +108,7 @@ class BlockRecording(Observer):
 
     def observe(self, n: int, t: float) -> None:
         """Write the row of step ``n`` at every ``every``-th step (replaced per instance by
-        the generated :meth:`cosim.engine.observer.csvstream.RowBlock.observer`)."""
+        the closure of :meth:`cosim.engine.observer.csvstream.RowBlock.observer`)."""
         if n % self.every == 0:
             self.write(t)
 

@@ -572,10 +572,8 @@ class CouplingErrorObserver(Observer):
                     if damped:
                         dl, du = widen[i]
                         lk, uk = lk + dl, uk + du
-                    if q:
-                        bl, bu = bl + lk, bu + uk
-                    else:
-                        bl, bu = lk, uk
+                    bl += lk                       # 0.0 + lk is lk: the first part's bits
+                    bu += uk
                     lo[q], up[q] = lk, uk
                     q += 1
                 b = bl if bl > bu else bu

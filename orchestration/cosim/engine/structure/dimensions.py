@@ -18,7 +18,8 @@ from __future__ import annotations
 import re
 from typing import Iterable, Mapping
 
-__all__ = ["BASE", "ENERGY", "POWER", "parse", "definitions", "dimension", "product", "text"]
+__all__ = ["BASE", "ENERGY", "POWER", "parse", "definitions", "dimension", "product", "text", "unit_of",
+           "energy_outputs", "physical_inputs"]
 
 #: The SI base units, in the order of a dimension's exponents.
 BASE = ("kg", "m", "s", "A", "K", "mol", "cd")

@@ -220,13 +220,6 @@ def _fmt(x: float) -> str:
     return f"{x:.10g}"
 
 
-def _unit(var) -> str | None:
-    if getattr(var, "unit", None):
-        return var.unit
-    dt = getattr(var, "declaredType", None)
-    return getattr(dt, "unit", None) or None
-
-
 def _jsonpath(parts: Iterable[Any]) -> str:
     out = "$"
     for part in parts:
@@ -1042,7 +1035,7 @@ def _compatible(ctx: _Context, base: str, sources, target, conn: dict, gain, off
             ctx.add(where, f"type mismatch: {sref} is {svar.type} but {tref} is {tvar.type}")
             ok = False
             continue
-        su, tu = _unit(svar), _unit(tvar)
+        su, tu = dimensions.unit_of(svar), dimensions.unit_of(tvar)
         if conn.get("check_units", True) and su and tu and su != tu:
             ctx.add(where, f"unit mismatch: {sref} is in {su} but {tref} is in {tu}",
                     "connect variables of the same unit, or set \"check_units\": false "
